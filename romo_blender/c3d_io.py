@@ -1,0 +1,312 @@
+"""C3D read and write.
+
+Two readers produce the same ``RawC3D`` (source units and axes, exactly as
+stored): ezc3d first, then the pure-Python ``c3d`` package for the flavours
+ezc3d refuses (MIPS/SGI floats, odd parameter sections). One conversion turns
+that into a ``Capture`` in metres, Blender Z up.
+"""
+
+import os
+import re
+import warnings
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .capture import Capture
+from .errors import RomoError
+
+UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "in": 0.0254}
+MODEL_OUTPUT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "REACTIONS", "SCALARS")
+# Plug-in Gait segment axes (origin/anterior/lateral/proximal) and centre-of-mass points.
+_BONE_POINT = re.compile(r"^(HED|TRX|PEL|[LR](CL|FE|FO|HN|HU|RA|TI|TO))[OALP]$|^CentreOfMass")
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+
+@dataclass
+class RawC3D:
+    points: np.ndarray  # float [frames, points, 3], source units and axes, NaN missing
+    residuals: np.ndarray  # float [frames, points], NaN where missing
+    labels: List[str]
+    rate: float
+    units: str = "mm"
+    x_screen: Optional[str] = None
+    y_screen: Optional[str] = None
+    first_frame: int = 1
+    groups: Dict[str, List[str]] = field(default_factory=dict)  # model-output groups
+
+
+# ---------------------------------------------------------------- axes
+
+
+def _axis_vector(spec: str) -> np.ndarray:
+    spec = spec.strip().upper()
+    if len(spec) == 1:
+        spec = "+" + spec
+    if len(spec) != 2 or spec[0] not in "+-" or spec[1] not in _AXIS:
+        raise RomoError(f"unknown axis {spec!r} in POINT:X_SCREEN/Y_SCREEN")
+    v = np.zeros(3)
+    v[_AXIS[spec[1]]] = 1.0 if spec[0] == "+" else -1.0
+    return v
+
+
+def axes_matrix(x_screen: str, y_screen: str) -> np.ndarray:
+    """Rotation taking source coordinates to Blender's: screen X -> +X, screen up -> +Z."""
+    bx, bz = _axis_vector(x_screen), _axis_vector(y_screen)
+    if abs(bx @ bz) > 0.5:
+        raise RomoError(f"X_SCREEN {x_screen} and Y_SCREEN {y_screen} name the same axis")
+    by = np.cross(bz, bx)
+    return np.stack([bx, by, bz])  # rows: Blender axes in source coordinates
+
+
+# ---------------------------------------------------------------- readers
+
+
+def _check_path(path: str):
+    if not os.path.exists(path):
+        raise RomoError("file not found", path)
+    if os.path.isdir(path):
+        raise RomoError("is a folder, not a C3D file", path)
+    if not path.lower().endswith(".c3d"):
+        raise RomoError("not a .c3d file", path)
+    if os.path.getsize(path) == 0:
+        raise RomoError("file is empty", path)
+    if os.path.getsize(path) < 512:
+        raise RomoError("file is truncated (shorter than one C3D block)", path)
+
+
+def _param(group: dict, name: str, default=None):
+    entry = group.get(name)
+    if entry is None:
+        return default
+    value = entry.get("value")
+    if value is None or len(value) == 0:
+        return default
+    return value
+
+
+def _read_ezc3d(path: str) -> RawC3D:
+    import ezc3d
+
+    c = ezc3d.c3d(path, extract_forceplat_data=False)
+    P = c["parameters"].get("POINT", {})
+    pts = np.asarray(c["data"]["points"], dtype=np.float64)  # [4, points, frames]
+    res = c["data"]["meta_points"]["residuals"] if pts.shape[1] else np.zeros((1, 0, pts.shape[2]))
+    res = np.asarray(res, dtype=np.float64)[0].T
+    labels = [str(s).strip() for s in (_param(P, "LABELS", []) or [])]
+    xs, ys = _param(P, "X_SCREEN"), _param(P, "Y_SCREEN")
+    groups = {g: [str(s).strip() for s in _param(P, g, [])] for g in MODEL_OUTPUT_GROUPS}
+    return RawC3D(
+        points=pts[:3].transpose(2, 1, 0),
+        residuals=res,
+        labels=labels,
+        rate=float(c["header"]["points"]["frame_rate"] or (_param(P, "RATE", [0])[0])),
+        units=str((_param(P, "UNITS", ["mm"]))[0]).strip(),
+        x_screen=None if xs is None else str(xs[0]),
+        y_screen=None if ys is None else str(ys[0]),
+        first_frame=int(c["header"]["points"]["first_frame"]) + 1,
+        groups=groups,
+    )
+
+
+def _read_pyc3d(path: str) -> RawC3D:
+    import c3d  # pure Python fallback
+
+    def text(reader, key):
+        p = reader.get(key)
+        if p is None:
+            return None
+        try:
+            vals = p.string_array if p.dimensions and len(p.dimensions) > 1 else [p.string_value]
+        except Exception:
+            return None
+        return [str(v).strip() for v in np.asarray(vals).ravel()]
+
+    with open(path, "rb") as fh, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = c3d.Reader(fh)
+        frames = [p[:, :4].copy() for _, p, _ in reader.read_frames(copy=True)]
+        labels = [str(s).strip() for s in reader.point_labels]
+        units = (text(reader, "POINT:UNITS") or ["mm"])[0] or "mm"
+        xs, ys = text(reader, "POINT:X_SCREEN"), text(reader, "POINT:Y_SCREEN")
+        groups = {g: text(reader, f"POINT:{g}") or [] for g in MODEL_OUTPUT_GROUPS}
+        rate, first = float(reader.point_rate), int(reader.first_frame)
+    data = np.stack(frames) if frames else np.zeros((0, len(labels), 4))
+    res = data[..., 3].copy()
+    return RawC3D(data[..., :3], res, labels, rate, units,
+                  None if not xs else xs[0], None if not ys else ys[0], first, groups)
+
+
+def _short_reason(exc: Exception) -> str:
+    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    msg = msg.replace(": iostream error", "")
+    if msg.startswith("The format is not standard"):
+        msg = "non-standard parameter section"
+    return msg.rstrip(". ")
+
+
+def read_raw(path) -> RawC3D:
+    """Read a C3D as stored, trying each reader in turn; one clear error if none can."""
+    path = os.fspath(path)
+    _check_path(path)
+    errors = []
+    # ezc3d's tolerant mode is not tried: it crashes the process on some broken
+    # parameter sections (c3d.org sample18), which no except clause can catch.
+    for reader in (lambda: _read_ezc3d(path), lambda: _read_pyc3d(path)):
+        try:
+            raw = reader()
+        except Exception as exc:  # readers fail in many ways on broken files
+            errors.append(_short_reason(exc))
+            continue
+        if raw.points.shape[1] != len(raw.labels):
+            # Some writers leave LABELS short; name the rest rather than refuse the file.
+            raw.labels = (raw.labels + [f"*{i}" for i in range(len(raw.labels), raw.points.shape[1])])[: raw.points.shape[1]]
+        return raw
+    raise RomoError(f"cannot read C3D ({errors[0]})", path)
+
+
+# ---------------------------------------------------------------- Capture
+
+
+def _unique(labels: List[str]) -> List[str]:
+    seen, out = {}, []
+    for lab in labels:
+        if lab in seen:
+            seen[lab] += 1
+            new = f"{lab}.{seen[lab]:03d}"
+            while new in seen:
+                seen[lab] += 1
+                new = f"{lab}.{seen[lab]:03d}"
+            out.append(new)
+            seen[new] = 0
+        else:
+            seen[lab] = 0
+            out.append(lab)
+    return out
+
+
+def _is_model_output(label: str, groups: Dict[str, List[str]]) -> bool:
+    name = label.split(":")[-1]
+    return _BONE_POINT.match(name) is not None or any(
+        label in g or name in g for g in groups.values())
+
+
+def _negate(spec: str) -> str:
+    v = _axis_vector(spec)
+    return ("-" if v.sum() > 0 else "+") + "XYZ"[int(np.abs(v).argmax())]
+
+
+def _upside_down(points: np.ndarray, y_screen: str) -> bool:
+    """True when nearly every sample lies below the floor along the declared up axis."""
+    height = points @ _axis_vector(y_screen)
+    height = height[np.isfinite(height) & (height != 0)]
+    return height.size > 0 and np.mean(height < 0) > 0.95
+
+
+def raw_to_capture(raw: RawC3D, name: str = "", keep_model_outputs: bool = False,
+                   up_axis: str = "auto") -> Capture:
+    if raw.points.shape[1] == 0:
+        raise RomoError("no marker points in this file (analog or force-plate data only)")
+    units = raw.units.strip().lower() or "mm"
+    if units not in UNIT_SCALE:
+        raise RomoError(f"unknown POINT:UNITS {raw.units!r} (expected one of {', '.join(UNIT_SCALE)})")
+    if not np.isfinite(raw.rate) or raw.rate <= 0:
+        raise RomoError(f"POINT:RATE is {raw.rate}, not a positive frame rate")
+    if up_axis == "auto":
+        xs, ys = (raw.x_screen or "+X"), (raw.y_screen or "+Z")
+    elif up_axis in ("Z", "Y"):
+        xs, ys = "+X", "+" + up_axis
+    else:
+        raise RomoError(f"up_axis must be auto, Z or Y, got {up_axis!r}")
+    if up_axis == "auto" and _upside_down(raw.points, ys):
+        # Some writers (Qualisys) declare screen axes that show the lab upside
+        # down; turning 180 degrees about the screen's depth axis keeps handedness.
+        xs, ys = _negate(xs), _negate(ys)
+    keep = [i for i, lab in enumerate(raw.labels)
+            if keep_model_outputs or not _is_model_output(lab, raw.groups)]
+    pts = raw.points[:, keep].astype(np.float64)
+    res = raw.residuals[:, keep].astype(np.float64)
+    # Residual < 0 is the C3D mark for an invalid sample; NaN/inf are never data,
+    # and older writers mark gaps as exactly (0, 0, 0) with a zero residual.
+    bad = ~(np.isfinite(pts).all(axis=2)) | ~(res >= 0) | (pts == 0).all(axis=2)
+    pts = pts @ axes_matrix(xs, ys).T * UNIT_SCALE[units]
+    pts[bad] = np.nan
+    res = np.where(bad, np.nan, res * UNIT_SCALE[units])
+    subjects, labels = [], []
+    for lab in (raw.labels[i] for i in keep):
+        subj, sep, marker = lab.rpartition(":")
+        subjects.append(subj if sep else "")
+        labels.append(marker if sep else lab)
+    # Uniqueness holds for the full name: two subjects may both carry LFHD.
+    full = _unique([f"{s}:{l}" if s else l for s, l in zip(subjects, labels)])
+    labels = [f.rpartition(":")[2] if s else f for f, s in zip(full, subjects)]
+    return Capture(positions=pts.astype(np.float32), labels=labels, frame_rate=raw.rate,
+                   subjects=subjects, residuals=res.astype(np.float32),
+                   first_frame=raw.first_frame, source_units=units, source_axes=(xs, ys),
+                   name=name)
+
+
+def take_name(path) -> str:
+    return os.path.splitext(os.path.basename(os.fspath(path)))[0]
+
+
+def read_c3d(path, keep_model_outputs: bool = False, up_axis: str = "auto") -> Capture:
+    """Read any C3D into a Capture (metres, Z up), or raise RomoError naming the file."""
+    raw = read_raw(path)
+    try:
+        return raw_to_capture(raw, take_name(path), keep_model_outputs, up_axis)
+    except RomoError as exc:
+        raise RomoError(str(exc), path) from None
+
+
+# ---------------------------------------------------------------- writer
+
+
+def write_c3d(capture: Capture, path, units: Optional[str] = None) -> None:
+    """Write labels, positions and residuals; gaps are marked invalid (residual -1).
+
+    Coordinates go back to the capture's source units and axes, so a file that
+    was read is written back the way it came.
+    """
+    import ezc3d
+
+    path = os.fspath(path)
+    units = (units or capture.source_units or "mm").lower()
+    if units not in UNIT_SCALE:
+        raise RomoError(f"unknown units {units!r}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise RomoError("output folder does not exist", path)
+    if not os.access(folder, os.W_OK):
+        raise RomoError("output folder is not writable", path)
+    xs, ys = capture.source_axes
+    pos = capture.positions.astype(np.float64) / UNIT_SCALE[units]
+    pos = pos @ axes_matrix(xs, ys)  # inverse rotation (orthogonal)
+    missing = np.isnan(pos[..., 0])
+    res = (np.zeros(missing.shape) if capture.residuals is None
+           else np.nan_to_num(capture.residuals.astype(np.float64) / UNIT_SCALE[units]))
+    res[missing] = -1.0
+    T, P = missing.shape
+    data = np.ones((4, P, T))
+    data[:3] = np.where(missing[..., None], 0.0, pos).transpose(2, 1, 0)
+
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [capture.frame_rate]
+    c["parameters"]["POINT"]["LABELS"]["value"] = tuple(capture.full_labels())
+    c.add_parameter("POINT", "UNITS", [units])
+    c.add_parameter("POINT", "X_SCREEN", [xs])
+    c.add_parameter("POINT", "Y_SCREEN", [ys])
+    c["data"]["points"] = data
+    if P:
+        c["data"]["meta_points"]["residuals"] = res.T[None]
+        c["data"]["meta_points"]["camera_masks"] = np.zeros((7, P, T), dtype=bool)
+    c["header"]["points"]["first_frame"] = max(capture.first_frame - 1, 0)
+    tmp = path + ".part"
+    try:
+        c.write(tmp)
+        os.replace(tmp, path)  # never leave a half-written file under the real name
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise RomoError(f"cannot write ({_short_reason(exc)})", path) from None

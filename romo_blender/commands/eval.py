@@ -1,0 +1,36 @@
+"""``eval TARGET``: measured quality of one stage (synth, label, solve...)."""
+
+import importlib
+import json
+
+HELP = "evaluate a stage against ground truth or real captures"
+
+# Each name is a module in romo_blender.evaluation.
+TARGETS = []
+
+
+def add_arguments(p):
+    sub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name in TARGETS:
+        mod = importlib.import_module(f"..evaluation.{name}", __package__)
+        t = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        t.add_argument("--json", action="store_true", help="print one JSON object")
+        mod.add_arguments(t)
+        t.set_defaults(_evaluate=mod.run)
+
+
+def print_metrics(metrics: dict):
+    width = max((len(k) for k in metrics), default=0)
+    for key, value in metrics.items():
+        if isinstance(value, float):
+            value = f"{value:.4g}"
+        print(f"{key:<{width}}  {value}")
+
+
+def run(args) -> int:
+    metrics = args._evaluate(args)
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        print_metrics(metrics)
+    return 0

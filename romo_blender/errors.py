@@ -1,0 +1,17 @@
+"""The one exception type the core raises for problems a user can fix.
+
+The CLI prints it as ``error: FILE: reason`` and the Blender layer shows it as a
+report; anything else escaping the core is a bug.
+"""
+
+
+class RomoError(Exception):
+    """A user-facing problem: bad file, bad parameter, missing model."""
+
+    def __init__(self, message, path=None):
+        super().__init__(message)
+        self.path = None if path is None else str(path)
+
+    def __str__(self):
+        msg = super().__str__()
+        return f"{self.path}: {msg}" if self.path else msg
