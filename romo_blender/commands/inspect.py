@@ -6,7 +6,7 @@ from ..c3d_io import read_c3d
 from ..capture import is_unlabelled
 from ..errors import RomoError
 
-HELP = "summarise C3D files: frames, rate, points, units, missing %, labels"
+HELP = "summarise C3D files: frames, rate, points, units, missing %%, labels"
 
 
 def add_arguments(p):

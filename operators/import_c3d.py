@@ -1,0 +1,98 @@
+"""File > Import > C3D: raw markers as animated empties, one collection per take."""
+
+import os
+
+import bpy
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ..romo_blender.c3d_io import read_c3d
+from ..romo_blender.errors import RomoError
+from ..romo_blender.keyframes import rate_to_fps, scene_frames
+from .empties import create_marker_empties, ensure_collection
+from .take_store import store_capture
+
+
+def apply_scene_timing(scene, capture, frames):
+    fps, base = rate_to_fps(capture.frame_rate)
+    scene.render.fps, scene.render.fps_base = fps, base
+    scene.frame_start = int(frames[0]) if len(frames) else scene.frame_start
+    scene.frame_end = int(round(frames[-1])) if len(frames) else scene.frame_end
+
+
+def import_capture(context, capture, source_path, scale=1.0, keep_scene_rate=False,
+                   up_axis="auto", progress=None):
+    """Blender data for one parsed take; returns its collection."""
+    scene = context.scene
+    scene_fps = scene.render.fps / scene.render.fps_base if keep_scene_rate else None
+    frames = scene_frames(capture, scene_fps, scene.frame_start if keep_scene_rate else None)
+    collection = ensure_collection(capture.name or "take")
+    collection["romo_frame_rate"] = capture.frame_rate
+    collection["romo_scale"] = scale
+    create_marker_empties(capture, collection, frames, scale, progress)
+    store_capture(collection, capture, source_path, up_axis)
+    if not keep_scene_rate:
+        apply_scene_timing(scene, capture, frames)
+    return collection
+
+
+class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
+    """Import C3D captures as animated marker empties (one collection per take)"""
+
+    bl_idname = "romo.import_c3d"
+    bl_label = "Import C3D (RoMo)"
+    bl_options = {"REGISTER", "UNDO", "PRESET"}
+
+    filename_ext = ".c3d"
+    filter_glob: StringProperty(default="*.c3d;*.C3D", options={"HIDDEN"})
+    files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"HIDDEN", "SKIP_SAVE"})
+    directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+
+    global_scale: FloatProperty(name="Scale", default=1.0, min=1e-4, max=1e4,
+                                description="Multiply positions (after conversion to metres)")
+    keep_scene_rate: BoolProperty(name="Keep Scene Frame Rate", default=False,
+                                  description="Keep the scene's fps and range; retime the keys to it")
+    up_axis: EnumProperty(name="Up Axis", default="auto", items=[
+        ("auto", "From File", "Use POINT:X_SCREEN/Y_SCREEN (Z up when absent)"),
+        ("Z", "Z Up", "The lab's Z axis is up"),
+        ("Y", "Y Up", "The lab's Y axis is up")])
+    keep_model_outputs: BoolProperty(name="Keep Model Outputs", default=False,
+                                     description="Also import Vicon angles, forces, moments, powers and bone points")
+
+    def paths(self):
+        if self.files and self.directory:
+            names = [f.name for f in self.files if f.name]
+            if names:
+                return [os.path.join(self.directory, n) for n in names]
+        return [self.filepath]
+
+    def execute(self, context):
+        wm = context.window_manager
+        imported, failed = [], []
+        for path in self.paths():
+            try:
+                capture = read_c3d(path, keep_model_outputs=self.keep_model_outputs, up_axis=self.up_axis)
+                wm.progress_begin(0, max(capture.n_points, 1))
+                try:
+                    coll = import_capture(context, capture, path, self.global_scale,
+                                          self.keep_scene_rate, self.up_axis, wm.progress_update)
+                finally:
+                    wm.progress_end()
+                imported.append(coll.name)
+            except RomoError as exc:
+                failed.append(str(exc))
+                self.report({"ERROR"}, str(exc))
+        if not imported:
+            return {"CANCELLED"}
+        self.report({"WARNING"} if failed else {"INFO"},
+                    f"Imported {len(imported)} take(s): {', '.join(imported)}"
+                    + (f"; {len(failed)} failed" if failed else ""))
+        return {"FINISHED"}
+
+
+def menu_import(self, context):
+    self.layout.operator(ROMO_OT_import_c3d.bl_idname, text="C3D Motion Capture (RoMo) (.c3d)")
+
+
+CLASSES = (ROMO_OT_import_c3d,)
+MENUS = ((bpy.types.TOPBAR_MT_file_import, menu_import),)

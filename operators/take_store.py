@@ -1,0 +1,58 @@
+"""Where a take's parsed arrays live between stages and sessions.
+
+The collection carries the path of an .npz cache (next to the .blend when it
+is saved, else in the temp folder) and the source file, so any stage can get
+the Capture back without reading fcurves.
+"""
+
+import os
+import re
+import tempfile
+
+import bpy
+
+from ..romo_blender.c3d_io import read_c3d
+from ..romo_blender.errors import RomoError
+from ..romo_blender.take_cache import load_capture, save_capture
+
+
+def cache_dir() -> str:
+    if bpy.data.filepath:
+        base, _ = os.path.splitext(bpy.data.filepath)
+        return base + "_romo_cache"
+    return os.path.join(tempfile.gettempdir(), "romo_cache")
+
+
+def store_capture(collection, capture, source_path, up_axis):
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", collection.name)
+    path = os.path.join(cache_dir(), f"{safe}_{collection.session_uid}.npz")
+    try:
+        save_capture(capture, path)
+    except OSError:
+        path = ""  # cache is an optimisation; the source file is the fallback
+    collection["romo_cache"] = path
+    collection["romo_source"] = os.path.abspath(source_path)
+    collection["romo_up_axis"] = up_axis
+
+
+def capture_for_collection(collection):
+    """The take's Capture: cached arrays, else the source C3D read again."""
+    if "romo_source" not in collection:
+        raise RomoError(f"collection '{collection.name}' is not a RoMo take (import a C3D first)")
+    cache = collection.get("romo_cache", "")
+    if cache and os.path.isfile(cache):
+        return load_capture(cache)
+    return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"))
+
+
+def take_collection(context):
+    """The take the user means: the active collection, or the active object's."""
+    coll = context.collection if context.collection and "romo_source" in context.collection else None
+    obj = context.active_object
+    if coll is None and obj is not None:
+        coll = next((c for c in obj.users_collection if "romo_source" in c), None)
+    if coll is None:
+        coll = next((c for c in bpy.data.collections if "romo_source" in c), None)
+    if coll is None:
+        raise RomoError("no imported take in this file (use Import C3D first)")
+    return coll
