@@ -1,0 +1,141 @@
+"""Marker layouts: which markers a capture has and where each one sits on the template.
+
+A layout is a TOML file (format in ``README.md`` next to this file). ``load_layout`` takes
+a bundled name (``production``, ``cmu41``) or a path to a user's own ``.toml`` and returns
+a validated :class:`Layout`; every problem is a RomoError naming the file and the marker.
+"""
+
+import os
+import tomllib
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from ..errors import RomoError
+from ..skeleton import JOINT_INDEX, JOINT_NAMES
+
+PARTS = ("body", "left_hand", "right_hand")
+LAYOUT_DIR = os.path.dirname(os.path.abspath(__file__))
+_TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker"}
+_MARKER_KEYS = {"name", "joint", "offset", "part", "stick", "radius"}
+
+
+@dataclass
+class Layout:
+    name: str
+    names: List[str]  # marker names, in layout (label) order
+    joints: np.ndarray  # int [M], joint index each marker rides
+    offsets: np.ndarray  # float [M, 3], metres in the joint's rest frame (1.75 m template)
+    parts: List[str]  # per marker, one of PARTS
+    sticks: np.ndarray  # float [M], stick length (0 = on the skin)
+    radii: np.ndarray  # float [M], marker radius
+    reference_height: float = 1.75
+    path: str = ""
+    part_index: np.ndarray = field(init=False)  # int [M]: index into PARTS
+
+    def __post_init__(self):
+        self.part_index = np.array([PARTS.index(p) for p in self.parts], dtype=np.int64)
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.names)
+
+    def part_markers(self, part: str) -> np.ndarray:
+        return np.flatnonzero(self.part_index == PARTS.index(part))
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise RomoError(f"layout {self.name!r} has no marker {name!r}") from None
+
+
+def available_layouts() -> List[str]:
+    return sorted(f[:-5] for f in os.listdir(LAYOUT_DIR) if f.endswith(".toml"))
+
+
+def _resolve(name_or_path) -> str:
+    s = os.fspath(name_or_path)
+    if os.sep in s or s.endswith(".toml") or (os.altsep and os.altsep in s):
+        if not os.path.isfile(s):
+            raise RomoError("layout file not found", s)
+        return s
+    path = os.path.join(LAYOUT_DIR, s + ".toml")
+    if not os.path.isfile(path):
+        raise RomoError(f"unknown layout {s!r} (bundled: {', '.join(available_layouts())}; "
+                        "or give a path to a .toml file)")
+    return path
+
+
+def _number(value, what, path, positive=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise RomoError(f"{what} must be a number, got {value!r}", path)
+    if positive and value < 0:
+        raise RomoError(f"{what} must not be negative, got {value}", path)
+    return float(value)
+
+
+def parse_layout(data: dict, path: str = "<layout>") -> Layout:
+    """Validate a parsed TOML table and build a Layout."""
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise RomoError(f"unknown key(s) {sorted(unknown)} (expected {sorted(_TOP_KEYS)})", path)
+    name = data.get("name") or os.path.splitext(os.path.basename(path))[0]
+    if not isinstance(name, str):
+        raise RomoError("name must be a string", path)
+    ref_h = _number(data.get("reference_height", 1.75), "reference_height", path, True)
+    radius = _number(data.get("marker_radius", 0.0095), "marker_radius", path, True)
+    markers = data.get("marker")
+    if not isinstance(markers, list) or not markers:
+        raise RomoError("no markers: add [[marker]] tables with name, joint, offset, part", path)
+    names, joints, offsets, parts, sticks, radii = [], [], [], [], [], []
+    for i, m in enumerate(markers):
+        where = f"marker {i + 1}" + (f" ({m.get('name')})" if isinstance(m, dict) and m.get("name") else "")
+        if not isinstance(m, dict):
+            raise RomoError(f"{where}: must be a [[marker]] table", path)
+        bad = set(m) - _MARKER_KEYS
+        if bad:
+            raise RomoError(f"{where}: unknown key(s) {sorted(bad)} (expected {sorted(_MARKER_KEYS)})", path)
+        for key in ("name", "joint", "offset", "part"):
+            if key not in m:
+                raise RomoError(f"{where}: missing '{key}'", path)
+        nm = m["name"]
+        if not isinstance(nm, str) or not nm.strip() or nm.startswith("*") or ":" in nm:
+            raise RomoError(f"{where}: name must be a non-empty string without '*' or ':'", path)
+        if nm in names:
+            raise RomoError(f"{where}: duplicate marker name {nm!r}", path)
+        if m["joint"] not in JOINT_INDEX:
+            raise RomoError(f"{where}: unknown joint {m['joint']!r} (one of: {', '.join(JOINT_NAMES)})", path)
+        off = m["offset"]
+        if not isinstance(off, list) or len(off) != 3:
+            raise RomoError(f"{where}: offset must be [x, y, z] in metres", path)
+        off = [_number(v, f"{where}: offset", path) for v in off]
+        if np.linalg.norm(off) > 0.5:
+            raise RomoError(f"{where}: offset {off} is more than 0.5 m from its joint (metres, not mm?)", path)
+        if m["part"] not in PARTS:
+            raise RomoError(f"{where}: part must be one of {', '.join(PARTS)}, got {m['part']!r}", path)
+        names.append(nm)
+        joints.append(JOINT_INDEX[m["joint"]])
+        offsets.append(off)
+        parts.append(m["part"])
+        sticks.append(_number(m.get("stick", 0.0), f"{where}: stick", path, True))
+        radii.append(_number(m.get("radius", radius), f"{where}: radius", path, True))
+    return Layout(name=name, names=names, joints=np.array(joints, dtype=np.int64),
+                  offsets=np.array(offsets, dtype=np.float64), parts=parts,
+                  sticks=np.array(sticks), radii=np.array(radii), reference_height=ref_h, path=path)
+
+
+def load_layout(name_or_path) -> Layout:
+    """A bundled layout by name (``"production"``, ``"cmu41"``) or a user's TOML file."""
+    if isinstance(name_or_path, Layout):
+        return name_or_path
+    path = _resolve(name_or_path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise RomoError(f"not valid TOML ({exc})", path) from None
+    except OSError as exc:
+        raise RomoError(f"cannot read layout ({exc.strerror})", path) from None
+    return parse_layout(data, path)
