@@ -1,0 +1,1 @@
+"""Benchmarks: one module per measured stage, each with a ``bench_*`` function."""

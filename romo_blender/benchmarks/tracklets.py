@@ -1,0 +1,197 @@
+"""Tracklet clustering speed and memory on a long synthetic take, and the
+synthetic marker take it (and tests/test_tracklets.py) runs on.
+
+The take stands in for a labelling network's output: body-like marker clouds
+(a moving, turning torso and two swinging hands of densely spaced markers),
+occlusion gaps, ghosts that persist a few frames, slots shuffled every frame,
+features that are noisy per-label embeddings and confidences whose per-frame
+argmax is wrong at a given rate.
+"""
+
+import resource
+import time
+import tracemalloc
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass
+class MarkerTake:
+    positions: np.ndarray  # float32 [T, P, 3], NaN absent
+    features: Optional[np.ndarray]  # float32 [T, P, F]
+    confidences: Optional[np.ndarray]  # float32 [T, P, N+1], last = null
+    truth: np.ndarray  # int32 [T, P]: label 0..N-1, -1 ghost or absent
+    frame_rate: float
+
+
+def _spaced_points(rng, n, radii, min_dist):
+    """n points in an axis-aligned ellipsoid, at least min_dist apart (rejection sampling)."""
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(-1, 1, 3)
+        if (p ** 2).sum() > 1:
+            continue
+        p = p * radii
+        if all(np.linalg.norm(p - q) >= min_dist for q in pts):
+            pts.append(p)
+    return np.array(pts)
+
+
+def _sines(rng, t, count, freq, amp):
+    """Sum of random sinusoids: a smooth signal, float64 [len(t)]."""
+    f = rng.uniform(*freq, count)
+    a = rng.uniform(*amp, count)
+    ph = rng.uniform(0, 2 * np.pi, count)
+    return (a[:, None] * np.sin(2 * np.pi * f[:, None] * t[None] + ph[:, None])).sum(axis=0)
+
+
+def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0, seed: int = 0,
+                ghosts: float = 1.0, gaps_per_s: float = 0.05, error_rate: float = 0.15,
+                feature_dim: Optional[int] = 16, feature_noise: float = 0.3,
+                with_confidences: bool = True, jitter: float = 0.0005) -> MarkerTake:
+    """A synthetic take of ``markers`` labelled markers plus ghosts.
+
+    ghosts: mean ghost points per frame; gaps_per_s: occlusions per marker per
+    second (half 1-3 frames, half 10-60 frames); error_rate: fraction of
+    samples whose confidences favour a wrong label.
+    """
+    rng = np.random.default_rng(seed)
+    T, N = frames, markers
+    t = np.arange(T) / frame_rate
+    n_hand = 2 * max(1, int(round(N * 0.2)))
+    n_body = N - n_hand
+    root = np.stack([_sines(rng, t, 3, (0.03, 0.15), (0.3, 1.2)),
+                     _sines(rng, t, 3, (0.03, 0.15), (0.3, 1.2)), np.zeros(T)], axis=1)
+    heading = _sines(rng, t, 2, (0.05, 0.3), (0.5, 1.5))
+    c, s = np.cos(heading), np.sin(heading)
+
+    def rotate(off):  # off [..., 3] in the body frame -> world offsets [T, ..., 3]
+        x, y, z = off[..., 0], off[..., 1], off[..., 2]
+        cx = c.reshape((T,) + (1,) * x.ndim)
+        sx = s.reshape((T,) + (1,) * x.ndim)
+        return np.stack([cx * x - sx * y, sx * x + cx * y, np.broadcast_to(z, cx.shape[:1] + z.shape)],
+                        axis=-1)
+
+    pos = np.empty((T, N, 3), np.float32)
+    body = _spaced_points(rng, n_body, np.array([0.25, 0.18, 0.85]), 0.05) + [0, 0, 1.0]
+    pos[:, :n_body] = root[:, None] + rotate(body)
+    for h, side in enumerate((-1.0, 1.0)):
+        swing = np.stack([_sines(rng, t, 2, (0.3, 1.2), (0.05, 0.25)) for _ in range(3)], axis=1)
+        centre = root + rotate(np.array([0.0, side * 0.45, 1.0])) + swing
+        hand = _spaced_points(rng, n_hand // 2, np.array([0.06, 0.05, 0.04]), 0.015)
+        cols = slice(n_body + h * (n_hand // 2), n_body + (h + 1) * (n_hand // 2))
+        pos[:, cols] = centre[:, None] + rotate(hand)
+    pos += rng.normal(0, jitter, pos.shape).astype(np.float32)
+
+    # Occlusions.
+    n_gaps = rng.poisson(gaps_per_s * T / frame_rate * N)
+    g_m = rng.integers(0, N, n_gaps)
+    g_t = rng.integers(0, T, n_gaps)
+    g_len = np.where(rng.random(n_gaps) < 0.5, rng.integers(1, 4, n_gaps), rng.integers(10, 61, n_gaps))
+    for m, t0, ln in zip(g_m, g_t, g_len):
+        pos[t0:t0 + ln, m] = np.nan
+
+    # Ghosts: slots that switch on for 1-20 frames at a point near the body.
+    G = max(1, int(np.ceil(ghosts * 3))) if ghosts > 0 else 0
+    gpos = np.full((T, G, 3), np.nan, np.float32)
+    gfeat_id = np.zeros((T, G), np.int64)
+    if G:
+        per_slot = ghosts / G
+        n_events = rng.poisson(per_slot * T / 10.5 * G)
+        e_slot = rng.integers(0, G, n_events)
+        e_t = rng.integers(0, T, n_events)
+        e_len = rng.integers(1, 21, n_events)
+        for k, (g, t0, ln) in enumerate(zip(e_slot, e_t, e_len)):
+            t1 = min(T, t0 + ln)
+            gpos[t0:t1, g] = root[t0] + rng.uniform([-0.5, -0.5, 0.0], [0.5, 0.5, 1.9])
+            gfeat_id[t0:t1, g] = k
+        gpos += rng.normal(0, jitter, gpos.shape).astype(np.float32)
+
+    P = N + G
+    perm = np.argsort(rng.random((T, P)), axis=1)  # slot p of frame t holds source perm[t, p]
+    allpos = np.concatenate([pos, gpos], axis=1)
+    positions = np.take_along_axis(allpos, perm[..., None], axis=1)
+    visible = ~np.isnan(positions[..., 0])
+    truth = np.where((perm < N) & visible, perm, -1).astype(np.int32)
+    del allpos, pos, gpos
+
+    features = None
+    if feature_dim:
+        emb = rng.normal(0, 1, (N, feature_dim)).astype(np.float32)
+        emb /= np.linalg.norm(emb, axis=1, keepdims=True)
+        features = np.empty((T, P, feature_dim), np.float32)
+        ghost_rng = np.random.default_rng(seed + 1)
+        n_ghost_emb = int(gfeat_id.max()) + 1 if G else 1
+        gemb = ghost_rng.normal(0, 1, (n_ghost_emb, feature_dim)).astype(np.float32)
+        gemb /= np.linalg.norm(gemb, axis=1, keepdims=True)
+        for t0 in range(0, T, 4096):
+            sl = slice(t0, t0 + 4096)
+            src = perm[sl]
+            gid = np.take_along_axis(np.concatenate([np.zeros_like(src[:, :N]), gfeat_id[sl]], axis=1),
+                                     src, axis=1)
+            f = np.where((src < N)[..., None], emb[np.minimum(src, N - 1)], gemb[gid])
+            f += rng.normal(0, feature_noise / np.sqrt(feature_dim), f.shape).astype(np.float32)
+            features[sl] = f
+
+    confidences = None
+    if with_confidences:
+        L = N + 1
+        confidences = np.empty((T, P, L), np.float32)
+        for t0 in range(0, T, 2048):
+            tr = truth[t0:t0 + 2048]
+            target = np.where(tr < 0, N, tr)
+            logit = rng.normal(0, 1.0, tr.shape + (L,)).astype(np.float32)
+            wrong = rng.random(tr.shape) < error_rate
+            bump = np.where(wrong, rng.integers(0, L, tr.shape), target)
+            np.put_along_axis(logit, target[..., None], 5.0, axis=2)
+            np.put_along_axis(logit, bump[..., None],
+                              np.where(wrong, 6.0, 5.0)[..., None].astype(np.float32), axis=2)
+            logit -= logit.max(axis=2, keepdims=True)
+            np.exp(logit, out=logit)
+            logit /= logit.sum(axis=2, keepdims=True)
+            confidences[t0:t0 + 2048] = logit
+        confidences[~visible] = np.nan
+    return MarkerTake(positions, features, confidences, truth, float(frame_rate))
+
+
+def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
+                    with_labels: bool = True, feature_dim: int = 16) -> dict:
+    """Seconds and memory to cluster (and label) a take of ``frames`` x ``points``.
+
+    tracklet_s: clustering (graph + greedy); label_s: the labelling after it;
+    peak_mb: peak of the memory the tracklet code allocates (tracemalloc, inputs
+    excluded); rss_mb: the process's peak resident memory, inputs included.
+    """
+    from ..tracklets import TrackletParams, build_tracklets, label_tracklets
+
+    take = marker_take(frames, points, seed=seed, feature_dim=feature_dim,
+                       with_confidences=with_labels)
+    params = TrackletParams()
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    trk = build_tracklets(take.positions, take.features, take.frame_rate, params)
+    t1 = time.perf_counter()
+    cluster_peak = tracemalloc.get_traced_memory()[1]
+    out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
+           "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3)}
+    if with_labels:
+        labels, _, _ = label_tracklets(take.positions, take.features, take.confidences,
+                                       take.frame_rate, params, tracklets=trk)
+        out["label_s"] = round(time.perf_counter() - t1, 3)
+        real = take.truth >= 0
+        out["label_accuracy"] = round(float((labels[real] == take.truth[real]).mean()), 5)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out["cluster_peak_mb"] = round(cluster_peak / 2 ** 20, 1)
+    out["peak_mb"] = round(peak / 2 ** 20, 1)
+    out["rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))

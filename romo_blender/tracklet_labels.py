@@ -1,0 +1,185 @@
+"""Tracklet labelling: L-q tracklet scores, splitting at persistent label
+changes and at conflicting user fixes, and per-frame conflict resolution.
+
+Works on tracklets given as (order, starts) from ``tracklet_graph.chain_ids``:
+tracklet k is the nodes order[starts[k]:starts[k+1]] in time order. Label
+index N (the last confidence column) is null; outputs use -1 for null.
+"""
+
+from typing import Optional
+
+import numpy as np
+
+from .tracklet_graph import greedy_matching
+
+FIX_NONE = -2  # "no fix" in a fix array; -1 fixes a sample to null
+
+_ROWS = 1 << 17  # confidence rows gathered at a time: bounds the working memory
+
+
+def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """Per-frame label (argmax of the confidences, N = null) of each node."""
+    out = np.empty(len(flat), np.int32)
+    for s in range(0, len(flat), _ROWS):
+        out[s:s + _ROWS] = conf_rows[flat[s:s + _ROWS]].argmax(axis=1)
+    return out
+
+
+def _cut_between(seq: np.ndarray, a: int, b: int, la: int, lb: int) -> int:
+    """Cut position in (a, b] that best agrees with la before it and lb from it on."""
+    mid = seq[a + 1:b]
+    if mid.size == 0:
+        return b
+    # score(c) = #la in seq[a+1:c] + #lb in seq[c:b], for c = a+1 .. b
+    got_a = np.concatenate([[0], np.cumsum(mid == la)])
+    got_b = np.concatenate([np.cumsum((mid == lb)[::-1])[::-1], [0]])
+    return a + 1 + int(np.argmax(got_a + got_b))
+
+
+def split_cuts(seq: np.ndarray, starts: np.ndarray, min_run: int) -> np.ndarray:
+    """Positions (in tracklet order) where a tracklet's labels change persistently.
+
+    A run of at least ``min_run`` equal per-frame labels is persistent; shorter
+    runs are noise. Between two consecutive persistent runs of one tracklet
+    with different labels the tracklet is cut where the labels agree best with
+    the two sides. Returns sorted int64 positions: a new tracklet begins there.
+    """
+    n = len(seq)
+    if n == 0 or min_run < 1:
+        return np.zeros(0, np.int64)
+    new_trk = np.zeros(n, bool)
+    new_trk[starts[:-1][starts[:-1] < n]] = True
+    brk = new_trk.copy()
+    brk[1:] |= seq[1:] != seq[:-1]
+    run_start = np.flatnonzero(brk)
+    run_end = np.append(run_start[1:], n)  # exclusive
+    keep = (run_end - run_start) >= min_run
+    ps, pe = run_start[keep], run_end[keep]
+    if ps.size < 2:
+        return np.zeros(0, np.int64)
+    trk = np.cumsum(new_trk) - 1
+    same_trk = trk[ps[1:]] == trk[ps[:-1]]
+    changed = seq[ps[1:]] != seq[ps[:-1]]
+    cand = np.flatnonzero(same_trk & changed)
+    cuts = [_cut_between(seq, int(pe[c]) - 1, int(ps[c + 1]), int(seq[ps[c]]), int(seq[ps[c + 1]]))
+            for c in cand]
+    return np.asarray(cuts, np.int64)
+
+
+def fix_cuts(fixed_seq: np.ndarray, seq: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Cut positions between consecutive fixed samples of a tracklet with different fixes."""
+    pos = np.flatnonzero(fixed_seq != FIX_NONE)
+    if pos.size < 2:
+        return np.zeros(0, np.int64)
+    trk = np.searchsorted(starts, pos, side="right") - 1
+    lab = fixed_seq[pos]
+    cand = np.flatnonzero((trk[1:] == trk[:-1]) & (lab[1:] != lab[:-1]))
+    return np.asarray([_cut_between(seq, int(pos[c]), int(pos[c + 1]), int(lab[c]), int(lab[c + 1]))
+                       for c in cand], np.int64)
+
+
+def apply_cuts(starts: np.ndarray, cuts: np.ndarray) -> np.ndarray:
+    """Tracklet starts with the cut positions added as new tracklets."""
+    if cuts.size == 0:
+        return starts
+    return np.union1d(starts, cuts).astype(np.int64)
+
+
+def tracklet_scores(conf_rows: np.ndarray, flat_in_order: np.ndarray, seq: np.ndarray,
+                    starts: np.ndarray, q: float) -> np.ndarray:
+    """L-q norm of each tracklet's confidences per label, float64 [K, N+1].
+
+    q > 0: (sum_i c_i^q)^(1/q); q = 1 is the sum. q = 0 is voting: the count of
+    samples whose per-frame argmax is the label, plus half the mean confidence
+    to break ties between equal counts.
+    """
+    K = len(starts) - 1
+    L = conf_rows.shape[1]
+    n = len(flat_in_order)
+    power = 1.0 if q == 0 else float(q)
+    sums = np.zeros((K, L), np.float64)
+    for s in range(0, n, _ROWS):
+        e = min(n, s + _ROWS)
+        rows = conf_rows[flat_in_order[s:e]].astype(np.float32)
+        if power != 1.0:
+            np.power(np.abs(rows, out=rows), power, out=rows)
+        # Tracklets overlapping this block, and where each begins inside it.
+        k0 = np.searchsorted(starts, s, side="right") - 1
+        k1 = np.searchsorted(starts, e, side="left")
+        local = np.maximum(starts[k0:k1], s) - s
+        sums[k0:k1] += np.add.reduceat(rows, local, axis=0, dtype=np.float64)
+    if q == 0:
+        length = np.diff(starts).astype(np.float64)
+        trk = np.repeat(np.arange(K), np.diff(starts))
+        votes = np.bincount(trk * L + seq, minlength=K * L).reshape(K, L).astype(np.float64)
+        return votes + 0.5 * sums / np.maximum(length, 1.0)[:, None]
+    return sums if power == 1.0 else sums ** (1.0 / power)
+
+
+def normalised_scores(scores: np.ndarray, starts: np.ndarray, q: float) -> np.ndarray:
+    """Scores as a per-sample confidence in [0, 1]: the vote share for q = 0, the power mean otherwise."""
+    length = np.maximum(np.diff(starts), 1).astype(np.float64)[:, None]
+    if q == 0:
+        return np.floor(scores) / length
+    return scores / length ** (1.0 / q)
+
+
+def resolve_conflicts(frame: np.ndarray, trk: np.ndarray, scores: np.ndarray,
+                      forced: np.ndarray, fixed: np.ndarray, n_frames: int,
+                      candidates: int = 4) -> np.ndarray:
+    """Label of each node (N = null) so that each non-null label is used once per frame.
+
+    Nodes in time order of their tracklets' samples; ``trk`` their tracklet,
+    ``forced`` [K] a tracklet's fixed label (FIX_NONE if none), ``fixed`` [n]
+    a node's own fix. Each node first takes its tracklet's best label; in
+    frames where a label is then taken twice, the nodes there are matched to
+    labels greedily by priority (own fix, then tracklet fix, then tracklet
+    score), each node choosing among its tracklet's ``candidates`` best labels
+    that beat null, null otherwise.
+    """
+    K, L = scores.shape
+    null = L - 1
+    best = scores.argmax(axis=1)
+    best = np.where(forced != FIX_NONE, np.where(forced < 0, null, forced), best)
+    label = best[trk]
+    own = fixed != FIX_NONE
+    label[own] = np.where(fixed[own] < 0, null, fixed[own])
+    real = label != null
+    key = frame[real].astype(np.int64) * null + label[real]
+    clash = np.bincount(key, minlength=n_frames * null) > 1
+    if not clash.any():
+        return label
+    bad_frames = np.zeros(n_frames, bool)
+    bad_frames[np.flatnonzero(clash) // null] = True
+    sub = np.flatnonzero(bad_frames[frame])
+    # Candidate labels per tracklet: best ones first, only those beating null.
+    top = np.argsort(-scores, axis=1, kind="stable")[:, :candidates]
+    top_s = np.take_along_axis(scores, top, axis=1)
+    ok = (top != null) & (top_s > scores[:, null:null + 1])
+    st = trk[sub]
+    cand_node = np.repeat(sub, candidates)
+    cand_lab = top[st].ravel()
+    cand_ok = ok[st].ravel()
+    pri = top_s[st].ravel()
+    tier = np.zeros(len(cand_node), np.int64)
+    # Forced tracklets offer only their fixed label, ahead of every score.
+    f = forced[trk[cand_node]]
+    is_f = f != FIX_NONE
+    cand_lab = np.where(is_f, f, cand_lab)
+    cand_ok = np.where(is_f, (f >= 0) & (np.arange(len(cand_node)) % candidates == 0), cand_ok)
+    tier[is_f] = 1
+    fx = fixed[cand_node]
+    is_x = fx != FIX_NONE
+    cand_lab = np.where(is_x, fx, cand_lab)
+    cand_ok = np.where(is_x, (fx >= 0) & (np.arange(len(cand_node)) % candidates == 0), cand_ok)
+    tier[is_x] = 2
+    cand_node, cand_lab, pri, tier = cand_node[cand_ok], cand_lab[cand_ok], pri[cand_ok], tier[cand_ok]
+    # Rank: higher tier, then higher score, first; index breaks ties.
+    rank = np.empty(len(pri), np.int64)
+    rank[np.lexsort((-pri, -tier))] = np.arange(len(pri))
+    slot_key = frame[cand_node].astype(np.int64) * null + cand_lab
+    uniq, right = np.unique(slot_key, return_inverse=True)
+    won = greedy_matching(cand_node, right, rank, len(frame), len(uniq))
+    label[sub] = null
+    label[cand_node[won]] = cand_lab[won]
+    return label

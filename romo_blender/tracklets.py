@@ -1,0 +1,201 @@
+"""Tracklets: the temporal stage of RoMo labelling (paper: "Tracklet Generation
+and Labeling"). Per-frame labels become per-tracklet labels.
+
+Inputs are plain arrays so any per-frame labeller plugs in:
+
+- positions   float32 [T, P, 3] metres, NaN for absent slots (``Capture.positions``)
+- features    float32 [T, P, F] per-point network features, or None (positions only)
+- confidences float32 [T, P, N+1] label scores per point, last column = null
+- frame_rate  Hz
+
+Pipeline: ``build_tracklets`` (graph + greedy K-partite clustering, see
+``tracklet_graph``), then ``label_tracklets`` adds splitting at persistent
+label changes and at conflicting fixes, L-q scoring and per-frame conflict
+resolution (``tracklet_labels``).
+"""
+
+from dataclasses import dataclass
+from typing import Mapping, Optional, Tuple, Union
+
+import numpy as np
+
+from .errors import RomoError
+from .tracklet_graph import (REFERENCE_RATE, FeatureCosine, chain_ids, flatten_nodes,
+                             link_chains)
+from .tracklet_labels import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
+                              resolve_conflicts, split_cuts, tracklet_scores)
+
+Fixes = Union[None, np.ndarray, Mapping[Tuple[int, int], int]]
+
+
+@dataclass
+class TrackletParams:
+    """Tracklet parameters. Frame counts and th_pos are given for a 120 Hz
+    capture and scaled to the take's rate, so one setting means the same
+    motion at 60, 120 or 240 Hz.
+
+    lambda_fet: metres. Weight of the feature distance in the edge weight
+        w = |p_i - p_j| + lambda_fet * (1 - cos(f_i, f_j)); with 0.05 a full
+        feature mismatch costs as much as 5 cm. Distances enter w as metres per
+        120 Hz frame step (distance * rate / 120). 0 ignores the features
+        (positions only, th_fet unused).
+    th_pos: metres per 120 Hz frame step; edges longer than
+        th_pos * (120 / rate) * gap are dropped. 0.05 m allows 6 m/s.
+    th_fet: cosine distance in [0, 2]; edges between less similar features are dropped.
+    q: L-q norm of the tracklet confidences; 0 = voting, 1 = sum.
+    window: largest frame gap an edge may bridge, in 120 Hz frames
+        (1 = adjacent frames only; 4 bridges occlusions of up to 3 frames).
+    split_run: a tracklet is cut where its per-frame labels change to another
+        label held for at least this many 120 Hz frames (0 = never cut).
+    candidates: labels per tracklet tried in a per-frame conflict.
+    """
+
+    lambda_fet: float = 0.05
+    th_pos: float = 0.05
+    th_fet: float = 0.5
+    q: float = 1.0
+    window: int = 4
+    split_run: int = 10
+    candidates: int = 4
+
+    def check(self):
+        if self.th_pos <= 0:
+            raise RomoError(f"th_pos must be positive metres, got {self.th_pos}")
+        if self.lambda_fet < 0 or self.th_fet < 0:
+            raise RomoError("lambda_fet and th_fet must not be negative")
+        if self.q < 0:
+            raise RomoError(f"q must be >= 0, got {self.q}")
+        if self.window < 1:
+            raise RomoError(f"window must be at least 1 frame, got {self.window}")
+        if self.split_run < 0 or self.candidates < 1:
+            raise RomoError("split_run must be >= 0 and candidates >= 1")
+
+    def frames(self, count: int, frame_rate: float) -> int:
+        """A 120 Hz frame count at ``frame_rate`` (at least 1 where count is)."""
+        if count <= 0:
+            return 0
+        return max(1, int(round(count * frame_rate / REFERENCE_RATE)))
+
+
+@dataclass
+class Tracklets:
+    """A take's tracklets over its flattened visible samples (``tracklet_graph.Nodes``)."""
+
+    nodes: object  # tracklet_graph.Nodes
+    order: np.ndarray  # int64 [n]: nodes tracklet by tracklet, in time order
+    starts: np.ndarray  # int64 [K+1]: tracklet k is order[starts[k]:starts[k+1]]
+
+    @property
+    def count(self) -> int:
+        return len(self.starts) - 1
+
+    def ids(self) -> np.ndarray:
+        """int32 [T, P]: tracklet id of each sample, -1 where absent."""
+        out = np.full(self.nodes.n_frames * self.nodes.n_points, -1, np.int32)
+        out[self.nodes.flat[self.order]] = np.repeat(np.arange(self.count, dtype=np.int32),
+                                                     np.diff(self.starts))
+        return out.reshape(self.nodes.n_frames, self.nodes.n_points)
+
+
+def _check_inputs(positions, features, confidences):
+    if positions.ndim != 3 or positions.shape[2] != 3:
+        raise RomoError(f"positions must be [frames, points, 3], got {positions.shape}")
+    T, P = positions.shape[:2]
+    if features is not None and (features.ndim != 3 or features.shape[:2] != (T, P)):
+        raise RomoError(f"features must be [{T}, {P}, F], got {features.shape}")
+    if confidences is not None and (confidences.ndim != 3 or confidences.shape[:2] != (T, P)
+                                    or confidences.shape[2] < 2):
+        raise RomoError(f"confidences must be [{T}, {P}, labels + 1], got {confidences.shape}")
+
+
+def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame_rate: float,
+                    params: Optional[TrackletParams] = None) -> Tracklets:
+    """Greedy K-partite clustering of a take's points into tracklets."""
+    params = params or TrackletParams()
+    params.check()
+    positions = np.asarray(positions, dtype=np.float32)
+    _check_inputs(positions, features, None)
+    if not np.isfinite(frame_rate) or frame_rate <= 0:
+        raise RomoError(f"frame rate must be positive, got {frame_rate}")
+    nodes = flatten_nodes(positions)
+    use_features = features is not None and params.lambda_fet > 0
+    cosine = FeatureCosine(np.asarray(features, dtype=np.float32)) if use_features else None
+    _, pred = link_chains(nodes, frame_rate, params.th_pos, params.lambda_fet, params.th_fet,
+                          params.frames(params.window, frame_rate), cosine)
+    _, order, starts = chain_ids(pred)
+    return Tracklets(nodes, order, starts)
+
+
+def fixes_array(fixes: Fixes, shape: Tuple[int, int], n_labels: int) -> np.ndarray:
+    """Fixes as int32 [T, P]: a label in 0..N-1, -1 = null, FIX_NONE = not fixed."""
+    out = np.full(shape, FIX_NONE, np.int32)
+    if fixes is None:
+        return out
+    if isinstance(fixes, Mapping):
+        for (t, p), lab in fixes.items():
+            out[int(t), int(p)] = int(lab)
+    else:
+        arr = np.asarray(fixes)
+        if arr.shape != shape:
+            raise RomoError(f"fixes must be [{shape[0]}, {shape[1]}], got {arr.shape}")
+        out[...] = arr
+    bad = (out != FIX_NONE) & ((out < -1) | (out >= n_labels))
+    if bad.any():
+        raise RomoError(f"fixed labels must be -1 (null) or 0..{n_labels - 1}")
+    return out
+
+
+def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
+                    confidences: np.ndarray, frame_rate: float,
+                    params: Optional[TrackletParams] = None, fixes: Fixes = None,
+                    tracklets: Optional[Tracklets] = None
+                    ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Label a take through its tracklets.
+
+    ``fixes``: user-fixed labels that are honoured and spread to their
+    tracklets, as {(frame, slot): label} or an int [T, P] array (label 0..N-1,
+    -1 = null, FIX_NONE = not fixed). A tracklet holding different fixes is cut
+    between them. ``tracklets`` reuses an earlier ``build_tracklets`` result.
+
+    Returns labels int32 [T, P] (0..N-1, -1 null or absent), tracklet ids
+    int32 [T, P] (-1 absent) and tracklet_conf float32 [T, P]: the tracklet's
+    normalised score for the sample's label (vote share for q = 0, power mean
+    of the confidences otherwise; 1 at fixed samples; NaN where absent).
+    """
+    params = params or TrackletParams()
+    positions = np.asarray(positions, dtype=np.float32)
+    _check_inputs(positions, features, confidences)
+    T, P = positions.shape[:2]
+    L = confidences.shape[2]
+    null = L - 1
+    if tracklets is None:
+        tracklets = build_tracklets(positions, features, frame_rate, params)
+    nodes = tracklets.nodes
+    conf_rows = confidences.reshape(T * P, L)
+    flat = nodes.flat[tracklets.order]
+    seq = node_argmax(conf_rows, flat)
+    fixed = fixes_array(fixes, (T, P), null).ravel()[flat]
+
+    starts = tracklets.starts
+    starts = apply_cuts(starts, split_cuts(seq, starts, params.frames(params.split_run, frame_rate)))
+    fixed_seq = np.where(fixed < 0, np.where(fixed == -1, null, FIX_NONE), fixed)
+    starts = apply_cuts(starts, fix_cuts(fixed_seq, seq, starts))
+
+    K = len(starts) - 1
+    trk = np.repeat(np.arange(K), np.diff(starts))
+    scores = tracklet_scores(conf_rows, flat, seq, starts, params.q)
+    forced = np.full(K, FIX_NONE, np.int32)
+    has = fixed != FIX_NONE
+    forced[trk[has]] = fixed[has]  # one distinct fix per tracklet after the cuts
+    frame = nodes.frame[tracklets.order]
+    lab = resolve_conflicts(frame, trk, scores, forced, fixed, T, params.candidates)
+
+    conf = normalised_scores(scores, starts, params.q)[trk, lab].astype(np.float32)
+    conf[has] = 1.0
+    labels = np.full(T * P, -1, np.int32)
+    labels[flat] = np.where(lab == null, -1, lab)
+    ids = np.full(T * P, -1, np.int32)
+    ids[flat] = trk
+    out_conf = np.full(T * P, np.nan, np.float32)
+    out_conf[flat] = conf
+    return labels.reshape(T, P), ids.reshape(T, P), out_conf.reshape(T, P)
