@@ -35,8 +35,8 @@ class TrackletParams:
     motion at 60, 120 or 240 Hz.
 
     lambda_fet: metres. Weight of the feature distance in the edge weight
-        w = |p_i - p_j| + lambda_fet * (1 - cos(f_i, f_j)); with 0.05 a full
-        feature mismatch costs as much as 5 cm. Distances enter w as metres per
+        w = |p_i - p_j| + lambda_fet * (1 - cos(f_i, f_j)); with 0.2 a cosine
+        distance of 0.1 costs as much as 2 cm. Distances enter w as metres per
         120 Hz frame step (distance * rate / 120). 0 ignores the features
         (positions only, th_fet unused).
     th_pos: metres per 120 Hz frame step; edges longer than
@@ -50,7 +50,7 @@ class TrackletParams:
     candidates: labels per tracklet tried in a per-frame conflict.
     """
 
-    lambda_fet: float = 0.05
+    lambda_fet: float = 0.2
     th_pos: float = 0.05
     th_fet: float = 0.5
     q: float = 1.0

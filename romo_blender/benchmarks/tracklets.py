@@ -47,6 +47,31 @@ def _sines(rng, t, count, freq, amp):
     return (a[:, None] * np.sin(2 * np.pi * f[:, None] * t[None] + ph[:, None])).sum(axis=0)
 
 
+def label_confidences(truth: np.ndarray, n_labels: int, error_rate: float,
+                      rng: np.random.Generator) -> np.ndarray:
+    """Softmax confidences float32 [T, P, N+1] for true labels ``truth`` (-1 = null).
+
+    The true label gets a strong logit; with probability ``error_rate`` a random
+    label (null included) gets a stronger one, so the per-frame argmax is wrong.
+    """
+    L = n_labels + 1
+    out = np.empty(truth.shape + (L,), np.float32)
+    for t0 in range(0, truth.shape[0], 2048):
+        tr = truth[t0:t0 + 2048]
+        target = np.where(tr < 0, n_labels, tr)
+        logit = rng.normal(0, 1.0, tr.shape + (L,)).astype(np.float32)
+        wrong = rng.random(tr.shape) < error_rate
+        bump = np.where(wrong, rng.integers(0, L, tr.shape), target)
+        np.put_along_axis(logit, target[..., None], 5.0, axis=2)
+        np.put_along_axis(logit, bump[..., None],
+                          np.where(wrong, 6.0, 5.0)[..., None].astype(np.float32), axis=2)
+        logit -= logit.max(axis=2, keepdims=True)
+        np.exp(logit, out=logit)
+        logit /= logit.sum(axis=2, keepdims=True)
+        out[t0:t0 + 2048] = logit
+    return out
+
+
 def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0, seed: int = 0,
                 ghosts: float = 1.0, gaps_per_s: float = 0.05, error_rate: float = 0.15,
                 feature_dim: Optional[int] = 16, feature_noise: float = 0.3,
@@ -78,8 +103,8 @@ def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0,
     body = _spaced_points(rng, n_body, np.array([0.25, 0.18, 0.85]), 0.05) + [0, 0, 1.0]
     pos[:, :n_body] = root[:, None] + rotate(body)
     for h, side in enumerate((-1.0, 1.0)):
-        swing = np.stack([_sines(rng, t, 2, (0.3, 1.2), (0.05, 0.25)) for _ in range(3)], axis=1)
-        centre = root + rotate(np.array([0.0, side * 0.45, 1.0])) + swing
+        swing = np.stack([_sines(rng, t, 2, (0.3, 1.2), (0.03, 0.12)) for _ in range(3)], axis=1)
+        centre = root + rotate(np.array([0.0, side * 0.55, 1.0])) + swing  # never inside the torso
         hand = _spaced_points(rng, n_hand // 2, np.array([0.06, 0.05, 0.04]), 0.015)
         cols = slice(n_body + h * (n_hand // 2), n_body + (h + 1) * (n_hand // 2))
         pos[:, cols] = centre[:, None] + rotate(hand)
@@ -135,23 +160,8 @@ def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0,
             f += rng.normal(0, feature_noise / np.sqrt(feature_dim), f.shape).astype(np.float32)
             features[sl] = f
 
-    confidences = None
-    if with_confidences:
-        L = N + 1
-        confidences = np.empty((T, P, L), np.float32)
-        for t0 in range(0, T, 2048):
-            tr = truth[t0:t0 + 2048]
-            target = np.where(tr < 0, N, tr)
-            logit = rng.normal(0, 1.0, tr.shape + (L,)).astype(np.float32)
-            wrong = rng.random(tr.shape) < error_rate
-            bump = np.where(wrong, rng.integers(0, L, tr.shape), target)
-            np.put_along_axis(logit, target[..., None], 5.0, axis=2)
-            np.put_along_axis(logit, bump[..., None],
-                              np.where(wrong, 6.0, 5.0)[..., None].astype(np.float32), axis=2)
-            logit -= logit.max(axis=2, keepdims=True)
-            np.exp(logit, out=logit)
-            logit /= logit.sum(axis=2, keepdims=True)
-            confidences[t0:t0 + 2048] = logit
+    confidences = label_confidences(truth, N, error_rate, rng) if with_confidences else None
+    if confidences is not None:
         confidences[~visible] = np.nan
     return MarkerTake(positions, features, confidences, truth, float(frame_rate))
 
