@@ -19,18 +19,30 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """Rodrigues: [..., 3] rotation vectors -> [..., 3, 3] matrices."""
-    rv = np.asarray(rv, dtype=np.float64)
-    theta = np.linalg.norm(rv, axis=-1)
-    small = theta < 1e-8
+    """Rodrigues: [..., 3] rotation vectors -> [..., 3, 3] matrices (float32 stays float32)."""
+    rv = np.asarray(rv)
+    if rv.dtype != np.float32:
+        rv = rv.astype(np.float64)
+    theta = np.sqrt(np.sum(rv * rv, axis=-1))
+    small = theta < 1e-6
     safe = np.where(small, 1.0, theta)
-    k = rv / safe[..., None]
-    s = np.where(small, 0.0, np.sin(theta))[..., None, None]
-    c1 = np.where(small, 0.0, 1.0 - np.cos(theta))[..., None, None]
-    K = skew(k)
-    R = np.eye(3) + s * K + c1 * (K @ K)
-    if small.any():  # first order for tiny angles
-        R = np.where(small[..., None, None], np.eye(3) + skew(rv), R)
+    x, y, z = (rv[..., i] / safe for i in range(3))
+    s = np.sin(theta)
+    c = np.cos(theta)
+    c1 = 1.0 - c
+    # second-order series near zero keeps it exact to rounding for tiny angles
+    c1 = np.where(small, 0.5 * theta * theta, c1)
+    s = np.where(small, theta, s)
+    R = np.empty(rv.shape[:-1] + (3, 3), dtype=rv.dtype)
+    R[..., 0, 0] = c + x * x * c1
+    R[..., 0, 1] = x * y * c1 - z * s
+    R[..., 0, 2] = x * z * c1 + y * s
+    R[..., 1, 0] = y * x * c1 + z * s
+    R[..., 1, 1] = c + y * y * c1
+    R[..., 1, 2] = y * z * c1 - x * s
+    R[..., 2, 0] = z * x * c1 - y * s
+    R[..., 2, 1] = z * y * c1 + x * s
+    R[..., 2, 2] = c + z * z * c1
     return R
 
 

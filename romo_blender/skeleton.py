@@ -18,7 +18,7 @@ Conventions (used by every stage that touches joints):
 * Joint limits are boxes on the rotation vector of ``R_j`` (radians, per axis X, Y, Z in
   the rest frame); right-side limits are the mirror images of the left ones.
   Sign cues for the left side: hip flexion is -X, knee flexion +X, spine forward bend +X,
-  shoulder lowering +Y, elbow flexion -Z, finger flexion +Y.
+  shoulder lowering +Y, elbow flexion -Z, finger flexion +Y, thumb flexion +Z.
 """
 
 from dataclasses import dataclass, field
@@ -118,9 +118,10 @@ _LIMITS_DEG = {
     "finger1": ((-6, -20, -22), (6, 95, 22)),
     "finger2": ((-4, 0, -4), (4, 110, 4)),
     "finger3": ((-4, 0, -4), (4, 85, 4)),
-    "left_thumb1": ((-40, -30, -40), (40, 50, 35)),
-    "left_thumb2": ((-30, -20, -50), (30, 60, 20)),
-    "left_thumb3": ((-10, -15, -70), (10, 15, 15)),
+    # Thumb flexion/opposition (tip across the palm) is +Z with some +X.
+    "left_thumb1": ((-20, -30, -25), (45, 30, 45)),
+    "left_thumb2": ((-15, -20, -10), (30, 20, 55)),
+    "left_thumb3": ((-10, -15, -10), (10, 15, 75)),
 }
 
 
@@ -278,31 +279,41 @@ def forward_kinematics(local_rot: np.ndarray, offsets: np.ndarray, root_pos: np.
     """Global rotations and positions from local rotations.
 
     local_rot [T, J, 3, 3]; offsets [J, 3] or [T, J, 3]; root_pos [T, 3] (root joint
-    position in the world). Returns (global_rot [T, J, 3, 3], joint_pos [T, J, 3]).
-    Parents must precede children (true for the SMPL+H order).
+    position in the world). Returns (global_rot [T, J, 3, 3], joint_pos [T, J, 3]) in the
+    dtype of ``local_rot`` (float32 in, float32 out). Parents must precede children (true
+    for the SMPL+H order).
     """
-    local_rot = np.asarray(local_rot, dtype=np.float64)
+    local_rot = np.asarray(local_rot)
+    dt = np.float32 if local_rot.dtype == np.float32 else np.float64
     T, J = local_rot.shape[:2]
-    off = np.broadcast_to(np.asarray(offsets, dtype=np.float64), (T, J, 3))
-    G = np.empty_like(local_rot)
-    P = np.empty((T, J, 3))
+    # joint-major internally: each joint's [T, 3, 3] block is contiguous (3x faster)
+    L = np.ascontiguousarray(local_rot.astype(dt, copy=False).transpose(1, 0, 2, 3))
+    off = np.asarray(offsets, dtype=dt)
+    off = np.ascontiguousarray(np.moveaxis(off, -2, 0)) if off.ndim == 3 else off
+    G = np.empty_like(L)
+    P = np.empty((J, T, 3), dtype=dt)
     for j, p in enumerate(parents):
         if p < 0:
-            G[:, j] = local_rot[:, j]
-            P[:, j] = root_pos
+            G[j] = L[j]
+            P[j] = root_pos
+            continue
+        Gp, o = G[p], off[j]
+        np.matmul(Gp, L[j], out=G[j])
+        if o.ndim == 2:  # per-frame offsets
+            P[j] = P[p] + Gp[:, :, 0] * o[:, 0:1] + Gp[:, :, 1] * o[:, 1:2] + Gp[:, :, 2] * o[:, 2:3]
         else:
-            G[:, j] = G[:, p] @ local_rot[:, j]
-            P[:, j] = P[:, p] + np.einsum("tij,tj->ti", G[:, p], off[:, j])
-    return G, P
+            P[j] = P[p] + Gp @ o
+    return G.transpose(1, 0, 2, 3), P.transpose(1, 0, 2)
 
 
 def attach(global_rot: np.ndarray, joint_pos: np.ndarray, joints: np.ndarray,
            local_offsets: np.ndarray) -> np.ndarray:
     """World positions [T, K, 3] of points riding joints [K] at rest offsets [K, 3]
     (or per-frame [T, K, 3])."""
-    off = np.asarray(local_offsets, dtype=np.float64)
-    spec = "tkij,kj->tki" if off.ndim == 2 else "tkij,tkj->tki"
-    return joint_pos[:, joints] + np.einsum(spec, global_rot[:, joints], off)
+    off = np.asarray(local_offsets, dtype=global_rot.dtype)
+    G = global_rot[:, joints]
+    moved = G @ off[..., None] if off.ndim == 3 else G @ off[None, :, :, None]
+    return joint_pos[:, joints] + moved[..., 0]
 
 
 def end_site_positions(skel: Skeleton, global_rot, joint_pos) -> np.ndarray:

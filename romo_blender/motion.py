@@ -1,0 +1,460 @@
+"""Procedural full-body and finger motion on the template skeleton (numpy only).
+
+A motion is a timeline of activities (walk, run, turn, reach, squat, jump, bend, idle
+sway, range-of-motion sweep, random smooth trajectories) cross-faded into each other,
+plus a finger timeline (relaxed, grasp, point, spread, pinch, single-finger flexion,
+fast waving). Every activity is a closed-form function of time, so a motion can be
+evaluated at any frame times: a take uses a regular 120 Hz grid, the fast batch source
+uses sparse random times. Joint rotations are rotation vectors clamped into the
+skeleton's limits (``skeleton.LIMIT_LO/HI``); the root stays on the floor by foot
+contact (the lowest foot point touches z = 0) except in jump flights.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .errors import RomoError
+from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
+from .skeleton import (JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
+                       clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
+
+ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random")
+HAND_ACTIVITIES = ("relaxed", "grasp", "point", "spread", "pinch", "single", "wave")
+DEFAULT_WEIGHTS = {"walk": 3, "run": 1, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 0.7,
+                   "bend": 1, "idle": 2, "rom": 1, "random": 1.5}
+J = JOINT_INDEX
+FADE_S = 0.45  # cross-fade between activities, seconds
+
+
+@dataclass
+class Motion:
+    """Local joint rotations and root trajectory at ``times``."""
+
+    rotvec: np.ndarray  # [T, 52, 3] local rotation vectors (inside the limits)
+    root_pos: np.ndarray  # [T, 3] pelvis position, metres, world
+    times: np.ndarray  # [T] seconds
+    rate: float = 120.0  # nominal frame rate (regular grids)
+
+    @property
+    def local_rot(self) -> np.ndarray:
+        return rotvec_to_matrix(self.rotvec)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.times)
+
+
+# ---------------------------------------------------------------- helpers
+
+
+def smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def envelope(t, dur, rise):
+    """0 -> 1 -> 0 over [0, dur] with smooth ramps of ``rise`` seconds."""
+    return smoothstep(t / rise) * smoothstep((dur - t) / rise)
+
+
+def smooth_noise(t, shape, rng, fmax=1.0, fmin=0.05, n=4):
+    """Band-limited noise [len(t), *shape] with unit-ish std: sum of random sinusoids."""
+    shape = tuple(np.atleast_1d(shape))
+    f = rng.uniform(fmin, fmax, (n,) + shape)
+    ph = rng.uniform(0, 2 * np.pi, (n,) + shape)
+    a = rng.uniform(0.5, 1.0, (n,) + shape)
+    a /= np.sqrt((a ** 2).sum(0) / 2.0)
+    arg = 2 * np.pi * f[None] * t.reshape((-1, 1) + (1,) * len(shape)) + ph[None]
+    return (a[None] * np.sin(arg)).sum(1)
+
+
+def _side(rv, name, value, right=False):
+    """Set a left-side joint's rotation vector, or its mirror on the right."""
+    if right:
+        rv[:, J[name.replace("left_", "right_")]] += mirror_rotvec(value)
+    else:
+        rv[:, J[name]] += value
+
+
+def _xyz(x=0.0, y=0.0, z=0.0):
+    parts = [np.asarray(v, dtype=np.float64) for v in (x, y, z)]
+    n = max(p.size for p in parts)
+    return np.stack([np.broadcast_to(p, (n,)) if p.ndim else np.full(n, float(p)) for p in parts], -1)
+
+
+def neutral_pose(n, rng=None, arm_down=1.3):
+    """Standing rest: arms hanging, elbows and fingers slightly bent. [n, J, 3]."""
+    rv = np.zeros((n, N_JOINTS, 3))
+    for right in (False, True):
+        _side(rv, "left_shoulder", _xyz(0.0, arm_down, -0.12), right)
+        _side(rv, "left_collar", _xyz(0, 0.08, 0), right)
+        _side(rv, "left_elbow", _xyz(0.8, 0, -0.25), right)  # elbow bend, forearm pronated
+        _side(rv, "left_wrist", _xyz(0, 0.1, 0.05), right)
+    return rv
+
+
+# ---------------------------------------------------------------- body activities
+# Each takes (t local seconds [n], dur, rng) and returns (rv [n, J, 3] added to the
+# neutral pose, forward speed [n] m/s, yaw rate [n] rad/s, lift [n] m).
+
+
+def _gait(t, rng, freq, hip_amp, knee_amp, arm_amp, elbow, lean, bounce=0.0):
+    n = len(t)
+    rv = np.zeros((n, N_JOINTS, 3))
+    phase = 2 * np.pi * freq * t + rng.uniform(0, 2 * np.pi)
+    for right, ph in ((False, phase), (True, phase + np.pi)):
+        s = np.sin(ph)
+        _side(rv, "left_hip", _xyz(-hip_amp * s - 0.1 * hip_amp, 0.02 * np.cos(ph)), right)
+        swing = np.clip(np.sin(ph + 1.0), 0, None) ** 1.5
+        _side(rv, "left_knee", _xyz(0.08 + knee_amp * swing), right)
+        _side(rv, "left_ankle", _xyz(0.18 * np.sin(ph - 0.4) * hip_amp / 0.35), right)
+        _side(rv, "left_foot", _xyz(-0.25 * np.clip(np.sin(ph - 1.0), 0, None)), right)
+        _side(rv, "left_shoulder", _xyz(0, -0.05, arm_amp * s), right)
+        _side(rv, "left_elbow", _xyz(0, 0, -elbow - 0.35 * arm_amp * np.clip(-s, 0, None)), right)
+    rv[:, J["pelvis"]] += _xyz(lean * 0.5, 0.04 * np.sin(phase), 0.1 * np.sin(phase))
+    rv[:, J["spine2"]] += _xyz(lean * 0.5, 0, -0.12 * np.sin(phase))
+    rv[:, J["spine3"]] += _xyz(0.0, 0, -0.06 * np.sin(phase))
+    lift = bounce * np.clip(np.sin(2 * phase - 0.5), 0, None)
+    return rv, lift
+
+
+def act_walk(t, dur, rng, turn=0.0):
+    f = rng.uniform(0.8, 1.05)  # stride frequency (two steps)
+    stride = rng.uniform(1.1, 1.6)
+    amp = 0.28 + 0.12 * (stride - 1.1)
+    rv, lift = _gait(t, rng, f, amp, rng.uniform(0.9, 1.15), rng.uniform(0.15, 0.4), 0.25, 0.05)
+    speed = stride * f * smoothstep(t / 0.6) * smoothstep((dur - t) / 0.6)
+    return rv, speed, np.full(len(t), turn), lift
+
+
+def act_run(t, dur, rng):
+    f = rng.uniform(1.25, 1.5)
+    stride = rng.uniform(1.8, 2.6)
+    rv, lift = _gait(t, rng, f, rng.uniform(0.5, 0.7), rng.uniform(1.4, 1.9), rng.uniform(0.5, 0.8),
+                     rng.uniform(1.2, 1.6), 0.2, bounce=0.06)
+    speed = stride * f * smoothstep(t / 0.8) * smoothstep((dur - t) / 0.8)
+    return rv, speed, np.zeros(len(t)), lift
+
+
+def act_turn(t, dur, rng):
+    rate = rng.choice([-1, 1]) * rng.uniform(0.6, 2.2)
+    if rng.random() < 0.5:  # turn while walking
+        return act_walk(t, dur, rng, turn=rate * 0.6)
+    rv, lift = _gait(t, rng, rng.uniform(0.9, 1.2), 0.15, 0.5, 0.1, 0.3, 0.0)
+    env = envelope(t, dur, 0.4)
+    return rv * env[:, None, None], np.zeros(len(t)), rate * env, lift * env
+
+
+def _arm_target(rng):
+    # shoulder (twist X, raise/lower Y, forward/back Z), elbow flexion
+    return (_xyz(rng.uniform(-0.8, 0.8), rng.uniform(-2.4, 0.3), rng.uniform(-1.4, 0.6))[0],
+            _xyz(rng.uniform(-0.5, 0.5), 0, -rng.uniform(0.0, 1.8))[0])
+
+
+def act_reach(t, dur, rng):
+    n = len(t)
+    rv = np.zeros((n, N_JOINTS, 3))
+    k = max(1, int(dur // 1.4))
+    edges = np.linspace(0, dur, k + 1)
+    for i in range(k):
+        env = envelope(t - edges[i], edges[i + 1] - edges[i], 0.35)[:, None]
+        for right in (False, True):
+            if rng.random() < 0.65 or (right and rng.random() < 0.5):
+                sh, el = _arm_target(rng)
+                _side(rv, "left_shoulder", env * sh, right)
+                _side(rv, "left_elbow", env * el, right)
+                _side(rv, "left_wrist", env * _xyz(0, rng.uniform(-0.5, 0.6), rng.uniform(-0.2, 0.3))[0], right)
+        spine = _xyz(rng.uniform(-0.15, 0.35), rng.uniform(-0.25, 0.25), rng.uniform(-0.35, 0.35))[0]
+        for jn in ("spine1", "spine2", "spine3"):
+            rv[:, J[jn]] += env * spine / 2
+        rv[:, J["neck"]] += env * _xyz(rng.uniform(-0.3, 0.4), 0, rng.uniform(-0.6, 0.6))[0]
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+def act_squat(t, dur, rng):
+    n = len(t)
+    reps = max(1, int(dur // rng.uniform(1.6, 3.0)))
+    depth = rng.uniform(0.5, 1.0)
+    d = depth * 0.5 * (1 - np.cos(2 * np.pi * reps * t / dur))
+    rv = np.zeros((n, N_JOINTS, 3))
+    knee = 2.1 * d
+    for right in (False, True):
+        _side(rv, "left_hip", _xyz(-1.75 * d, 0.15 * d, 0.15 * d), right)
+        _side(rv, "left_knee", _xyz(knee), right)
+        _side(rv, "left_ankle", _xyz(-0.45 * d), right)
+        _side(rv, "left_shoulder", _xyz(0, -1.1 * d, -1.1 * d), right)
+    rv[:, J["pelvis"]] += _xyz(0.55 * d)
+    rv[:, J["spine1"]] += _xyz(0.1 * d)
+    rv[:, J["neck"]] += _xyz(-0.3 * d)
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+def act_jump(t, dur, rng):
+    n = len(t)
+    height = rng.uniform(0.1, 0.45)
+    flight = 2 * np.sqrt(2 * height / 9.81)
+    t0 = rng.uniform(0.6, max(0.61, dur - flight - 0.6))
+    crouch = np.exp(-0.5 * ((t - t0 + 0.15) / 0.18) ** 2) + np.exp(-0.5 * ((t - t0 - flight - 0.1) / 0.15) ** 2)
+    air = (t > t0) & (t < t0 + flight)
+    tt = t - t0
+    lift = np.where(air, 0.5 * 9.81 * tt * (flight - tt), 0.0)
+    rv = np.zeros((n, N_JOINTS, 3))
+    c = 0.8 * crouch
+    for right in (False, True):
+        _side(rv, "left_hip", _xyz(-1.1 * c), right)
+        _side(rv, "left_knee", _xyz(1.5 * c + 0.1), right)
+        _side(rv, "left_ankle", _xyz(-0.35 * c + 0.5 * air), right)
+        _side(rv, "left_shoulder", _xyz(0, -1.6 * air * rng.uniform(0.3, 1.0), 0.9 * c - 0.6 * air), right)
+    rv[:, J["pelvis"]] += _xyz(0.45 * c)
+    forward = rng.uniform(0.0, 1.5) * air
+    return rv, forward, np.zeros(n), lift
+
+
+def act_bend(t, dur, rng):
+    n = len(t)
+    env = envelope(t, dur, rng.uniform(0.6, 1.2))
+    amt = rng.uniform(0.4, 1.0) * env
+    side = rng.uniform(-0.3, 0.3)
+    rv = np.zeros((n, N_JOINTS, 3))
+    rv[:, J["pelvis"]] += _xyz(0.9 * amt)
+    for jn, k in (("spine1", 0.5), ("spine2", 0.45), ("spine3", 0.3)):
+        rv[:, J[jn]] += _xyz(k * amt, side * amt, 0.2 * side * amt)
+    for right in (False, True):
+        _side(rv, "left_hip", _xyz(-0.9 * amt), right)
+        _side(rv, "left_knee", _xyz(0.25 * amt), right)
+        _side(rv, "left_shoulder", _xyz(0, 0.0, -1.2 * amt), right)
+    rv[:, J["neck"]] += _xyz(-0.4 * amt)
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+def act_idle(t, dur, rng):
+    n = len(t)
+    rv = 0.04 * smooth_noise(t, (N_JOINTS, 3), rng, fmax=0.6)
+    rv[:, J["pelvis"]] *= 0.5
+    shift = 0.06 * smooth_noise(t, 1, rng, fmax=0.3)[:, 0]
+    for right, sg in ((False, 1), (True, -1)):
+        _side(rv, "left_hip", _xyz(0, -sg * shift), right)
+    rv[:, J["pelvis"]] += _xyz(0, shift * 0.5)
+    return rv, np.zeros(n), 0.15 * smooth_noise(t, 1, rng, fmax=0.3)[:, 0], np.zeros(n)
+
+
+def act_rom(t, dur, rng):
+    """Range-of-motion sweep: a few joints swing through most of their limit range."""
+    n = len(t)
+    rv = np.zeros((n, N_JOINTS, 3))
+    env = envelope(t, dur, 0.5)
+    groups = [["left_shoulder", "left_elbow", "left_wrist"], ["right_shoulder", "right_elbow", "right_wrist"],
+              ["spine1", "spine2", "spine3"], ["neck", "head"], ["left_hip", "left_knee", "left_ankle"],
+              ["right_hip", "right_knee", "right_ankle"]]
+    for gi in rng.choice(len(groups), size=rng.integers(1, 4), replace=False):
+        for jn in groups[gi]:
+            j = J[jn]
+            lo, hi = np.maximum(LIMIT_LO[j], -2.5), np.minimum(LIMIT_HI[j], 2.5)
+            mid, half = (lo + hi) / 2, (hi - lo) / 2 * rng.uniform(0.6, 0.95)
+            f = rng.uniform(0.25, 0.8, 3)
+            ph = rng.uniform(0, 2 * np.pi, 3)
+            rv[:, j] += env[:, None] * (mid + half * np.sin(2 * np.pi * f * t[:, None] + ph))
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+def act_random(t, dur, rng):
+    """Random smooth joint trajectories over a fraction of every joint's range."""
+    n = len(t)
+    lo, hi = np.maximum(LIMIT_LO, -2.0), np.minimum(LIMIT_HI, 2.0)
+    frac = rng.uniform(0.15, 0.45)
+    rv = ((hi - lo) / 2 * frac)[None] * smooth_noise(t, (N_JOINTS, 3), rng, fmax=rng.uniform(0.4, 1.2))
+    rv += ((hi + lo) / 2 * frac)[None]
+    rv[:, J["pelvis"]] *= 0.3
+    rv *= envelope(t, dur, 0.5)[:, None, None]
+    return rv, np.zeros(n), 0.3 * smooth_noise(t, 1, rng, fmax=0.4)[:, 0], np.zeros(n)
+
+
+_BODY_FUNCS = {"walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
+               "jump": act_jump, "bend": act_bend, "idle": act_idle, "rom": act_rom, "random": act_random}
+_DURATIONS = {"walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
+              "squat": (2.0, 5.0), "jump": (1.6, 2.8), "bend": (2.0, 4.0), "idle": (1.0, 4.0),
+              "rom": (2.0, 6.0), "random": (2.0, 5.0)}
+
+
+# ---------------------------------------------------------------- fingers
+
+_FINGER_GAIN = {1: 1.2, 2: 1.6, 3: 1.05}  # MCP, PIP, DIP flexion per unit curl (DIP ~ 2/3 PIP)
+_SPREAD = {"index": -0.28, "middle": -0.05, "ring": 0.14, "pinky": 0.33}
+# Neighbouring fingers follow each other (tendon coupling): rows mix the raw curls.
+_COUPLING = np.array([[0.85, 0.15, 0.0, 0.0], [0.1, 0.75, 0.15, 0.0], [0.0, 0.2, 0.65, 0.15],
+                      [0.0, 0.0, 0.3, 0.7]])  # index, middle, ring, pinky
+
+
+def _hand_state(t, dur, rng, kind):
+    """Per-frame (curl [n, 4] index..pinky, spread [n], thumb curl [n], wrist [n, 3])."""
+    n = len(t)
+    base = 0.25 + 0.08 * smooth_noise(t, 4, rng, fmax=0.7)
+    spread = np.full(n, 0.3)
+    thumb = np.full(n, 0.25)
+    wrist = 0.12 * smooth_noise(t, 3, rng, fmax=0.8)
+    env = envelope(t, dur, rng.uniform(0.15, 0.4))
+    if kind == "grasp":
+        base = base + env[:, None] * (rng.uniform(0.5, 0.75) - base)
+        thumb = thumb + env * 0.5
+    elif kind == "point":
+        target = np.array([0.0, 0.95, 0.95, 0.95])
+        base = base + env[:, None] * (target - base)
+        thumb = thumb + env * 0.45
+    elif kind == "spread":
+        base = base * (1 - env[:, None])
+        spread = spread + env * 0.7
+        thumb = thumb * (1 - env) - 0.2 * env
+    elif kind == "pinch":
+        base = base + env[:, None] * (np.array([0.55, 0.35, 0.3, 0.3]) - base)
+        thumb = thumb + env * 0.6
+    elif kind == "single":
+        f = rng.integers(0, 4)
+        freq = rng.uniform(0.8, 2.5)
+        base = base.copy()
+        base[:, f] += env * 0.7 * (0.5 - 0.5 * np.cos(2 * np.pi * freq * t))
+    elif kind == "wave":
+        freq = rng.uniform(2.5, 4.5)
+        wrist = wrist + env[:, None] * np.array([0, 0.6, 0.15]) * np.sin(2 * np.pi * freq * t)[:, None]
+        base = base * (1 - 0.8 * env[:, None])
+    curl = np.clip(base @ _COUPLING.T, -0.1, 1.0)
+    return curl, spread, thumb, wrist
+
+
+def finger_motion(times: np.ndarray, rng: np.random.Generator, seg=(0.6, 2.5)) -> np.ndarray:
+    """Rotation vectors [T, 52, 3] holding only the two hands' finger joints and wrists."""
+    times = np.asarray(times, dtype=np.float64)
+    out = np.zeros((len(times), N_JOINTS, 3))
+    for right in (False, True):
+        def pick():
+            dur = rng.uniform(*seg)
+            return dur, lambda tl: _hand_rv(tl, dur, rng, right)
+        out += _timeline(times, rng, pick, FADE_S * 0.5)
+    return out
+
+
+def _hand_rv(t, dur, rng, right):
+    kind = HAND_ACTIVITIES[rng.choice(len(HAND_ACTIVITIES), p=[0.3, 0.2, 0.1, 0.1, 0.1, 0.12, 0.08])]
+    curl, spread, thumb, wrist = _hand_state(t, dur, rng, kind)
+    rv = np.zeros((len(t), N_JOINTS, 3))
+    for fi, f in enumerate(("index", "middle", "ring", "pinky")):
+        for k in (1, 2, 3):
+            val = _xyz(0, _FINGER_GAIN[k] * curl[:, fi], spread * _SPREAD[f] if k == 1 else 0.0)
+            _side(rv, f"left_{f}{k}", val, right)
+    _side(rv, "left_thumb1", _xyz(0.4 * thumb, 0.1 * thumb, 0.5 * thumb), right)
+    _side(rv, "left_thumb2", _xyz(0.15 * thumb, 0, 0.6 * thumb), right)
+    _side(rv, "left_thumb3", _xyz(0, 0, 0.8 * thumb), right)
+    _side(rv, "left_wrist", wrist, right)
+    return rv
+
+
+# ---------------------------------------------------------------- timeline
+
+
+def _timeline(times, rng, pick, fade):
+    """Cross-faded sum of segments. ``pick()`` -> (duration, f) and ``f(t_local)`` -> array
+    [n, ...] for the segment; segments follow each other and overlap by ``fade``."""
+    t0, t1 = float(times.min()), float(times.max())
+    start = t0 - rng.uniform(0, 2.0)
+    acc, wsum = None, np.zeros(len(times))
+    while start < t1:
+        dur, make = pick()
+        sel = (times > start - fade) & (times < start + dur + fade)
+        if sel.any():
+            tl = times[sel] - start
+            val = make(tl)
+            w = smoothstep((tl + fade) / (2 * fade)) * smoothstep((dur + fade - tl) / (2 * fade)) + 1e-6
+            if acc is None:
+                acc = np.zeros((len(times),) + val.shape[1:])
+            acc[sel] += w.reshape((-1,) + (1,) * (val.ndim - 1)) * val
+            wsum[sel] += w
+        start += dur
+    return acc / wsum.reshape((-1,) + (1,) * (acc.ndim - 1))
+
+
+def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120.0,
+                      skeleton: Optional[Skeleton] = None, activities: Optional[Sequence[str]] = None,
+                      times: Optional[np.ndarray] = None, hands: bool = True,
+                      speed_scale: float = 1.0) -> Motion:
+    """A procedural motion of ``n_frames`` at ``rate`` Hz (or at explicit ``times``).
+
+    ``activities``: names from ACTIVITIES to draw from (default: all, weighted by
+    DEFAULT_WEIGHTS). The root walks a path that stays inside about +-3 m of the origin.
+    """
+    skeleton = skeleton or make_skeleton()
+    times = np.arange(n_frames) / rate if times is None else np.sort(np.asarray(times, dtype=np.float64))
+    names = list(activities or ACTIVITIES)
+    for a in names:
+        if a not in _BODY_FUNCS:
+            raise RomoError(f"unknown activity {a!r} (one of {', '.join(ACTIVITIES)})")
+    p = np.array([DEFAULT_WEIGHTS[a] for a in names], dtype=np.float64)
+    p /= p.sum()
+    ts = times / speed_scale
+
+    def pick():
+        name = names[rng.choice(len(names), p=p)]
+        dur = rng.uniform(*_DURATIONS[name])
+
+        def make(tl):
+            rv, speed, yaw, lift = _BODY_FUNCS[name](tl, dur, rng)
+            return np.concatenate([rv.reshape(len(tl), -1), speed[:, None], yaw[:, None], lift[:, None]], 1)
+        return dur, make
+
+    acc = _timeline(ts, rng, pick, FADE_S)
+    n = len(times)
+    rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n)
+    speed, yaw_rate, lift = acc[:, -3] / speed_scale, acc[:, -2] / speed_scale, acc[:, -1]
+    rv += 0.025 * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
+    if hands:
+        hand_idx = LEFT_HAND + RIGHT_HAND + [J["left_wrist"], J["right_wrist"]]
+        rv[:, hand_idx] += finger_motion(ts, rng)[:, hand_idx]
+    rv = clamp_rotvec(rv)
+    root = _root_path(times, speed, yaw_rate, rng)
+    heading = root[:, 3]
+    pelvis = rotvec_to_matrix(rv[:, 0])
+    glob = yaw_matrix(heading) @ pelvis
+    rv[:, 0] = matrix_to_rotvec(glob)
+    pos = np.concatenate([root[:, :2], np.zeros((n, 1))], 1)
+    pos = ground(skeleton, rv, pos, lift)
+    return Motion(rotvec=rv, root_pos=pos, times=times, rate=rate)
+
+
+def _root_path(times, speed, yaw_rate, rng, radius=3.0):
+    """Integrate heading and forward speed; steer back towards the centre near the edge."""
+    n = len(times)
+    dt = np.diff(times, prepend=times[0])
+    out = np.zeros((n, 4))
+    x, y, h = rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-np.pi, np.pi)
+    for i in range(n):  # sequential by nature; cheap next to the FK
+        r = np.hypot(x, y)
+        if r > radius * 0.7 and speed[i] > 0.05:
+            want = np.arctan2(-x, y)  # heading whose forward (sin h, -cos h) points home
+            err = (want - h + np.pi) % (2 * np.pi) - np.pi
+            h += np.clip(err, -1, 1) * 2.0 * dt[i] * min(1.0, (r - radius * 0.7) / (radius * 0.3) + 0.3)
+        h += yaw_rate[i] * dt[i]
+        x += speed[i] * np.sin(h) * dt[i]
+        y -= speed[i] * np.cos(h) * dt[i]
+        out[i] = x, y, 0.0, h
+    return out
+
+
+_FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle")
+
+
+def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None):
+    """Set the root height so the lowest foot point touches the floor (plus ``lift``)."""
+    R = rotvec_to_matrix(rv)
+    off = skeleton.offsets if offsets is None else offsets
+    pos0 = root_pos.copy()
+    pos0[:, 2] = 0.0
+    G, P = forward_kinematics(R, off, pos0)
+    idx = [J[n] for n in _FOOT_POINTS]
+    foot_z = P[:, idx, 2] - np.array([0.009, 0.009, 0.039, 0.039]) * skeleton.height
+    ends = [k for k, nm in enumerate(skeleton.end_names) if nm.endswith("toe_tip")]
+    tips = P[:, skeleton.end_parents[ends]] + np.einsum("tkij,kj->tki", G[:, skeleton.end_parents[ends]],
+                                                        skeleton.end_offsets[ends])
+    low = np.minimum(foot_z.min(1), tips[..., 2].min(1) - 0.009 * skeleton.height)
+    out = root_pos.copy()
+    out[:, 2] = -low + (0.0 if lift is None else lift)
+    return out
