@@ -110,6 +110,27 @@ def _read_ezc3d(path: str) -> RawC3D:
     )
 
 
+def _read_numpy(path: str) -> RawC3D:
+    from .c3d_numpy import read_points
+
+    xyz, res, params, header = read_points(path)
+    P = params.get("POINT", {})
+    labels = []
+    for key in ["LABELS"] + [f"LABELS{i}" for i in range(2, 100)]:
+        if key not in P:
+            break
+        labels += P[key]
+    labels = labels[: xyz.shape[1]]
+
+    def first(key):
+        v = P.get(key)
+        return str(v[0]) if isinstance(v, list) and v else None
+
+    return RawC3D(xyz, res, labels, header["rate"], first("UNITS") or "mm",
+                  first("X_SCREEN"), first("Y_SCREEN"), header["first_frame"],
+                  {g: list(P[g]) for g in MODEL_OUTPUT_GROUPS if isinstance(P.get(g), list)})
+
+
 def _read_pyc3d(path: str) -> RawC3D:
     import c3d  # pure Python fallback
 
@@ -153,7 +174,7 @@ def read_raw(path) -> RawC3D:
     errors = []
     # ezc3d's tolerant mode is not tried: it crashes the process on some broken
     # parameter sections (c3d.org sample18), which no except clause can catch.
-    for reader in (lambda: _read_ezc3d(path), lambda: _read_pyc3d(path)):
+    for reader in (lambda: _read_numpy(path), lambda: _read_ezc3d(path), lambda: _read_pyc3d(path)):
         try:
             raw = reader()
         except Exception as exc:  # readers fail in many ways on broken files
@@ -163,7 +184,8 @@ def read_raw(path) -> RawC3D:
             # Some writers leave LABELS short; name the rest rather than refuse the file.
             raw.labels = (raw.labels + [f"*{i}" for i in range(len(raw.labels), raw.points.shape[1])])[: raw.points.shape[1]]
         return raw
-    raise RomoError(f"cannot read C3D ({errors[0]})", path)
+    # ezc3d's message is the most specific of the three.
+    raise RomoError(f"cannot read C3D ({errors[1]})", path)
 
 
 # ---------------------------------------------------------------- Capture
@@ -302,7 +324,7 @@ def write_c3d(capture: Capture, path, units: Optional[str] = None) -> None:
         c["data"]["meta_points"]["residuals"] = res.T[None]
         c["data"]["meta_points"]["camera_masks"] = np.zeros((7, P, T), dtype=bool)
     c["header"]["points"]["first_frame"] = max(capture.first_frame - 1, 0)
-    tmp = path + ".part"
+    tmp = path[:-4] + ".part.c3d" if path.lower().endswith(".c3d") else path + ".part.c3d"
     try:
         c.write(tmp)
         os.replace(tmp, path)  # never leave a half-written file under the real name

@@ -1,0 +1,58 @@
+"""Drive the extension inside the PyPI ``bpy`` module (tests, bench, headless jobs).
+
+Not part of the add-on's run time: the add-on never imports this. bpy is
+imported lazily, after BLENDER_USER_RESOURCES points at a private folder so a
+run never touches the user's own Blender preferences.
+"""
+
+import os
+import sys
+import tempfile
+
+EXTENSION_ID = "romo"
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def import_bpy(user_resources=None):
+    """Import bpy with a private user-resources folder (only effective before the first import)."""
+    if "bpy" not in sys.modules:
+        os.environ.setdefault("BLENDER_USER_RESOURCES",
+                              user_resources or tempfile.mkdtemp(prefix="romo_blender_user_"))
+    try:
+        import bpy
+    except ImportError:
+        from .errors import RomoError
+        raise RomoError("the bpy module is not installed (pip install bpy==4.2.0 numpy==1.26.4)") from None
+    return bpy
+
+
+def install_zip(zip_path) -> str:
+    """Install and enable a built extension zip; returns the add-on module name."""
+    bpy = import_bpy()
+    result = bpy.ops.extensions.package_install_files(
+        filepath=os.fspath(zip_path), repo="user_default", enable_on_install=True)
+    if result != {"FINISHED"}:
+        raise RuntimeError(f"installing {zip_path} failed: {result}")
+    return f"bl_ext.user_default.{EXTENSION_ID}"
+
+
+def enable_source_tree(source_dir=REPO_ROOT) -> str:
+    """Enable the extension straight from a source checkout (a dev repository)."""
+    bpy = import_bpy()
+    import addon_utils
+
+    repo_dir = tempfile.mkdtemp(prefix="romo_dev_repo_")
+    os.symlink(os.path.abspath(source_dir), os.path.join(repo_dir, EXTENSION_ID))
+    prefs = bpy.context.preferences.extensions
+    prefs.repos.new(name="romo_dev", module="romo_dev", custom_directory=repo_dir, source="USER")
+    module = f"bl_ext.romo_dev.{EXTENSION_ID}"
+    addon_utils.enable(module, default_set=True, handle_error=_raise)
+    return module
+
+
+def _raise(exc):
+    raise exc
+
+
+def empty_scene():
+    import_bpy().ops.wm.read_homefile(use_empty=True)

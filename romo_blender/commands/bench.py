@@ -1,0 +1,40 @@
+"""``bench``: speed and memory of each stage, against a baseline in the same run."""
+
+import importlib
+import json
+import resource
+import sys
+
+HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
+
+# Each name is a module in romo_blender.benchmarks with run(report, args).
+STAGES = ["take_import"]
+
+
+def add_arguments(p):
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
+    p.add_argument("--minutes", type=float, default=5.0, help="length of the generated take (import stage)")
+    p.add_argument("--points", type=int, default=80, help="points per frame of the generated take")
+    p.add_argument("--naive-points", type=int, default=1, help="points the naive keyframe_insert import runs on")
+
+
+def peak_mb() -> float:
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
+
+
+def run(args) -> int:
+    report = {}
+    for name in args.only or STAGES:
+        mod = importlib.import_module(f"..benchmarks.{name}", __package__)
+        if not args.json:
+            print(f"running {name} ...", file=sys.stderr)
+        mod.run(report, args)
+    report["peak_mb"] = peak_mb()
+    if args.json:
+        print(json.dumps(report))
+    else:
+        from .eval import print_metrics
+        print_metrics(report)
+    return 0
