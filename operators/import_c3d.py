@@ -81,9 +81,13 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
                 imported.append(coll.name)
             except RomoError as exc:
                 failed.append(str(exc))
-                self.report({"ERROR"}, str(exc))
         if not imported:
+            for msg in failed:
+                self.report({"ERROR"}, msg)
             return {"CANCELLED"}
+        # Partial success is a warning, so a script importing a folder is not stopped by one bad file.
+        for msg in failed:
+            self.report({"WARNING"}, msg)
         self.report({"WARNING"} if failed else {"INFO"},
                     f"Imported {len(imported)} take(s): {', '.join(imported)}"
                     + (f"; {len(failed)} failed" if failed else ""))

@@ -221,7 +221,9 @@ def _negate(spec: str) -> str:
 
 def _upside_down(points: np.ndarray, y_screen: str) -> bool:
     """True when nearly every sample lies below the floor along the declared up axis."""
-    height = points @ _axis_vector(y_screen)
+    v = _axis_vector(y_screen)
+    axis = int(np.abs(v).argmax())
+    height = points[::10, :, axis] * v[axis]  # every 10th frame is plenty for a vote
     height = height[np.isfinite(height) & (height != 0)]
     return height.size > 0 and np.mean(height < 0) > 0.95
 
@@ -247,14 +249,21 @@ def raw_to_capture(raw: RawC3D, name: str = "", keep_model_outputs: bool = False
         xs, ys = _negate(xs), _negate(ys)
     keep = [i for i, lab in enumerate(raw.labels)
             if keep_model_outputs or not _is_model_output(lab, raw.groups)]
-    pts = raw.points[:, keep].astype(np.float64)
-    res = raw.residuals[:, keep].astype(np.float64)
+    all_kept = len(keep) == raw.points.shape[1]
+    pts = raw.points if all_kept else raw.points[:, keep]
+    res = raw.residuals if all_kept else raw.residuals[:, keep]
     # Residual < 0 is the C3D mark for an invalid sample; NaN/inf are never data,
     # and older writers mark gaps as exactly (0, 0, 0) with a zero residual.
-    bad = ~(np.isfinite(pts).all(axis=2)) | ~(res >= 0) | (pts == 0).all(axis=2)
-    pts = pts @ axes_matrix(xs, ys).T * UNIT_SCALE[units]
-    pts[bad] = np.nan
-    res = np.where(bad, np.nan, res * UNIT_SCALE[units])
+    x, y, z = pts[..., 0], pts[..., 1], pts[..., 2]
+    bad = ~(res >= 0) | ~np.isfinite(x + y + z) | ((x == 0) & (y == 0) & (z == 0))
+    # The axes matrix is a signed permutation: copy columns instead of a matmul.
+    rot = axes_matrix(xs, ys)
+    out = np.empty(pts.shape, dtype=np.float32)
+    for axis in range(3):
+        src = int(np.abs(rot[axis]).argmax())
+        np.multiply(pts[..., src], rot[axis, src] * UNIT_SCALE[units], out=out[..., axis], casting="unsafe")
+    out[bad] = np.nan
+    res = np.where(bad, np.nan, res * UNIT_SCALE[units]).astype(np.float32)
     subjects, labels = [], []
     for lab in (raw.labels[i] for i in keep):
         subj, sep, marker = lab.rpartition(":")
@@ -263,8 +272,8 @@ def raw_to_capture(raw: RawC3D, name: str = "", keep_model_outputs: bool = False
     # Uniqueness holds for the full name: two subjects may both carry LFHD.
     full = _unique([f"{s}:{l}" if s else l for s, l in zip(subjects, labels)])
     labels = [f.rpartition(":")[2] if s else f for f, s in zip(full, subjects)]
-    return Capture(positions=pts.astype(np.float32), labels=labels, frame_rate=raw.rate,
-                   subjects=subjects, residuals=res.astype(np.float32),
+    return Capture(positions=out, labels=labels, frame_rate=raw.rate,
+                   subjects=subjects, residuals=res,
                    first_frame=raw.first_frame, source_units=units, source_axes=(xs, ys),
                    name=name)
 
@@ -326,9 +335,15 @@ def write_c3d(capture: Capture, path, units: Optional[str] = None) -> None:
     c["header"]["points"]["first_frame"] = max(capture.first_frame - 1, 0)
     tmp = path[:-4] + ".part.c3d" if path.lower().endswith(".c3d") else path + ".part.c3d"
     try:
+        # ezc3d fails silently on an unwritable path: probe it ourselves first.
+        with open(tmp, "wb"):
+            pass
         c.write(tmp)
+        if os.path.getsize(tmp) == 0:
+            raise OSError("nothing was written")
         os.replace(tmp, path)  # never leave a half-written file under the real name
     except OSError as exc:
         if os.path.exists(tmp):
             os.remove(tmp)
-        raise RomoError(f"cannot write ({_short_reason(exc)})", path) from None
+        reason = exc.strerror or _short_reason(exc)
+        raise RomoError(f"cannot write ({reason})", path) from None

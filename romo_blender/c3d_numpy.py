@@ -11,6 +11,11 @@ reader does not understand raises, and ``read_raw`` falls back to ezc3d.
 import numpy as np
 
 BLOCK = 512
+
+
+def _s8(byte: int) -> int:
+    """A byte read as a signed int8."""
+    return byte - 256 if byte > 127 else byte
 INTEL, DEC, MIPS = 84, 85, 86
 
 
@@ -39,8 +44,8 @@ def _parse_parameters(data: bytes, start: int, proc: int) -> dict:
     end = len(data)
     params = []
     while pos + 2 <= end:
-        n_chars = abs(np.int8(data[pos]))
-        gid = int(np.int8(data[pos + 1]))
+        n_chars = abs(_s8(data[pos]))
+        gid = _s8(data[pos + 1])
         if n_chars == 0:
             break
         name = data[pos + 2:pos + 2 + n_chars].decode("latin-1").strip().upper()
@@ -51,7 +56,7 @@ def _parse_parameters(data: bytes, start: int, proc: int) -> dict:
             names[-gid] = name
             groups.setdefault(name, {})
         elif gid > 0:
-            dtype = int(np.int8(data[p + 2]))
+            dtype = _s8(data[p + 2])
             ndim = data[p + 3]
             dims = list(data[p + 4:p + 4 + ndim])
             q = p + 4 + ndim
@@ -121,13 +126,13 @@ def read_points(path):
     block = data[offset:offset + n_frames * frame_bytes]
     vals = (_float32(block, proc) if is_float else _int16(block, proc).astype(np.float32))
     vals = vals.reshape(n_frames, -1)[:, :4 * n_points].reshape(n_frames, n_points, 4)
-    xyz = vals[..., :3].astype(np.float64)
+    xyz = vals[..., :3]
     fourth = vals[..., 3]
     if not is_float:
-        xyz *= scale
+        xyz = xyz * np.float32(scale)
     # The 4th word: low byte = residual / |scale|, high byte = cameras; negative = invalid.
     res_word = np.where(np.isfinite(fourth), fourth, -1).astype(np.int64)
     invalid = res_word < 0
-    residual = np.where(invalid, np.nan, (res_word & 0xFF) * abs(scale))
+    residual = np.where(invalid, np.float32(np.nan), (res_word & 0xFF).astype(np.float32) * abs(scale))
     header = {"first_frame": first, "rate": rate, "processor": proc}
     return xyz, residual, params, header

@@ -57,7 +57,7 @@ class Capture:
             raise RomoError(f"frame rate must be positive, got {self.frame_rate}")
         self.frame_rate = float(self.frame_rate)
         # A point is missing as a whole: one NaN coordinate hides the sample.
-        missing = ~np.isfinite(pos).all(axis=2)
+        missing = ~np.isfinite(pos.sum(axis=2))
         if missing.any():
             pos[missing] = np.nan
         for name in ("residuals", "filled"):

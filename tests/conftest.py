@@ -1,0 +1,82 @@
+"""Shared fixtures. Tests never need ../shared: those that read it skip without it."""
+
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
+
+# bpy reads this once, at import: point it at a private folder before any test imports bpy.
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="romo_test_user_"))
+
+
+@pytest.fixture
+def shared_data():
+    if not os.path.isdir(SHARED_DATA):
+        pytest.skip("../shared/data is absent (real captures are not part of a clone)")
+    return SHARED_DATA
+
+
+def write_raw_c3d(path, points_mm, labels, rate=120.0, units="mm", x_screen=None, y_screen=None,
+                  residuals=None, point_groups=None):
+    """A C3D written directly with ezc3d, to test what other writers put in files.
+
+    points_mm: [frames, points, 3] in the file's own units and axes, NaN = invalid.
+    """
+    import ezc3d
+
+    T, P, _ = points_mm.shape
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [rate]
+    c["parameters"]["POINT"]["LABELS"]["value"] = tuple(labels)
+    c.add_parameter("POINT", "UNITS", [units])
+    if x_screen:
+        c.add_parameter("POINT", "X_SCREEN", [x_screen])
+        c.add_parameter("POINT", "Y_SCREEN", [y_screen])
+    for group, names in (point_groups or {}).items():
+        c.add_parameter("POINT", group, list(names))
+    data = np.ones((4, P, T))
+    missing = np.isnan(points_mm[..., 0])
+    data[:3] = np.nan_to_num(points_mm).transpose(2, 1, 0)
+    c["data"]["points"] = data
+    res = np.zeros((T, P)) if residuals is None else residuals.copy()
+    res[missing] = -1
+    c["data"]["meta_points"]["residuals"] = res.T[None]
+    c["data"]["meta_points"]["camera_masks"] = np.zeros((7, P, T), dtype=bool)
+    c.write(str(path))
+    return path
+
+
+@pytest.fixture(scope="session")
+def extension_zip(tmp_path_factory):
+    """The linux-x64 extension zip, built with Blender's own builder from this checkout."""
+    pytest.importorskip("bpy", reason="bpy module not installed")
+    out = tmp_path_factory.mktemp("dist")
+    proc = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "build_extension.py"),
+                           "--output-dir", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    zips = [f for f in os.listdir(out) if f.endswith("linux_x64.zip")]
+    assert zips, os.listdir(out)
+    return os.path.join(out, zips[0])
+
+
+@pytest.fixture(scope="session")
+def blender(extension_zip):
+    """bpy with the extension installed from its zip and enabled."""
+    from romo_blender.blender_session import import_bpy, install_zip
+
+    bpy = import_bpy()
+    install_zip(extension_zip)
+    assert hasattr(bpy.ops.romo, "import_c3d")
+    return bpy
+
+
+@pytest.fixture
+def scene(blender):
+    blender.ops.wm.read_homefile(use_empty=True)
+    return blender.context.scene

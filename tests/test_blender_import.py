@@ -1,0 +1,108 @@
+"""The built extension, installed from its zip into bpy, imports C3D takes."""
+
+import importlib
+import os
+
+import numpy as np
+import pytest
+
+from conftest import write_raw_c3d
+
+pytestmark = pytest.mark.blender
+
+
+def take_file(tmp_path, name="walk", frames=240, points=6, rate=120.0):
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(100, 1500, (1, points, 3)) + rng.normal(0, 2, (frames, points, 3)).cumsum(0)
+    pts[50:60, 1] = np.nan  # a gap
+    pts[:5, 2] = np.nan  # missing at the start
+    path = write_raw_c3d(tmp_path / f"{name}.c3d", pts, [f"Sub:M{i}" for i in range(points)], rate=rate)
+    return str(path), pts
+
+
+def fcurve(obj, path, index=0):
+    action = obj.animation_data.action
+    curves = action.fcurves if hasattr(action, "fcurves") else action.layers[0].strips[0].channelbags[0].fcurves
+    return curves.find(path, index=index)
+
+
+def test_import_creates_animated_empties(scene, tmp_path):
+    import bpy
+    path, pts = take_file(tmp_path)
+    before = open(path, "rb").read()
+    assert bpy.ops.romo.import_c3d(filepath=path) == {"FINISHED"}
+    coll = bpy.data.collections["walk"]
+    assert len(coll.objects) == 6
+    obj = coll.objects["M1"]
+    assert obj["romo_subject"] == "Sub" and obj["romo_column"] == 1
+    loc_x = fcurve(obj, "location", 0)
+    assert len(loc_x.keyframe_points) == 240 - 10  # gaps stay unkeyed
+    assert loc_x.evaluate(1 + 20) == pytest.approx(pts[20, 1, 0] / 1000, abs=1e-5)
+    hide = fcurve(obj, "hide_viewport")
+    assert hide.evaluate(1 + 55) == 1.0 and hide.evaluate(1 + 49) == 0.0 and hide.evaluate(1 + 61) == 0.0
+    assert fcurve(coll.objects["M2"], "hide_viewport").evaluate(1) == 1.0
+    assert (scene.render.fps, scene.frame_start, scene.frame_end) == (120, 1, 240)
+    assert open(path, "rb").read() == before  # the input file is never modified
+
+
+def test_raw_arrays_reachable_without_fcurves(scene, tmp_path):
+    import bpy
+    path, pts = take_file(tmp_path)
+    bpy.ops.romo.import_c3d(filepath=path)
+    store = importlib.import_module("bl_ext.user_default.romo.operators.take_store")
+    cap = store.capture_for_collection(bpy.data.collections["walk"])
+    np.testing.assert_allclose(cap.positions, pts / 1000, atol=1e-5, equal_nan=True)
+    os.remove(bpy.data.collections["walk"]["romo_cache"])  # cache gone: the source is read again
+    assert store.capture_for_collection(bpy.data.collections["walk"]).n_frames == 240
+
+
+def test_options_scale_rate_and_several_files(scene, tmp_path):
+    import bpy
+    a, pts = take_file(tmp_path, "a", rate=60.0)
+    b, _ = take_file(tmp_path, "b", rate=60.0)
+    scene.render.fps = 30
+    res = bpy.ops.romo.import_c3d(directory=str(tmp_path), files=[{"name": "a.c3d"}, {"name": "b.c3d"}],
+                                  global_scale=2.0, keep_scene_rate=True)
+    assert res == {"FINISHED"}
+    assert {"a", "b"} <= set(bpy.data.collections.keys())
+    assert scene.render.fps == 30  # kept
+    obj = bpy.data.collections["a"].objects["M0"]
+    # 60 Hz keys retimed onto a 30 fps scene: capture row 20 lands on frame 1 + 10.
+    assert fcurve(obj, "location", 2).evaluate(1 + 10) == pytest.approx(2 * pts[20, 0, 2] / 1000, abs=1e-5)
+
+
+def test_bad_file_reports_and_leaves_scene_alone(scene, tmp_path):
+    import bpy
+    bad = tmp_path / "broken.c3d"
+    bad.write_bytes(b"\x00" * 100)
+    n_objects = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="broken.c3d.*truncated"):
+        bpy.ops.romo.import_c3d(filepath=str(bad))
+    assert len(bpy.data.objects) == n_objects
+    with pytest.raises(RuntimeError, match="not found"):
+        bpy.ops.romo.import_c3d(filepath=str(tmp_path / "missing.c3d"))
+
+
+def test_one_bad_file_among_several_still_imports_the_rest(scene, tmp_path):
+    import bpy
+    take_file(tmp_path, "ok")
+    (tmp_path / "empty.c3d").write_bytes(b"")
+    res = bpy.ops.romo.import_c3d(directory=str(tmp_path), files=[{"name": "empty.c3d"}, {"name": "ok.c3d"}])
+    assert res == {"FINISHED"} and "ok" in bpy.data.collections
+
+
+def test_import_is_one_undo_step(scene, tmp_path):
+    import bpy
+    assert "UNDO" in bpy.types.ROMO_OT_import_c3d.bl_options
+    path, _ = take_file(tmp_path)
+    # Background Blender has no active screen; undo needs one in its context.
+    with bpy.context.temp_override(screen=bpy.data.screens[0]):
+        bpy.ops.ed.undo_push(message="before import")
+        bpy.ops.romo.import_c3d(filepath=path)
+        # The UI pushes the operator's step itself (bl_options UNDO); a script must push it.
+        bpy.ops.ed.undo_push(message="import")
+        assert "walk" in bpy.data.collections
+        bpy.ops.ed.undo()
+        assert "walk" not in bpy.data.collections
+        bpy.ops.ed.redo()
+        assert "walk" in bpy.data.collections
