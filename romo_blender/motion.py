@@ -20,10 +20,10 @@ from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
 from .skeleton import (JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
                        clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
 
-ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random")
+ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance")
 HAND_ACTIVITIES = ("relaxed", "grasp", "point", "spread", "pinch", "single", "wave")
-DEFAULT_WEIGHTS = {"walk": 3, "run": 1, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 0.7,
-                   "bend": 1, "idle": 2, "rom": 1, "random": 1.5}
+DEFAULT_WEIGHTS = {"walk": 3, "run": 1.5, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 1,
+                   "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5}
 J = JOINT_INDEX
 FADE_S = 0.45  # cross-fade between activities, seconds
 
@@ -84,14 +84,17 @@ def _xyz(x=0.0, y=0.0, z=0.0):
     return np.stack([np.broadcast_to(p, (n,)) if p.ndim else np.full(n, float(p)) for p in parts], -1)
 
 
-def neutral_pose(n, rng=None, arm_down=1.3):
+def neutral_pose(n, rng=None, arm_down=1.22):
     """Standing rest: arms hanging, elbows and fingers slightly bent. [n, J, 3]."""
     rv = np.zeros((n, N_JOINTS, 3))
     for right in (False, True):
         _side(rv, "left_shoulder", _xyz(0.0, arm_down, -0.12), right)
         _side(rv, "left_collar", _xyz(0, 0.08, 0), right)
-        _side(rv, "left_elbow", _xyz(0.8, 0, -0.25), right)  # elbow bend, forearm pronated
+        _side(rv, "left_elbow", _xyz(0.8, 0, -0.45), right)  # elbow bend, forearm pronated
         _side(rv, "left_wrist", _xyz(0, 0.1, 0.05), right)
+    rv[:, J["spine3"]] += _xyz(0.06)  # a relaxed stance: slight thoracic and neck flexion
+    rv[:, J["neck"]] += _xyz(0.18)
+    rv[:, J["head"]] += _xyz(0.05)
     return rv
 
 
@@ -156,10 +159,10 @@ def _arm_target(rng):
 def act_reach(t, dur, rng):
     n = len(t)
     rv = np.zeros((n, N_JOINTS, 3))
-    k = max(1, int(dur // 1.4))
+    k = max(1, int(dur // rng.uniform(0.8, 1.6)))
     edges = np.linspace(0, dur, k + 1)
     for i in range(k):
-        env = envelope(t - edges[i], edges[i + 1] - edges[i], 0.35)[:, None]
+        env = envelope(t - edges[i], edges[i + 1] - edges[i], 0.25)[:, None]
         for right in (False, True):
             if rng.random() < 0.65 or (right and rng.random() < 0.5):
                 sh, el = _arm_target(rng)
@@ -271,9 +274,28 @@ def act_random(t, dur, rng):
     return rv, np.zeros(n), 0.3 * smooth_noise(t, 1, rng, fmax=0.4)[:, 0], np.zeros(n)
 
 
-_BODY_FUNCS = {"walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
+def act_dance(t, dur, rng):
+    """Energetic free movement: stepping in place, bouncing, fast arm and trunk swings."""
+    n = len(t)
+    freq = rng.uniform(0.9, 1.6)
+    rv, lift = _gait(t, rng, freq, rng.uniform(0.1, 0.4), rng.uniform(0.3, 0.9), 0.0, 0.5, 0.1)
+    bounce = 0.5 - 0.5 * np.cos(2 * np.pi * 2 * freq * t + rng.uniform(0, 6.3))
+    for right in (False, True):
+        _side(rv, "left_knee", _xyz(0.3 * bounce), right)
+        _side(rv, "left_hip", _xyz(-0.25 * bounce), right)
+        amp = rng.uniform(0.4, 1.0)
+        _side(rv, "left_shoulder", amp * smooth_noise(t, 3, rng, fmax=2.0, fmin=0.4) * [0.5, 1.0, 0.9]
+              - _xyz(0, 0.5 * amp, 0.2), right)
+        _side(rv, "left_elbow", _xyz(0, 0, -0.6 - 0.6 * smooth_noise(t, 1, rng, fmax=2.0, fmin=0.4)[:, 0]), right)
+    for jn, k in (("spine1", 0.15), ("spine2", 0.15), ("spine3", 0.1), ("neck", 0.25)):
+        rv[:, J[jn]] += k * smooth_noise(t, 3, rng, fmax=1.5, fmin=0.3)
+    rv[:, J["pelvis"]] += _xyz(0.1 * bounce)
+    return rv, np.abs(0.6 * smooth_noise(t, 1, rng, fmax=0.5)[:, 0]), 1.2 * smooth_noise(t, 1, rng, fmax=0.5)[:, 0], lift
+
+
+_BODY_FUNCS = {"dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
                "jump": act_jump, "bend": act_bend, "idle": act_idle, "rom": act_rom, "random": act_random}
-_DURATIONS = {"walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
+_DURATIONS = {"dance": (3.0, 8.0), "walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
               "squat": (2.0, 5.0), "jump": (1.6, 2.8), "bend": (2.0, 4.0), "idle": (1.0, 4.0),
               "rom": (2.0, 6.0), "random": (2.0, 5.0)}
 
@@ -376,11 +398,12 @@ def _timeline(times, rng, pick, fade):
 def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120.0,
                       skeleton: Optional[Skeleton] = None, activities: Optional[Sequence[str]] = None,
                       times: Optional[np.ndarray] = None, hands: bool = True,
-                      speed_scale: float = 1.0) -> Motion:
+                      energy: Optional[float] = None) -> Motion:
     """A procedural motion of ``n_frames`` at ``rate`` Hz (or at explicit ``times``).
 
     ``activities``: names from ACTIVITIES to draw from (default: all, weighted by
     DEFAULT_WEIGHTS). The root walks a path that stays inside about +-3 m of the origin.
+    ``energy`` speeds every activity up (>1) or down (<1); default random in 0.85-1.35.
     """
     skeleton = skeleton or make_skeleton()
     times = np.arange(n_frames) / rate if times is None else np.sort(np.asarray(times, dtype=np.float64))
@@ -390,7 +413,8 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
             raise RomoError(f"unknown activity {a!r} (one of {', '.join(ACTIVITIES)})")
     p = np.array([DEFAULT_WEIGHTS[a] for a in names], dtype=np.float64)
     p /= p.sum()
-    ts = times / speed_scale
+    speed_scale = float(rng.uniform(0.85, 1.35) if energy is None else energy)
+    ts = times * speed_scale
 
     def pick():
         name = names[rng.choice(len(names), p=p)]
@@ -404,7 +428,7 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     acc = _timeline(ts, rng, pick, FADE_S)
     n = len(times)
     rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n)
-    speed, yaw_rate, lift = acc[:, -3] / speed_scale, acc[:, -2] / speed_scale, acc[:, -1]
+    speed, yaw_rate, lift = acc[:, -3] * speed_scale, acc[:, -2] * speed_scale, acc[:, -1]
     rv += 0.025 * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
     if hands:
         hand_idx = LEFT_HAND + RIGHT_HAND + [J["left_wrist"], J["right_wrist"]]
