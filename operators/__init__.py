@@ -2,22 +2,27 @@
 
 import bpy
 
-from . import import_c3d
+from . import import_c3d, take_store
 
-MODULES = (import_c3d,)
+MODULES = (import_c3d, take_store)
 
 
 def register():
     for mod in MODULES:
-        for cls in mod.CLASSES:
+        for cls in getattr(mod, "CLASSES", ()):
             bpy.utils.register_class(cls)
         for menu, fn in getattr(mod, "MENUS", ()):
             menu.append(fn)
+        for handlers, fn in getattr(mod, "HANDLERS", ()):
+            handlers.append(fn)
 
 
 def unregister():
     for mod in reversed(MODULES):
+        for handlers, fn in getattr(mod, "HANDLERS", ()):
+            if fn in handlers:
+                handlers.remove(fn)
         for menu, fn in getattr(mod, "MENUS", ()):
             menu.remove(fn)
-        for cls in reversed(mod.CLASSES):
+        for cls in reversed(getattr(mod, "CLASSES", ())):
             bpy.utils.unregister_class(cls)

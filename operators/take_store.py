@@ -7,6 +7,7 @@ the Capture back without reading fcurves.
 
 import os
 import re
+import shutil
 import tempfile
 
 import bpy
@@ -16,9 +17,10 @@ from ..romo_blender.errors import RomoError
 from ..romo_blender.take_cache import load_capture, save_capture
 
 
-def cache_dir() -> str:
-    if bpy.data.filepath:
-        base, _ = os.path.splitext(bpy.data.filepath)
+def cache_dir(blend_path=None) -> str:
+    blend_path = blend_path or bpy.data.filepath
+    if blend_path:
+        base, _ = os.path.splitext(blend_path)
         return base + "_romo_cache"
     return os.path.join(tempfile.gettempdir(), "romo_cache")
 
@@ -56,3 +58,26 @@ def take_collection(context):
     if coll is None:
         raise RomoError("no imported take in this file (use Import C3D first)")
     return coll
+
+
+@bpy.app.handlers.persistent
+def move_caches_beside_blend(*args):
+    """Before a save, caches move next to the .blend, so the saved paths point there."""
+    blend_path = next((a for a in args if isinstance(a, str) and a), bpy.data.filepath)
+    if not blend_path:
+        return
+    target = cache_dir(blend_path)
+    for coll in bpy.data.collections:
+        src = coll.get("romo_cache", "")
+        if not src or not os.path.isfile(src) or os.path.dirname(src) == target:
+            continue
+        try:
+            os.makedirs(target, exist_ok=True)
+            dst = os.path.join(target, os.path.basename(src))
+            shutil.copyfile(src, dst)
+            coll["romo_cache"] = dst
+        except OSError:
+            pass  # the source C3D stays the fallback
+
+
+HANDLERS = ((bpy.app.handlers.save_pre, move_caches_beside_blend),)

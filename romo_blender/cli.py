@@ -12,7 +12,7 @@ import sys
 from .errors import RomoError
 
 # Order is the order shown in --help.
-COMMANDS = ["inspect", "synth", "eval", "bench"]
+COMMANDS = ["inspect", "synth", "process", "eval", "bench"]
 
 
 def _load(name):
