@@ -193,21 +193,25 @@ def _mean_gap(short_fraction, max_gap=200):
 
 
 def occlusion_mask(layout: Layout, n_frames: int, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """bool [T, M], True = occluded: per marker, gaps start at random with heavy-tailed lengths
-    so that the expected missing fraction is the part's rate."""
+    """bool [T, M], True = occluded. Per marker an alternating renewal process: visible
+    spans are exponential, gaps heavy-tailed (``gap_lengths``), with the visible mean set so
+    that the expected missing fraction is the part's rate; gaps never merge, so every gap
+    is 1 to ``max_gap`` frames long."""
     occ = np.zeros((n_frames, layout.n_markers), dtype=bool)
     rates = _rate(cfg.occlusion, layout)
     for m in np.flatnonzero(rates > 0):
-        part = layout.parts[m]
-        sf = cfg.short_gap_fraction.get(part, 0.7)
-        mean = _mean_gap(sf, cfg.max_gap)
-        k = rng.poisson(n_frames * rates[m] / mean)
-        if k == 0:
-            continue
-        starts = rng.integers(-int(mean), n_frames, k)
-        lens = gap_lengths(k, sf, rng, cfg.max_gap)
-        for s, L in zip(starts, lens):
-            occ[max(s, 0):max(s + L, 0), m] = True
+        f = min(rates[m], 0.95)
+        sf = cfg.short_gap_fraction.get(layout.parts[m], 0.7)
+        mean_gap = _mean_gap(sf, cfg.max_gap)
+        mean_vis = mean_gap * (1 - f) / f
+        t = -rng.exponential(mean_vis + mean_gap)  # random phase before frame 0
+        while t < n_frames:
+            t += rng.exponential(mean_vis)
+            g = int(gap_lengths(1, sf, rng, cfg.max_gap)[0])
+            s = int(np.ceil(t))
+            if s + g > 0 and s < n_frames:
+                occ[max(s, 0):s + g, m] = True
+            t = s + g + 1  # at least one visible frame between gaps
     return occ
 
 

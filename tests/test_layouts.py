@@ -1,0 +1,107 @@
+"""Marker layouts: bundled files, user files, validation errors."""
+
+import os
+
+import numpy as np
+import pytest
+
+from romo_blender.errors import RomoError
+from romo_blender.layouts import available_layouts, load_layout
+
+SHARED_CMU = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "c3d", "real", "cmu_85_02.c3d")
+CMU41 = ("LFWT RFWT LBWT RBWT LTHI LKNE LSHN LANK LHEE LMT5 LTOE RTHI RKNE RSHN RANK RHEE RMT5 RTOE "
+         "CLAV STRN C7 T10 RBAC LFHD RFHD LBHD RBHD LSHO LUPA LELB LFRM LWRA LWRB LFIN RSHO RUPA RELB "
+         "RFRM RWRA RWRB RFIN").split()
+HAND = "THM3 THM6 IDX3 IDX6 MID0 MID6 RNG3 RNG6 PNK3 PNK6".split()
+
+
+def test_bundled_layouts():
+    assert {"production", "cmu41"} <= set(available_layouts())
+    prod = load_layout("production")
+    assert prod.n_markers == 77
+    assert len(prod.part_markers("body")) == 57
+    assert [prod.names[i] for i in prod.part_markers("left_hand")] == ["L" + h for h in HAND]
+    assert [prod.names[i] for i in prod.part_markers("right_hand")] == ["R" + h for h in HAND]
+    for name in ("ARIEL", "LFHD", "LKNE", "RTOE", "LIHAND", "ROHAND", "LMWT"):
+        assert name in prod.names
+    cmu = load_layout("cmu41")
+    assert cmu.names == CMU41 and set(cmu.parts) == {"body"}
+    assert np.all(np.linalg.norm(prod.offsets, axis=1) < 0.5)
+
+
+def test_markers_sit_where_their_names_say():
+    from romo_blender.synth import reference_subject
+    from romo_blender.skeleton import forward_kinematics, attach
+    lay = load_layout("production")
+    sub = reference_subject(lay)
+    R = np.broadcast_to(np.eye(3), (1, 52, 3, 3))
+    G, P = forward_kinematics(R, sub.skeleton.offsets, sub.skeleton.offsets[:1])
+    m = attach(G, P, lay.joints, sub.marker_offsets)[0]
+    pos = dict(zip(lay.names, m))
+    assert pos["LFHD"][0] > 0 > pos["RFHD"][0]  # left is +X
+    assert pos["LFHD"][1] < pos["LBHD"][1]  # front is -Y
+    assert pos["ARIEL"][2] > pos["LFHD"][2] > pos["C7"][2] > pos["T10"][2] > pos["LFWT"][2]
+    assert pos["LKNE"][0] > P[0, 4, 0]  # lateral knee
+    assert pos["LTOE"][1] < pos["LHEL"][1] and pos["LHEL"][2] < 0.06
+
+
+def test_user_layout_file(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0.1]\npart = "body"\n'
+                 '[[marker]]\nname = "B"\njoint = "left_wrist"\noffset = [0.05, 0, 0.02]\npart = "left_hand"\nstick = 0.02\n')
+    lay = load_layout(str(p))
+    assert lay.name == "mine" and lay.names == ["A", "B"] and lay.sticks[1] == 0.02
+    assert lay.parts == ["body", "left_hand"]
+
+
+BAD = [
+    ('name = "x"\n', "no markers"),
+    ('[[marker]]\nname = "A"\njoint = "tail"\noffset = [0, 0, 0]\npart = "body"\n', "unknown joint 'tail'"),
+    ('[[marker]]\nname = "A"\njoint = "head"\npart = "body"\n', "missing 'offset'"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0]\npart = "body"\n', r"offset must be \[x, y, z\]"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 120]\npart = "body"\n', "more than 0.5 m"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "torso"\n', "part must be one of"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n' * 2, "duplicate marker name 'A'"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\ncolour = 1\n', "unknown key"),
+    ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\nstick = -1\n', "must not be negative"),
+    ('[[marker]]\nname = "*3"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n', "name must be"),
+    ('[[marker]\nname = "A"\n', "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,message", BAD)
+def test_layout_validation_errors(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(RomoError, match=message) as err:
+        load_layout(str(p))
+    assert str(p) in str(err.value)
+
+
+def test_unknown_layout_name_and_missing_file(tmp_path):
+    with pytest.raises(RomoError, match="unknown layout 'nope'.*production"):
+        load_layout("nope")
+    with pytest.raises(RomoError, match="not found"):
+        load_layout(str(tmp_path / "missing.toml"))
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not os.path.exists(SHARED_CMU), reason="needs ../shared/data (CMU take 85_02)")
+def test_cmu41_matches_real_take_labels_and_distances():
+    from romo_blender.c3d_io import read_c3d
+    from romo_blender.synth import reference_subject, pose_markers
+    from romo_blender.motion import neutral_pose
+    from romo_blender.rotations import rotvec_to_matrix
+    cap = read_c3d(SHARED_CMU)
+    lay = load_layout("cmu41")
+    assert set(cap.labels) == set(lay.names)
+    real = cap.positions[:, [cap.labels.index(n) for n in lay.names]].astype(float)
+    sub = reference_subject(lay)
+    _, _, gen = pose_markers(sub, lay, rotvec_to_matrix(neutral_pose(1)), np.array([[0, 0, 1.0]]))
+    errs = []
+    for a in range(lay.n_markers):
+        for b in range(a + 1, lay.n_markers):
+            if lay.joints[a] == lay.joints[b]:  # rigid pair
+                d = np.median(np.linalg.norm(real[:, a] - real[:, b], axis=1))
+                errs.append(abs(np.linalg.norm(gen[0, a] - gen[0, b]) / d - 1))
+    assert np.median(errs) < 0.02 and max(errs) < 0.05
