@@ -18,6 +18,7 @@ def create_marker_empties(capture, collection, frames, scale=1.0, progress=None,
     """One animated empty per capture column; returns the objects in column order."""
     objects = []
     columns = range(capture.n_points) if columns is None else columns
+    visible = capture.visible
     for n, col in enumerate(columns):
         label = capture.labels[col] or f"*{col}"
         obj = bpy.data.objects.new(label, None)
@@ -28,7 +29,7 @@ def create_marker_empties(capture, collection, frames, scale=1.0, progress=None,
         if capture.subjects[col]:
             obj["romo_subject"] = capture.subjects[col]
         collection.objects.link(obj)
-        keys = point_keys(capture, col, frames, scale)
+        keys = point_keys(capture, col, frames, scale, visible)
         fcurves = new_action_channels(obj, f"{collection.name}|{label}")
         for axis in range(3):
             write_fcurve(fcurves, "location", axis, keys.frames, keys.location[:, axis], label)

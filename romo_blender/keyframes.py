@@ -28,8 +28,10 @@ def scene_frames(capture: Capture, scene_fps: float = None, start: float = None)
     return (start + np.arange(capture.n_frames) * step).astype(np.float32)
 
 
-def point_keys(capture: Capture, column: int, frames: np.ndarray, scale: float = 1.0) -> PointKeys:
-    vis = capture.visible[:, column]
+def point_keys(capture: Capture, column: int, frames: np.ndarray, scale: float = 1.0,
+               visible: np.ndarray = None) -> PointKeys:
+    """Keys of one point; pass ``visible`` (Capture.visible) when looping over many."""
+    vis = (capture.visible if visible is None else visible)[:, column]
     pos = capture.positions[:, column]
     changes = np.flatnonzero(np.diff(vis.astype(np.int8))) + 1
     idx = np.concatenate([[0], changes]) if vis.size else np.zeros(0, np.int64)
