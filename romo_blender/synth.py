@@ -32,7 +32,7 @@ from .capture import Capture
 from .errors import RomoError
 from .layouts import PARTS, Layout, load_layout
 from .motion import Motion, procedural_motion
-from .rotations import rotvec_to_matrix, yaw_matrix
+from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
 from .skeleton import (JOINT_NAMES, PARENTS, SEGMENTS, Skeleton, attach, bone_axes,
                        forward_kinematics, make_skeleton, twist_angles)
 
@@ -373,8 +373,9 @@ def generate_take(layout="production", n_frames: int = 1200, seed: int = 0, nois
       -1 for a ghost, -2 where the column is empty.
     - ``marker_names`` [M], ``joint_names`` [J], ``parents`` [J].
     - ``markers`` float32 [T, M, 3] true marker positions (no noise), ``occluded`` bool [T, M].
-    - ``joint_positions`` float32 [T, J, 3], ``local_rotations`` float32 [T, J, 3, 3]
-      (root: global), ``twist_angles`` float32 [T, J] (radians, about each bone axis),
+    - ``joint_positions`` float32 [T, J, 3], ``local_rotvecs`` float32 [T, J, 3] local
+      rotations as rotation vectors (root: global; ``rotations.rotvec_to_matrix`` gives
+      matrices), ``twist_angles`` float32 [T, J] (radians, about each bone axis),
       ``bone_offsets`` [J, 3], ``bone_axes`` [J, 3], ``marker_offsets`` [M, 3],
       ``marker_joints`` [M].
     - ``swaps`` int [S, 4]: (first frame, end frame, marker a, marker b).
@@ -431,7 +432,7 @@ def generate_take(layout="production", n_frames: int = 1200, seed: int = 0, nois
         "markers": markers.astype(np.float32),
         "occluded": occ,
         "joint_positions": P.astype(np.float32),
-        "local_rotations": local.astype(np.float32),
+        "local_rotvecs": matrix_to_rotvec(local).astype(np.float32),
         "twist_angles": twist_angles(local, subject.skeleton).astype(np.float32),
         "bone_offsets": subject.skeleton.offsets,
         "bone_axes": subject.skeleton.bone_axis,

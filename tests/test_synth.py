@@ -61,9 +61,11 @@ def test_clean_take_points_are_exact_markers():
 
 
 def test_truth_joint_positions_match_markers(take):
+    from romo_blender.rotations import rotvec_to_matrix
     from romo_blender.skeleton import attach, forward_kinematics
     tr = take.truth
-    G, P = forward_kinematics(tr["local_rotations"].astype(np.float64), tr["bone_offsets"], tr["joint_positions"][:, 0])
+    R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
+    G, P = forward_kinematics(R, tr["bone_offsets"], tr["joint_positions"][:, 0])
     assert np.allclose(P, tr["joint_positions"], atol=1e-4)
     m = attach(G, P, tr["marker_joints"], tr["marker_offsets"])
     assert np.allclose(m, tr["markers"], atol=1e-4)
