@@ -15,7 +15,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .errors import RomoError
-from .motion import Motion, finger_motion
+from .motion import _FOOT_DEPTH, _FOOT_POINTS, Motion, finger_motion
 from .rotations import euler_to_matrix, matrix_to_rotvec, rotation_between
 from .skeleton import JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics, make_skeleton
 
@@ -227,7 +227,7 @@ def retarget(b: BVH, skeleton: Optional[Skeleton] = None, joint_map: Optional[Di
     root = (Ps[:, b.index(jm["pelvis"])] @ C.T) * scale
     # put the take on the floor: feet's low points at z = 0 for most frames
     _, P = forward_kinematics(np.asarray(local), skeleton.offsets, root)
-    feet = [JOINT_INDEX[n] for n in ("left_foot", "right_foot", "left_ankle", "right_ankle")]
-    low = (P[:, feet, 2] - np.array([0.009, 0.009, 0.039, 0.039]) * skeleton.height).min(1)
+    feet = [JOINT_INDEX[n] for n in _FOOT_POINTS]
+    low = (P[:, feet, 2] - _FOOT_DEPTH * skeleton.height).min(1)
     root[:, 2] -= np.percentile(low, 2)
     return Motion(rotvec=rv, root_pos=root, times=np.arange(T) * b.frame_time, rate=b.rate)

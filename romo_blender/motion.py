@@ -20,10 +20,11 @@ from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
 from .skeleton import (JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
                        clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
 
-ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance")
+ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
+              "floor")
 HAND_ACTIVITIES = ("relaxed", "grasp", "point", "spread", "pinch", "single", "wave")
 DEFAULT_WEIGHTS = {"walk": 3, "run": 1.5, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 1,
-                   "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5}
+                   "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5, "floor": 0.8}
 J = JOINT_INDEX
 FADE_S = 0.45  # cross-fade between activities, seconds
 
@@ -84,16 +85,19 @@ def _xyz(x=0.0, y=0.0, z=0.0):
     return np.stack([np.broadcast_to(p, (n,)) if p.ndim else np.full(n, float(p)) for p in parts], -1)
 
 
-def neutral_pose(n, rng=None, arm_down=1.22):
-    """Standing rest: arms hanging, elbows and fingers slightly bent. [n, J, 3]."""
+def neutral_pose(n, rng=None, arm_down=1.22, elbow=0.45, neck=0.18):
+    """Standing rest: arms hanging, elbows slightly bent, relaxed neck. [n, J, 3].
+    With ``rng`` the stance varies per call (a person's habitual posture)."""
+    if rng is not None:
+        arm_down, elbow, neck = rng.uniform(1.05, 1.4), rng.uniform(0.1, 0.8), rng.uniform(0.0, 0.3)
     rv = np.zeros((n, N_JOINTS, 3))
     for right in (False, True):
         _side(rv, "left_shoulder", _xyz(0.0, arm_down, -0.12), right)
         _side(rv, "left_collar", _xyz(0, 0.08, 0), right)
-        _side(rv, "left_elbow", _xyz(0.8, 0, -0.45), right)  # elbow bend, forearm pronated
+        _side(rv, "left_elbow", _xyz(0.8, 0, -elbow), right)  # elbow bend, forearm pronated
         _side(rv, "left_wrist", _xyz(0, 0.1, 0.05), right)
-    rv[:, J["spine3"]] += _xyz(0.06)  # a relaxed stance: slight thoracic and neck flexion
-    rv[:, J["neck"]] += _xyz(0.18)
+    rv[:, J["spine3"]] += _xyz(0.06)  # slight thoracic and neck flexion
+    rv[:, J["neck"]] += _xyz(neck)
     rv[:, J["head"]] += _xyz(0.05)
     return rv
 
@@ -276,7 +280,6 @@ def act_random(t, dur, rng):
 
 def act_dance(t, dur, rng):
     """Energetic free movement: stepping in place, bouncing, fast arm and trunk swings."""
-    n = len(t)
     freq = rng.uniform(0.9, 1.6)
     rv, lift = _gait(t, rng, freq, rng.uniform(0.1, 0.4), rng.uniform(0.3, 0.9), 0.0, 0.5, 0.1)
     bounce = 0.5 - 0.5 * np.cos(2 * np.pi * 2 * freq * t + rng.uniform(0, 6.3))
@@ -293,9 +296,34 @@ def act_dance(t, dur, rng):
     return rv, np.abs(0.6 * smooth_noise(t, 1, rng, fmax=0.5)[:, 0]), 1.2 * smooth_noise(t, 1, rng, fmax=0.5)[:, 0], lift
 
 
-_BODY_FUNCS = {"dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
+def act_floor(t, dur, rng):
+    """Going down to the floor and back: kneeling on one or both knees, or sitting."""
+    n = len(t)
+    env = envelope(t, dur, rng.uniform(0.6, 1.0))[:, None]
+    rv = np.zeros((n, N_JOINTS, 3))
+    kind = rng.integers(0, 3)
+    down_right = rng.random() < 0.5
+    for right in (False, True):
+        if kind == 0 or (kind == 1 and right == down_right):  # knee on the floor
+            hip, knee, ankle = rng.uniform(-0.3, 0.0), rng.uniform(1.9, 2.3), 0.6
+        elif kind == 1:  # the other foot planted in front
+            hip, knee, ankle = -1.5, 1.6, -0.3
+        else:  # sitting, legs forward and a little bent
+            hip, knee, ankle = rng.uniform(-1.6, -1.3), rng.uniform(0.0, 0.9), 0.3
+        _side(rv, "left_hip", env * _xyz(hip, -0.1 if kind == 2 else 0.0), right)
+        _side(rv, "left_knee", env * _xyz(knee), right)
+        _side(rv, "left_ankle", env * _xyz(ankle), right)
+        if kind == 2:  # leaning back on the hands
+            _side(rv, "left_shoulder", env * _xyz(0, 0.15, 0.5), right)
+    if kind == 2:
+        rv[:, J["spine1"]] += env[:, 0, None] * _xyz(0.2)
+    rv[:, J["neck"]] += env[:, 0, None] * 0.2 * smooth_noise(t, 3, rng, fmax=0.5)
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+_BODY_FUNCS = {"floor": act_floor, "dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
                "jump": act_jump, "bend": act_bend, "idle": act_idle, "rom": act_rom, "random": act_random}
-_DURATIONS = {"dance": (3.0, 8.0), "walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
+_DURATIONS = {"floor": (3.0, 7.0), "dance": (3.0, 8.0), "walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
               "squat": (2.0, 5.0), "jump": (1.6, 2.8), "bend": (2.0, 4.0), "idle": (1.0, 4.0),
               "rom": (2.0, 6.0), "random": (2.0, 5.0)}
 
@@ -427,7 +455,7 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
 
     acc = _timeline(ts, rng, pick, FADE_S)
     n = len(times)
-    rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n)
+    rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n, rng)
     speed, yaw_rate, lift = acc[:, -3] * speed_scale, acc[:, -2] * speed_scale, acc[:, -1]
     rv += 0.025 * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
     if hands:
@@ -463,18 +491,21 @@ def _root_path(times, speed, yaw_rate, rng, radius=3.0):
     return out
 
 
-_FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle")
+# Points that can touch the floor, with their depth below the joint (fractions of height):
+# balls of the feet, heels (under the ankles), kneecaps, the buttocks (under the pelvis).
+_FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_knee", "right_knee", "pelvis")
+_FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
 
 
 def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None):
-    """Set the root height so the lowest foot point touches the floor (plus ``lift``)."""
+    """Set the root height so the lowest contact point touches the floor (plus ``lift``)."""
     R = rotvec_to_matrix(rv)
     off = skeleton.offsets if offsets is None else offsets
     pos0 = root_pos.copy()
     pos0[:, 2] = 0.0
     G, P = forward_kinematics(R, off, pos0)
     idx = [J[n] for n in _FOOT_POINTS]
-    foot_z = P[:, idx, 2] - np.array([0.009, 0.009, 0.039, 0.039]) * skeleton.height
+    foot_z = P[:, idx, 2] - _FOOT_DEPTH * skeleton.height
     ends = [k for k, nm in enumerate(skeleton.end_names) if nm.endswith("toe_tip")]
     tips = P[:, skeleton.end_parents[ends]] + np.einsum("tkij,kj->tki", G[:, skeleton.end_parents[ends]],
                                                         skeleton.end_offsets[ends])

@@ -35,9 +35,10 @@ _BINS = {"speed": (0, 6, 60), "accel": (0, 80, 60), "rigid": (0, 0.5, 50), "cros
 
 
 def add_arguments(p):
-    p.add_argument("--c3d", default=DEFAULT_C3D, help="real labelled take (default: CMU 85_02)")
+    p.add_argument("--c3d", nargs="+", default=[DEFAULT_C3D],
+                   help="real labelled take(s), pooled (default: CMU 85_02)")
     p.add_argument("--layout", default="cmu41", help="layout of the real take (default cmu41)")
-    p.add_argument("--takes", type=int, default=8, help="generated takes (default 8)")
+    p.add_argument("--takes", type=int, default=10, help="generated takes (default 10)")
     p.add_argument("--frames", type=int, default=1200, help="frames per generated take")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bvh", nargs="*", default=[], help="also drive generated takes with these BVH files")
@@ -151,6 +152,18 @@ def generated_markers(layout, n_takes, frames, seed, bvh_files=()):
     return takes
 
 
+def rigid_pair_error(real, gen_takes, layout) -> float:
+    """Median over rigid pairs of |generated median distance / real median distance - 1|."""
+    errs = []
+    for a in range(layout.n_markers):
+        for b in range(a + 1, layout.n_markers):
+            if layout.joints[a] == layout.joints[b]:
+                r = np.nanmedian(np.linalg.norm(real[:, a] - real[:, b], axis=-1))
+                g = np.median(np.concatenate([np.linalg.norm(m[:, a] - m[:, b], axis=-1) for m, _ in gen_takes]))
+                errs.append(abs(g / r - 1))
+    return float(np.median(errs)) if errs else float("nan")
+
+
 def compare(real_feats, gen_feats):
     metrics = {}
     for name, (kind, r) in real_feats.items():
@@ -201,14 +214,19 @@ def plot(real_feats, gen_feats, metrics, folder):
 
 def run(args) -> dict:
     layout = load_layout(args.layout)
-    if not os.path.isfile(args.c3d):
-        raise RomoError("real take not found (the shared data folder is needed for this check)", args.c3d)
-    real, rate = _real_markers(args.c3d, layout)
-    real_feats = features(real, rate, layout)
+    paths = [args.c3d] if isinstance(args.c3d, str) else list(args.c3d)
+    reals = []
+    for path in paths:
+        if not os.path.isfile(path):
+            raise RomoError("real take not found (the shared data folder is needed for this check)", path)
+        reals.append(_real_markers(path, layout))
+    real_feats = _merge([features(m, r, layout) for m, r in reals])
     gen = generated_markers(layout, args.takes, args.frames, args.seed, args.bvh)
     gen_feats = _merge([features(m, r, layout) for m, r in gen])
-    metrics = {"real_frames": int(len(real)), "generated_frames": int(sum(len(m) for m, _ in gen))}
+    metrics = {"real_frames": int(sum(len(m) for m, _ in reals)),
+               "generated_frames": int(sum(len(m) for m, _ in gen))}
     metrics.update(compare(real_feats, gen_feats))
+    metrics["rigid_pair_median_rel_error"] = rigid_pair_error(np.concatenate([m for m, _ in reals]), gen, layout)
     for name, (_, r) in real_feats.items():
         if name in ("speed", "accel"):
             metrics[f"median_{name}_real"] = float(np.nanmedian(r))
