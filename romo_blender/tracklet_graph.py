@@ -75,76 +75,87 @@ def pos_radius(th_pos: float, frame_rate: float, gap: int) -> float:
     return float(th_pos) * (REFERENCE_RATE / float(frame_rate)) * int(gap)
 
 
+def _bucket_count(points_per_frame: int) -> int:
+    """Hash buckets per frame: a power of two well above the points per frame
+    (few collisions) in which the 27 neighbour offsets hash apart.
+
+    The hash is linear, so the 27 neighbours of any cell land in distinct
+    buckets exactly when the offsets do; then no pair is found twice, and a
+    colliding far cell only adds candidates that the distance test removes.
+    """
+    m = 1 << int(np.ceil(np.log2(max(64, 8 * points_per_frame))))
+    while len(np.unique((_OFFSETS @ _HASH) & (m - 1))) < len(_OFFSETS):
+        m *= 2
+    return m
+
+
 def pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
-                 chunk_frames: int = 1024) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 table_size: int = 1 << 16) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``iter_pairs_within`` gathered into one (i, j, distance) triple."""
+    parts = list(iter_pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap, radius, table_size))
+    if not parts:
+        e = np.zeros(0, np.int32)
+        return e, e.copy(), np.zeros(0, np.float32)
+    return tuple(np.concatenate(p) for p in zip(*parts))
+
+
+def iter_pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
+                      table_size: int = 1 << 16):
     """All (i, j) with dst_frame[j] == src_frame[i] + gap and |src_pos[i] - dst_pos[j]| <= radius.
 
-    Both inputs must be sorted by frame. A uniform grid of cells ``radius`` wide
-    is hashed per frame into a dense bucket table for a chunk of frames, so a
-    query is 27 table look-ups rather than a scan of the frame. Returns
-    (i int64, j int64, distance float32).
+    Both inputs must be sorted by frame. A uniform grid of cells ``radius``
+    wide is hashed per frame into a dense bucket table covering a chunk of
+    frames (``table_size`` buckets, sized to stay in cache), so a query is 27
+    table look-ups rather than a scan of the frame. Yields (i int32, j int32,
+    distance float32) per chunk of frames, small enough to stay in cache.
     """
-    out_i, out_j, out_d = [], [], []
     if len(src_frame) == 0 or len(dst_frame) == 0 or radius <= 0:
-        e = np.zeros(0, np.int64)
-        return e, e.copy(), np.zeros(0, np.float32)
-    inv = 1.0 / radius
-    src_cell = np.floor(src_pos * inv).astype(np.int64)
-    dst_cell = np.floor(dst_pos * inv).astype(np.int64)
-    per_frame = np.bincount(dst_frame).max()
-    # Buckets per frame: a power of two well above the points per frame keeps
-    # hash collisions (filtered out below) rare.
-    n_buckets = 1 << int(np.ceil(np.log2(max(16, 8 * per_frame))))
+        return
+    inv = np.float32(1.0 / radius)
+    n_buckets = _bucket_count(int(np.bincount(dst_frame).max()))
     mask = n_buckets - 1
+    # Hashes reduced mod n_buckets up front: int32 keeps the look-ups light.
+    src_hash = ((np.floor(src_pos * inv).astype(np.int64) * _HASH).sum(axis=1) & mask).astype(np.int32)
+    dst_hash = ((np.floor(dst_pos * inv).astype(np.int64) * _HASH).sum(axis=1) & mask).astype(np.int32)
+    off_hash = ((_OFFSETS @ _HASH) & mask).astype(np.int32)[:, None]
+    # Coordinates as separate arrays: 1-D gathers are much faster than row gathers.
+    sx, sy, sz = (np.ascontiguousarray(src_pos[:, k]) for k in range(3))
+    dx, dy, dz = (np.ascontiguousarray(dst_pos[:, k]) for k in range(3))
+    chunk_frames = max(1, table_size // n_buckets)
+    r2 = np.float32(radius) ** 2
     f_first = int(min(src_frame[0], dst_frame[0] - gap))
     f_last = int(max(src_frame[-1], dst_frame[-1] - gap))
-    for f0 in range(f_first, f_last + 1, chunk_frames):
-        f1 = f0 + chunk_frames
-        s0, s1 = np.searchsorted(src_frame, [f0, f1])
-        d0, d1 = np.searchsorted(dst_frame, [f0 + gap, f1 + gap])
+    chunk_f0 = np.arange(f_first, f_last + chunk_frames + 1, chunk_frames)
+    src_at = np.searchsorted(src_frame, chunk_f0.astype(src_frame.dtype))
+    dst_at = np.searchsorted(dst_frame, (chunk_f0 + gap).astype(dst_frame.dtype))
+    for c in range(len(chunk_f0) - 1):
+        f0 = int(chunk_f0[c])
+        s0, s1 = int(src_at[c]), int(src_at[c + 1])
+        d0, d1 = int(dst_at[c]), int(dst_at[c + 1])
         if s0 == s1 or d0 == d1:
             continue
-        # Bucket table of the destination nodes, indexed by source-frame - f0.
-        dkey = (dst_frame[d0:d1].astype(np.int64) - gap - f0) * n_buckets \
-            + ((dst_cell[d0:d1] * _HASH).sum(axis=1) & mask)  # sum of products: cheap mixing
-        order = np.argsort(dkey, kind="stable")
-        counts = np.bincount(dkey, minlength=chunk_frames * n_buckets)
-        starts = np.cumsum(counts) - counts
-        sbase = (src_frame[s0:s1].astype(np.int64) - f0) * n_buckets
-        shash = (src_cell[s0:s1] * _HASH).sum(axis=1)
-        q_list, o_list, st_list, n_list = [], [], [], []
-        for k, off in enumerate(_OFFSETS):
-            key = sbase + ((shash + int(off @ _HASH)) & mask)
-            cnt = counts[key]
-            hit = np.flatnonzero(cnt)
-            if hit.size:
-                q_list.append(hit)
-                o_list.append(np.full(hit.size, k, np.int8))
-                st_list.append(starts[key[hit]])
-                n_list.append(cnt[hit])
-        if not q_list:
+        # Bucket table of the destination nodes, indexed by source frame - f0.
+        dkey = (dst_frame[d0:d1] - np.int32(gap + f0)) * np.int32(n_buckets) + dst_hash[d0:d1]
+        order = np.argsort(dkey, kind="stable").astype(np.int32)
+        counts = np.bincount(dkey, minlength=chunk_frames * n_buckets).astype(np.int32)
+        starts = np.cumsum(counts, dtype=np.int32) - counts
+        sbase = (src_frame[s0:s1] - np.int32(f0)) * np.int32(n_buckets)
+        # One row of bucket keys per neighbour offset: [27, sources].
+        key = (((src_hash[None, s0:s1] + off_hash) & np.int32(mask)) + sbase).ravel()
+        cnt = counts[key]
+        hit = np.flatnonzero(cnt)
+        if hit.size == 0:
             continue
-        q = np.concatenate(q_list)
-        o = np.concatenate(o_list)
-        st = np.concatenate(st_list)
-        n = np.concatenate(n_list)
-        total = int(n.sum())
-        rep = np.repeat(np.arange(q.size), n)
-        within = np.arange(total) - np.repeat(np.cumsum(n) - n, n)
-        j = order[st[rep] + within] + d0
-        i = q[rep] + s0
-        # Drop bucket collisions (other cells hashed alike) so no pair repeats.
-        same = (dst_cell[j] - src_cell[i] == _OFFSETS[o[rep]]).all(axis=1)
-        i, j = i[same], j[same]
-        d = np.sqrt(((src_pos[i] - dst_pos[j]) ** 2).sum(axis=1))
-        near = d <= radius
-        out_i.append(i[near])
-        out_j.append(j[near])
-        out_d.append(d[near].astype(np.float32))
-    if not out_i:
-        e = np.zeros(0, np.int64)
-        return e, e.copy(), np.zeros(0, np.float32)
-    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_d)
+        n = cnt[hit]
+        st = starts[key[hit]]
+        first = np.cumsum(n) - n
+        i = np.repeat((hit % (s1 - s0)).astype(np.int32) + np.int32(s0), n)
+        j = order[np.arange(first[-1] + n[-1], dtype=np.int32) + np.repeat(st - first, n)] + np.int32(d0)
+        d2 = (sx[i] - dx[j]) ** 2
+        d2 += (sy[i] - dy[j]) ** 2
+        d2 += (sz[i] - dz[j]) ** 2
+        near = d2 <= r2
+        yield i[near], j[near], np.sqrt(d2[near])
 
 
 class FeatureCosine:
@@ -161,12 +172,10 @@ class FeatureCosine:
         with np.errstate(divide="ignore"):
             self.inv = np.where(norm > 0, 1.0 / norm, 0.0).astype(np.float32)
 
-    def distance(self, flat_a: np.ndarray, flat_b: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
-        out = np.empty(len(flat_a), np.float32)
-        for s in range(0, len(flat_a), chunk):
-            a, b = flat_a[s:s + chunk], flat_b[s:s + chunk]
-            cos = np.einsum("ij,ij->i", self.rows[a], self.rows[b], dtype=np.float32)
-            out[s:s + chunk] = 1.0 - cos * self.inv[a] * self.inv[b]
+    def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
+        """float32 cosine distances; callers pass cache-sized batches."""
+        cos = np.einsum("ij,ij->i", self.rows[flat_a], self.rows[flat_b], dtype=np.float32)
+        out = 1.0 - cos * self.inv[flat_a] * self.inv[flat_b]
         return np.clip(out, 0.0, 2.0, out=out)
 
 
@@ -190,7 +199,7 @@ def greedy_matching(left: np.ndarray, right: np.ndarray, key: np.ndarray,
     accepted = np.zeros(len(key), bool)
     used_l = np.zeros(n_left, bool)
     used_r = np.zeros(n_right, bool)
-    live = np.arange(len(key))
+    live = np.arange(len(key), dtype=np.int32 if len(key) < 2 ** 31 else np.int64)
     best_l = np.empty(n_left, np.int64)
     best_r = np.empty(n_right, np.int64)
     while live.size:
@@ -208,16 +217,28 @@ def greedy_matching(left: np.ndarray, right: np.ndarray, key: np.ndarray,
     return accepted
 
 
-def _edge_weights(nodes: Nodes, i, j, dist, gap_scale, cosine: Optional[FeatureCosine],
-                  lambda_fet: float, th_fet: float):
-    """Weights of candidate edges (metres at 120 Hz) and the mask of those kept."""
-    w = dist * np.float32(gap_scale)
-    if cosine is None:
-        return w, np.ones(len(w), bool)
-    fd = cosine.distance(nodes.flat[i], nodes.flat[j])
-    keep = fd <= th_fet
-    w += np.float32(lambda_fet) * fd
-    return w, keep
+def _weighted_edges(nodes: Nodes, pairs, gap_scale, cosine: Optional[FeatureCosine],
+                    lambda_fet: float, th_fet: float, src_index=None, dst_index=None):
+    """Edges (i, j, w) from chunks of candidate pairs: weights in metres at
+    120 Hz, edges over th_fet dropped. Batches stay chunk-sized for the cache.
+    ``src_index`` / ``dst_index`` map subset positions back to node indices."""
+    out_i, out_j, out_w = [], [], []
+    for i, j, d in pairs:
+        if src_index is not None:
+            i, j = src_index[i], dst_index[j]
+        w = d * np.float32(gap_scale)
+        if cosine is not None:
+            fd = cosine.distance(nodes.flat[i], nodes.flat[j])
+            keep = fd <= th_fet
+            w = (w + np.float32(lambda_fet) * fd)[keep]
+            i, j = i[keep], j[keep]
+        out_i.append(i)
+        out_j.append(j)
+        out_w.append(w)
+    if not out_i:
+        e = np.zeros(0, np.int32)
+        return e, e.copy(), np.zeros(0, np.float32)
+    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_w)
 
 
 def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: float,
@@ -229,22 +250,21 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     head with the tail's constant-velocity prediction.
     """
     n = len(nodes)
-    succ = np.full(n, -1, np.int64)
-    pred = np.full(n, -1, np.int64)
+    succ = np.full(n, -1, np.int32)
+    pred = np.full(n, -1, np.int32)
     scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
-    i, j, d = pairs_within(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1,
-                           pos_radius(th_pos, frame_rate, 1))
-    w, keep = _edge_weights(nodes, i, j, d, scale, cosine, lambda_fet, th_fet)
-    i, j, w = i[keep], j[keep], w[keep]
+    pairs = iter_pairs_within(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1,
+                              pos_radius(th_pos, frame_rate, 1))
+    i, j, w = _weighted_edges(nodes, pairs, scale, cosine, lambda_fet, th_fet)
     won = greedy_matching(i, j, sortable_key(w), n, n)
     succ[i[won]] = j[won]
     pred[j[won]] = i[won]
-    del i, j, d, w, keep, won
+    del i, j, w, won
     if max_gap < 2:
         return succ, pred
 
-    tails = np.flatnonzero(succ < 0)
-    heads = np.flatnonzero(pred < 0)
+    tails = np.flatnonzero(succ < 0).astype(np.int32)
+    heads = np.flatnonzero(pred < 0).astype(np.int32)
     # Per-frame velocity of each tail from its predecessor; zero for singletons.
     tp = pred[tails]
     has = tp >= 0
@@ -254,13 +274,12 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     bi, bj, bw = [], [], []
     for gap in range(2, max_gap + 1):
         predicted = nodes.pos[tails] + vel * np.float32(gap)
-        i, j, d = pairs_within(nodes.frame[tails], predicted, nodes.frame[heads],
-                               nodes.pos[heads], gap, pos_radius(th_pos, frame_rate, gap))
-        i, j = tails[i], heads[j]
-        w, keep = _edge_weights(nodes, i, j, d, scale, cosine, lambda_fet, th_fet)
-        bi.append(i[keep])
-        bj.append(j[keep])
-        bw.append(w[keep])
+        pairs = iter_pairs_within(nodes.frame[tails], predicted, nodes.frame[heads],
+                                  nodes.pos[heads], gap, pos_radius(th_pos, frame_rate, gap))
+        i, j, w = _weighted_edges(nodes, pairs, scale, cosine, lambda_fet, th_fet, tails, heads)
+        bi.append(i)
+        bj.append(j)
+        bw.append(w)
     i, j, w = np.concatenate(bi), np.concatenate(bj), np.concatenate(bw)
     won = greedy_matching(i, j, sortable_key(w), n, n)
     succ[i[won]] = j[won]
@@ -268,8 +287,13 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     return succ, pred
 
 
-def chain_ids(pred: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Tracklet id and rank within it for each node, by pointer jumping on ``pred``.
+def chain_ids(pred: np.ndarray, block: int = 1 << 13) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tracklet id and rank within it for each node, from ``pred``.
+
+    ``pred`` must point to earlier nodes (links go forward in time and nodes
+    are in frame order). Blocks of nodes are resolved in turn: inside a block,
+    pointer jumping finds each node's first ancestor in the block, whose root
+    and depth are known from its earlier-block predecessor (or it is a head).
 
     Returns (tid int32 [n], order int64 [n], starts int64 [K+1]): ``order``
     lists the nodes tracklet by tracklet in time order, tracklet k occupying
@@ -277,17 +301,28 @@ def chain_ids(pred: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
     n = len(pred)
     is_head = pred < 0
-    ptr = np.where(is_head, np.arange(n), pred)
-    depth = (~is_head).astype(np.int64)
-    # List ranking: after round r each node points 2^r steps up its chain.
-    while True:
-        up = ptr[ptr]
-        if np.array_equal(up, ptr):
-            break
-        depth += depth[ptr]
-        ptr = up
-    head_id = np.cumsum(is_head) - 1
-    tid = head_id[ptr].astype(np.int32)
+    head_id = (np.cumsum(is_head) - 1).astype(np.int32)
+    tid = np.empty(n, np.int32)
+    depth = np.empty(n, np.int32)
+    for b0 in range(0, n, block):
+        b1 = min(n, b0 + block)
+        p = pred[b0:b1].astype(np.int64)
+        local = np.arange(b1 - b0)
+        inside = p >= b0
+        # Terminals (heads, or preds in earlier blocks) point at themselves.
+        ptr = np.where(inside, p - b0, local)
+        ext = (~inside) & (p >= 0)
+        base_tid = np.where(ext, tid[np.where(ext, p, 0)], head_id[b0:b1])
+        base_depth = np.where(ext, depth[np.where(ext, p, 0)] + 1, 0)
+        d = inside.astype(np.int32)
+        while True:
+            up = ptr[ptr]
+            if np.array_equal(up, ptr):
+                break
+            d += d[ptr]
+            ptr = up
+        tid[b0:b1] = base_tid[ptr]
+        depth[b0:b1] = base_depth[ptr] + d
     sizes = np.bincount(tid, minlength=int(is_head.sum()))
     starts = np.zeros(len(sizes) + 1, np.int64)
     np.cumsum(sizes, out=starts[1:])

@@ -46,7 +46,7 @@ def test_pairs_within_matches_brute_force():
     frame = np.sort(rng.integers(0, 30, 600)).astype(np.int32)
     pos = rng.uniform(-0.2, 0.2, (600, 3)).astype(np.float32)
     for gap in (1, 3):
-        i, j, d = pairs_within(frame, pos, frame, pos, gap, 0.06, chunk_frames=7)
+        i, j, d = pairs_within(frame, pos, frame, pos, gap, 0.06, table_size=7 * 64)
         got = set(zip(i.tolist(), j.tolist()))
         dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
         want = set(zip(*np.nonzero((frame[None, :] == frame[:, None] + gap) & (dist <= 0.06))))
@@ -245,3 +245,13 @@ def test_bad_inputs():
     empty = np.full((5, 3, 3), np.nan, np.float32)
     labels, ids, conf = label_tracklets(empty, None, np.zeros((5, 3, 4), np.float32), 120.0)
     assert (labels == -1).all() and (ids == -1).all() and np.isnan(conf).all()
+
+
+def test_chain_ids_across_blocks():
+    from romo_blender.tracklet_graph import chain_ids
+    # Two interleaved chains and a singleton, resolved with tiny blocks.
+    pred = np.array([-1, -1, 0, 1, -1, 2, 3, 5, 6], np.int32)
+    for block in (2, 3, 100):
+        tid, order, starts = chain_ids(pred, block=block)
+        assert tid.tolist() == [0, 1, 0, 1, 2, 0, 1, 0, 1]
+        assert order.tolist() == [0, 2, 5, 7, 1, 3, 6, 8, 4] and starts.tolist() == [0, 4, 8, 9]

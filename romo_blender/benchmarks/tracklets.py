@@ -10,7 +10,6 @@ argmax is wrong at a given rate.
 
 import resource
 import time
-import tracemalloc
 from dataclasses import dataclass
 from typing import Optional
 
@@ -170,33 +169,34 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
                     with_labels: bool = True, feature_dim: int = 16) -> dict:
     """Seconds and memory to cluster (and label) a take of ``frames`` x ``points``.
 
-    tracklet_s: clustering (graph + greedy); label_s: the labelling after it;
-    peak_mb: peak of the memory the tracklet code allocates (tracemalloc, inputs
-    excluded); rss_mb: the process's peak resident memory, inputs included.
+    tracklet_s: clustering (graph + greedy K-partite); label_s: the labelling
+    after it (splits, L-q scores, conflicts). peak_mb: the process's peak
+    resident memory (ru_maxrss), inputs and their generation included, so an
+    upper bound; input_mb: the arrays handed in (positions, features,
+    confidences). Timed without tracemalloc, which slows numpy-heavy code ~1.5x;
+    the *_cpu_s twins are process CPU time, steadier than wall time on a busy machine.
     """
     from ..tracklets import TrackletParams, build_tracklets, label_tracklets
 
     take = marker_take(frames, points, seed=seed, feature_dim=feature_dim,
                        with_confidences=with_labels)
+    inputs = [a for a in (take.positions, take.features, take.confidences) if a is not None]
     params = TrackletParams()
-    tracemalloc.start()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     trk = build_tracklets(take.positions, take.features, take.frame_rate, params)
-    t1 = time.perf_counter()
-    cluster_peak = tracemalloc.get_traced_memory()[1]
+    t1, c1 = time.perf_counter(), time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
-           "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3)}
+           "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
+           "tracklet_cpu_s": round(c1 - c0, 3)}
     if with_labels:
         labels, _, _ = label_tracklets(take.positions, take.features, take.confidences,
                                        take.frame_rate, params, tracklets=trk)
         out["label_s"] = round(time.perf_counter() - t1, 3)
+        out["label_cpu_s"] = round(time.process_time() - c1, 3)
         real = take.truth >= 0
         out["label_accuracy"] = round(float((labels[real] == take.truth[real]).mean()), 5)
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    out["cluster_peak_mb"] = round(cluster_peak / 2 ** 20, 1)
-    out["peak_mb"] = round(peak / 2 ** 20, 1)
-    out["rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    out["input_mb"] = round(sum(a.nbytes for a in inputs) / 2 ** 20, 1)
+    out["peak_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     return out
 
 
