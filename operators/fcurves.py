@@ -25,17 +25,19 @@ def new_action_channels(owner, name: str):
     return action.fcurves
 
 
+def _new_fcurve(fcurves, data_path, index, group):
+    if not group:
+        return fcurves.new(data_path, index=index)
+    try:  # 4.4+ channelbags call the group group_name; 4.2's action.fcurves action_group
+        return fcurves.new(data_path, index=index, group_name=group)
+    except TypeError:
+        return fcurves.new(data_path, index=index, action_group=group)
+
+
 def write_fcurve(fcurves, data_path: str, index: int, frames: np.ndarray, values: np.ndarray,
                  group: str = "", interpolation: str = "LINEAR"):
     """One fcurve from arrays: keyframe_points.add + foreach_set, never keyframe_insert."""
-    kwargs = {"index": index}
-    if group:
-        kwargs["group"] = group
-    try:
-        fc = fcurves.new(data_path, **kwargs)
-    except TypeError:  # 4.2's action.fcurves.new names the group action_group
-        kwargs["action_group"] = kwargs.pop("group", "")
-        fc = fcurves.new(data_path, **kwargs)
+    fc = _new_fcurve(fcurves, data_path, index, group)
     n = len(frames)
     if n == 0:
         return fc
