@@ -14,14 +14,21 @@ from .tracklet_graph import greedy_matching
 
 FIX_NONE = -2  # "no fix" in a fix array; -1 fixes a sample to null
 
-_ROWS = 1 << 17  # confidence rows gathered at a time: bounds the working memory
+_ROWS = 1 << 13  # confidence rows read at a time: cache-sized blocks
+
+
+def _row_blocks(conf_rows: np.ndarray, flat: np.ndarray):
+    """(start, rows) blocks of confidence rows for nodes in frame order, which
+    read the [T*P, N+1] array nearly sequentially."""
+    for s in range(0, len(flat), _ROWS):
+        yield s, conf_rows[flat[s:s + _ROWS]]
 
 
 def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """Per-frame label (argmax of the confidences, N = null) of each node."""
     out = np.empty(len(flat), np.int32)
-    for s in range(0, len(flat), _ROWS):
-        out[s:s + _ROWS] = conf_rows[flat[s:s + _ROWS]].argmax(axis=1)
+    for s, rows in _row_blocks(conf_rows, flat):
+        out[s:s + len(rows)] = rows.argmax(axis=1)
     return out
 
 
@@ -85,34 +92,31 @@ def apply_cuts(starts: np.ndarray, cuts: np.ndarray) -> np.ndarray:
     return np.union1d(starts, cuts).astype(np.int64)
 
 
-def tracklet_scores(conf_rows: np.ndarray, flat_in_order: np.ndarray, seq: np.ndarray,
-                    starts: np.ndarray, q: float) -> np.ndarray:
+def tracklet_scores(conf_rows: np.ndarray, flat: np.ndarray, node_trk: np.ndarray,
+                    node_label: np.ndarray, n_tracklets: int, q: float) -> np.ndarray:
     """L-q norm of each tracklet's confidences per label, float64 [K, N+1].
 
-    q > 0: (sum_i c_i^q)^(1/q); q = 1 is the sum. q = 0 is voting: the count of
-    samples whose per-frame argmax is the label, plus half the mean confidence
-    to break ties between equal counts.
+    Nodes in frame order: ``flat`` their confidence rows, ``node_trk`` their
+    tracklet, ``node_label`` their per-frame argmax. q > 0: (sum_i c_i^q)^(1/q),
+    q = 1 the sum. q = 0 is voting: the count of samples whose per-frame argmax
+    is the label, plus half the mean confidence to break ties between counts.
     """
-    K = len(starts) - 1
-    L = conf_rows.shape[1]
-    n = len(flat_in_order)
+    K, L = n_tracklets, conf_rows.shape[1]
     power = 1.0 if q == 0 else float(q)
     sums = np.zeros((K, L), np.float64)
-    for s in range(0, n, _ROWS):
-        e = min(n, s + _ROWS)
-        rows = conf_rows[flat_in_order[s:e]].astype(np.float32)
+    for s, rows in _row_blocks(conf_rows, flat):
         if power != 1.0:
-            np.power(np.abs(rows, out=rows), power, out=rows)
-        # Tracklets overlapping this block, and where each begins inside it.
-        k0 = np.searchsorted(starts, s, side="right") - 1
-        k1 = np.searchsorted(starts, e, side="left")
-        local = np.maximum(starts[k0:k1], s) - s
-        sums[k0:k1] += np.add.reduceat(rows, local, axis=0, dtype=np.float64)
+            rows = np.power(np.abs(rows), power)
+        # Group the block's rows by tracklet and add each group's sum.
+        trk = node_trk[s:s + len(rows)]
+        o = np.argsort(trk, kind="stable")
+        ts = trk[o]
+        first = np.flatnonzero(np.r_[True, ts[1:] != ts[:-1]])
+        sums[ts[first]] += np.add.reduceat(rows[o], first, axis=0)
+    length = np.bincount(node_trk, minlength=K).astype(np.float64)
     if q == 0:
-        length = np.diff(starts).astype(np.float64)
-        trk = np.repeat(np.arange(K), np.diff(starts))
-        votes = np.bincount(trk * L + seq, minlength=K * L).reshape(K, L).astype(np.float64)
-        return votes + 0.5 * sums / np.maximum(length, 1.0)[:, None]
+        votes = np.bincount(node_trk.astype(np.int64) * L + node_label, minlength=K * L)
+        return votes.reshape(K, L) + 0.5 * sums / np.maximum(length, 1.0)[:, None]
     return sums if power == 1.0 else sums ** (1.0 / power)
 
 

@@ -172,8 +172,10 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
         tracklets = build_tracklets(positions, features, frame_rate, params)
     nodes = tracklets.nodes
     conf_rows = confidences.reshape(T * P, L)
-    flat = nodes.flat[tracklets.order]
-    seq = node_argmax(conf_rows, flat)
+    order = tracklets.order
+    flat = nodes.flat[order]
+    node_label = node_argmax(conf_rows, nodes.flat)
+    seq = node_label[order]
     fixed = fixes_array(fixes, (T, P), null).ravel()[flat]
 
     starts = tracklets.starts
@@ -182,12 +184,14 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     starts = apply_cuts(starts, fix_cuts(fixed_seq, seq, starts))
 
     K = len(starts) - 1
-    trk = np.repeat(np.arange(K), np.diff(starts))
-    scores = tracklet_scores(conf_rows, flat, seq, starts, params.q)
+    trk = np.repeat(np.arange(K, dtype=np.int32), np.diff(starts))
+    node_trk = np.empty_like(trk)
+    node_trk[order] = trk
+    scores = tracklet_scores(conf_rows, nodes.flat, node_trk, node_label, K, params.q)
     forced = np.full(K, FIX_NONE, np.int32)
     has = fixed != FIX_NONE
     forced[trk[has]] = fixed[has]  # one distinct fix per tracklet after the cuts
-    frame = nodes.frame[tracklets.order]
+    frame = nodes.frame[order]
     lab = resolve_conflicts(frame, trk, scores, forced, fixed, T, params.candidates)
 
     conf = normalised_scores(scores, starts, params.q)[trk, lab].astype(np.float32)
