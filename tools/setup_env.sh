@@ -11,7 +11,10 @@ if ! command -v "$PY" >/dev/null; then
   exit 2
 fi
 [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
-if ! "$VENV/bin/python" -c "import bpy, ezc3d, onnxruntime, pytest, matplotlib, c3d" 2>/dev/null; then
+# Reinstall only when the requirements changed since the last successful install.
+stamp="$(cat requirements.txt requirements-dev.txt; echo "bpy==${ROMO_BPY:-4.2.0}")"
+if [ "$(cat "$VENV/.romo-requirements" 2>/dev/null)" != "$stamp" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip
   "$VENV/bin/python" -m pip install -q -r requirements-dev.txt "bpy==${ROMO_BPY:-4.2.0}"
+  printf '%s' "$stamp" > "$VENV/.romo-requirements"
 fi
