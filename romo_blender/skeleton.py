@@ -311,9 +311,13 @@ def attach(global_rot: np.ndarray, joint_pos: np.ndarray, joints: np.ndarray,
     """World positions [T, K, 3] of points riding joints [K] at rest offsets [K, 3]
     (or per-frame [T, K, 3])."""
     off = np.asarray(local_offsets, dtype=global_rot.dtype)
-    G = global_rot[:, joints]
-    moved = G @ off[..., None] if off.ndim == 3 else G @ off[None, :, :, None]
-    return joint_pos[:, joints] + moved[..., 0]
+    joints = np.asarray(joints)
+    Gj = np.moveaxis(global_rot, 1, 0)[joints]  # [K, T, 3, 3], a fast gather on FK output
+    if off.ndim == 3:
+        moved = np.einsum("ktij,ktj->kti", Gj, np.ascontiguousarray(np.moveaxis(off, 1, 0)))
+    else:
+        moved = np.einsum("ktij,kj->kti", Gj, off)
+    return np.ascontiguousarray((np.moveaxis(joint_pos, 1, 0)[joints] + moved).transpose(1, 0, 2))
 
 
 def end_site_positions(skel: Skeleton, global_rot, joint_pos) -> np.ndarray:

@@ -467,14 +467,14 @@ class FrameBatch:
 
 
 class MotionPool:
-    """Pre-generated procedural poses (rotation vectors, root at the origin, facing -Y)
+    """Pre-generated procedural poses (local rotation matrices, float32)
     from which batches draw frames; poses are spaced ``spacing`` seconds apart in many
     independent clips, and the pool regenerates itself after ``reuse`` passes."""
 
     def __init__(self, rng: np.random.Generator, size: int = 24000, spacing: float = 0.1,
                  clip_frames: int = 600, reuse: int = 24):
         self.rng, self.size, self.spacing, self.clip, self.reuse = rng, size, spacing, clip_frames, reuse
-        self.rotvec = None
+        self.rot = None  # float32 [size, J, 3, 3] local rotations
         self.used = 0
 
     def _refill(self):
@@ -484,47 +484,69 @@ class MotionPool:
             m = procedural_motion(self.clip, self.rng, skeleton=ref,
                                   times=np.arange(self.clip) * self.spacing + self.rng.uniform(0, 1000))
             rvs.append(m.rotvec)  # root heading is random anyway (batches add a yaw)
-        self.rotvec = np.concatenate(rvs)[: self.size].astype(np.float32)
+        self.rot = rotvec_to_matrix(np.concatenate(rvs)[: self.size].astype(np.float32))
         self.used = 0
 
     def draw(self, n: int) -> np.ndarray:
-        if self.rotvec is None or self.used >= self.reuse * self.size:
+        """Local rotations float32 [n, J, 3, 3] of n random pool poses."""
+        if self.rot is None or self.used >= self.reuse * self.size:
             self._refill()
         self.used += n
-        return self.rotvec[self.rng.integers(0, len(self.rotvec), n)]
+        return self.rot[self.rng.integers(0, len(self.rot), n)]
 
 
 _POOLS: Dict[int, MotionPool] = {}
 
 
 def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", max_points: Optional[int] = None,
-                  frames_per_subject: int = 128, pool: Optional[MotionPool] = None,
-                  with_twist: bool = False) -> FrameBatch:
+                  frames_per_subject: int = 256, pool: Optional[MotionPool] = None,
+                  with_twist: bool = False, workers: int = 2) -> FrameBatch:
     """A batch of ``n`` independent synthetic frames for training.
 
     Args:
         layout: a Layout or layout name/path ("production", "cmu41", "my.toml").
         n: number of frames.
-        rng: numpy Generator; the same generator state gives the same batch.
+        rng: numpy Generator; the same generator state (and pool state) gives the same batch.
         noise: preset name or NoiseConfig. Used here: per-part ``occlusion`` (i.i.d. per
             sample), ``frame_ghosts`` (0-3 ghosts per part per frame, drawn from a Gaussian
-            at the part's marker median with the part's per-axis spread, SOMA style),
+            at the part's marker centre with the part's per-axis spread, SOMA style),
             ``measurement_sd``/``shift_*``/``uniform_jitter``, ``rotate``/``translate``.
         max_points: padded cloud size P (default: markers + 3 ghosts per part).
         frames_per_subject: frames sharing one random subject (proportions, placement).
-        pool: a MotionPool to draw poses from (default: one per process, kept between calls).
+        pool: a MotionPool to draw poses from (default: one per generator, kept between
+            calls; its first fill takes a few seconds).
         with_twist: also compute twist angles (slower).
+        workers: threads for large batches (numpy releases the GIL; 2 suits 2 cores).
 
-    Returns a FrameBatch (see its fields). Each frame's points are shuffled; ``labels``
-    gives the true marker index of every point (-1 ghost, -2 padding). Frames whose visible
-    markers and ghosts exceed ``max_points`` are truncated (ghosts dropped first).
+    Returns a FrameBatch (see its fields; all float32). Each frame's points are shuffled;
+    ``labels`` gives the true marker index of every point (-1 ghost, -2 padding). Frames
+    whose visible markers and ghosts exceed ``max_points`` are truncated (ghosts first).
+    Poses come from the procedural generator (all activities, fingers included), each
+    frame is turned by a random yaw and moved by the preset's translation, and the lowest
+    marker sits one marker radius above the floor.
     """
     layout = load_layout(layout)
     cfg = noise_config(noise)
-    M = layout.n_markers
     if pool is None:
         pool = _POOLS.setdefault(id(rng), MotionPool(np.random.default_rng(rng.integers(1 << 62))))
-    rv = pool.draw(n)
+    R = pool.draw(n)
+    chunks = max(1, min(workers, n // 4096))
+    if chunks == 1:
+        return _sample_chunk(layout, cfg, R, rng, max_points, frames_per_subject, with_twist)
+    from concurrent.futures import ThreadPoolExecutor
+    edges = np.linspace(0, n, chunks + 1).astype(int)
+    rngs = rng.spawn(chunks)
+    with ThreadPoolExecutor(chunks) as ex:
+        parts = list(ex.map(lambda k: _sample_chunk(layout, cfg, R[edges[k]:edges[k + 1]], rngs[k], max_points,
+                                                     frames_per_subject, with_twist), range(chunks)))
+    out = {f: np.concatenate([getattr(p, f) for p in parts]) for f in
+           ("points", "mask", "labels", "markers", "visible", "joints", "offsets")}
+    twist = np.concatenate([p.twist for p in parts]) if with_twist else None
+    return FrameBatch(local_rot=R, twist=twist, **out)
+
+
+def _sample_chunk(layout, cfg, R, rng, max_points, frames_per_subject, with_twist) -> FrameBatch:
+    n, M = len(R), layout.n_markers
     # random subjects, one per chunk of frames
     n_sub = int(np.ceil(n / frames_per_subject))
     subs = [sample_subject(layout, rng) for _ in range(n_sub)]
@@ -532,7 +554,6 @@ def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", 
     f32 = np.float32
     offsets = np.stack([s.skeleton.offsets for s in subs]).astype(f32)[which]
     moffs = np.stack([s.marker_offsets for s in subs]).astype(f32)[which]
-    R = rotvec_to_matrix(rv)
     yaw, shift = _global_transform(cfg, rng, n)
     R[:, 0] = yaw_matrix(yaw).astype(f32) @ R[:, 0]
     G, P = forward_kinematics(R, offsets, np.zeros((n, 3), dtype=f32))
@@ -581,9 +602,8 @@ def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", 
     vis_out = np.zeros((n, M), dtype=bool)
     r, c = np.nonzero(labels >= 0)
     vis_out[r, labels[r, c]] = True
-    batch = FrameBatch(points=pts, mask=mask, labels=labels, markers=markers.astype(np.float32),
-                       visible=vis_out, joints=P.astype(np.float32), local_rot=R.astype(np.float32),
-                       offsets=offsets.astype(np.float32))
+    batch = FrameBatch(points=pts, mask=mask, labels=labels, markers=markers,
+                       visible=vis_out, joints=np.ascontiguousarray(P), local_rot=R, offsets=offsets)
     if with_twist:
         from .skeleton import swing_twist
         batch.twist = swing_twist(R, bone_axes(subs[0].skeleton))[1].astype(np.float32)
