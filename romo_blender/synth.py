@@ -495,7 +495,7 @@ class MotionPool:
         return self.rot[self.rng.integers(0, len(self.rot), n)]
 
 
-_POOLS: Dict[int, MotionPool] = {}
+_DEFAULT_POOL: List[MotionPool] = []  # one per process, made on first use
 
 
 def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", max_points: Optional[int] = None,
@@ -506,15 +506,16 @@ def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", 
     Args:
         layout: a Layout or layout name/path ("production", "cmu41", "my.toml").
         n: number of frames.
-        rng: numpy Generator; the same generator state (and pool state) gives the same batch.
+        rng: numpy Generator; the same generator state and pool state give the same batch
+            (pass your own ``pool`` for exact reproducibility).
         noise: preset name or NoiseConfig. Used here: per-part ``occlusion`` (i.i.d. per
             sample), ``frame_ghosts`` (0-3 ghosts per part per frame, drawn from a Gaussian
             at the part's marker centre with the part's per-axis spread, SOMA style),
             ``measurement_sd``/``shift_*``/``uniform_jitter``, ``rotate``/``translate``.
         max_points: padded cloud size P (default: markers + 3 ghosts per part).
         frames_per_subject: frames sharing one random subject (proportions, placement).
-        pool: a MotionPool to draw poses from (default: one per generator, kept between
-            calls; its first fill takes a few seconds).
+        pool: a MotionPool to draw poses from (default: one shared per process, kept
+            between calls; its first fill takes a few seconds).
         with_twist: also compute twist angles (slower).
         workers: threads for large batches (numpy releases the GIL; 2 suits 2 cores).
 
@@ -528,7 +529,9 @@ def sample_frames(layout, n: int, rng: np.random.Generator, noise="production", 
     layout = load_layout(layout)
     cfg = noise_config(noise)
     if pool is None:
-        pool = _POOLS.setdefault(id(rng), MotionPool(np.random.default_rng(rng.integers(1 << 62))))
+        if not _DEFAULT_POOL:
+            _DEFAULT_POOL.append(MotionPool(np.random.default_rng(rng.integers(1 << 62))))
+        pool = _DEFAULT_POOL[0]
     R = pool.draw(n)
     chunks = max(1, min(workers, n // 4096))
     if chunks == 1:

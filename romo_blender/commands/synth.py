@@ -6,7 +6,7 @@ import numpy as np
 
 from ..c3d_io import write_c3d
 from ..errors import RomoError
-from ..layouts import available_layouts
+from ..layouts import available_layouts, load_layout
 from ..motion import ACTIVITIES, procedural_motion
 from ..synth import NOISE_PRESETS, generate_take, sample_subject
 
@@ -37,8 +37,6 @@ def truth_path(c3d_path: str) -> str:
 
 
 def run(args) -> int:
-    from ..layouts import load_layout
-
     out = os.fspath(args.output)
     if not out.lower().endswith(".c3d"):
         raise RomoError("output must end in .c3d", out)
