@@ -1,0 +1,210 @@
+"""Hybrid inverse kinematics (RoMo, "Hybrid Inverse Kinematics-based Solving"), numpy only.
+
+From estimated global joint positions ``J`` [T, J, 3] (plus, optionally, end-site
+positions), per-joint twist angles and the take's bone offsets, solve the root
+translation and every joint's local rotation on the template skeleton, one joint at a
+time along the kinematic tree, each step vectorised over frames:
+
+* root: orientation by Kabsch (SVD) of the template vectors pelvis -> (hips, spine1) onto
+  the estimated ones, translation = estimated pelvis;
+* a joint with one child: swing = Rodrigues rotation of the rest bone axis onto the
+  estimated bone direction, in the parent's frame, then ``R = swing @ twist`` (twist about
+  the rest bone axis, from the input angles; the convention of skeleton.swing_twist);
+* a joint with several children (spine3, wrists) or a leaf with an end site estimate
+  (feet, head, finger tips): Kabsch over all child directions (a single end site: swing
+  plus twist as above); a leaf without one keeps only its twist.
+
+FK correction (the paper's point): the bone direction is ``J_child - J'_joint`` where
+``J'`` comes from forward kinematics of the template with the rotations solved so far, so
+a parent's error is corrected by its children instead of accumulating down the chain.
+``fk_correction=False`` uses ``J_child - J_joint`` (the ablation "w/o global joint
+position").
+
+Conventions are skeleton.py's: rest frames equal the world frame (Z up, subject faces -Y),
+``G_j = G_parent @ R_j``, ``p_j = p_parent + G_parent @ offsets[j]``. Quaternions are
+(w, x, y, z), w >= 0, as Blender's ``rotation_quaternion``.
+"""
+
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+
+from .errors import RomoError
+from .rotations import rotation_between
+from .skeleton import PARENTS, Skeleton, bone_axes, forward_kinematics, make_skeleton, twist_matrix
+
+
+@dataclass
+class IKResult:
+    root_pos: np.ndarray  # [T, 3] root (pelvis) translation, metres
+    local_rot: np.ndarray  # [T, J, 3, 3] local rotations (root: global)
+    global_rot: np.ndarray  # [T, J, 3, 3]
+    joint_pos: np.ndarray  # [T, J, 3] FK of the solved rotations on the skeleton
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
+    """Rotations R [..., 3, 3] minimising sum_k w_k |R src_k - dst_k|^2 (no translation).
+
+    src, dst [..., K, 3]; src may be [K, 3] shared by all. Proper rotations only (det +1).
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if weights is not None:
+        dst = dst * np.asarray(weights, dtype=np.float64)[..., None]
+    H = np.einsum("...ki,...kj->...ij", dst, np.broadcast_to(src, dst.shape))  # sum d s^T
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d = np.where(d == 0, 1.0, d)
+    U = U.copy()
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+def children_of(parents=PARENTS) -> List[List[int]]:
+    ch: List[List[int]] = [[] for _ in parents]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            ch[p].append(j)
+    return ch
+
+
+def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = None,
+             end_positions: Optional[np.ndarray] = None, fk_correction: bool = True) -> IKResult:
+    """Hybrid IK (see the module docstring).
+
+    joints [T, J, 3] estimated global joint positions; skel: the take's skeleton (its
+    ``offsets`` are the constant bone offsets; end offsets give leaf directions);
+    twist [T, J] radians about each rest bone axis (None = 0); end_positions [T, E, 3]
+    estimated end sites in ``skel.end_names`` order (None: leaves keep only their twist).
+    """
+    P = np.asarray(joints, dtype=np.float64)
+    if P.ndim != 3 or P.shape[1:] != (skel.n_joints, 3):
+        raise RomoError(f"joints must be [T, {skel.n_joints}, 3], got {P.shape}")
+    T, J = P.shape[:2]
+    tw = np.zeros((T, J)) if twist is None else np.asarray(twist, dtype=np.float64)
+    off = np.asarray(skel.offsets, dtype=np.float64)
+    parents = np.asarray(skel.parents)
+    axes = bone_axes(skel)
+    ch = children_of(parents)
+    # targets per joint: (template vector in the joint's rest frame, estimated world point)
+    ends = {}
+    if end_positions is not None:
+        E = np.asarray(end_positions, dtype=np.float64)
+        for e, j in enumerate(skel.end_parents):
+            ends.setdefault(int(j), []).append((skel.end_offsets[e], E[:, e]))
+    L = np.empty((T, J, 3, 3))
+    G = np.empty((T, J, 3, 3))
+    Pf = np.empty((T, J, 3))
+    for j in range(J):
+        p = parents[j]
+        targets = [(off[c], P[:, c]) for c in ch[j]] + ([] if ch[j] else ends.get(j, []))
+        if p < 0:
+            Gp = np.broadcast_to(np.eye(3), (T, 3, 3))
+            Pf[:, j] = P[:, j]
+        else:
+            Gp = G[:, p]
+            Pf[:, j] = Pf[:, p] + np.einsum("tik,k->ti", Gp, off[j])
+        base = Pf[:, j] if fk_correction else P[:, j]
+        # estimated child vectors in the parent's frame (the joint's rest frame at R = I)
+        d = [np.einsum("tki,tk->ti", Gp, pt - base) for _, pt in targets]
+        if len(targets) >= 2:
+            L[:, j] = kabsch(np.stack([t for t, _ in targets]), np.stack(d, 1))
+        else:
+            R_tw = twist_matrix(tw[:, j], axes[j])
+            if targets:
+                L[:, j] = rotation_between(np.broadcast_to(axes[j], d[0].shape), d[0]) @ R_tw
+            else:
+                L[:, j] = R_tw
+        G[:, j] = L[:, j] if p < 0 else Gp @ L[:, j]
+    return IKResult(root_pos=P[:, 0].copy(), local_rot=L, global_rot=G, joint_pos=Pf)
+
+
+def skeleton_from_offsets(offsets: np.ndarray, height: Optional[float] = None) -> Skeleton:
+    """The take's skeleton from estimated bone offsets [J, 3] (or per-frame [T, J, 3],
+    averaged so bone lengths are constant). End sites are the template's, scaled by the
+    ratio of the estimated to the template leg+torso length."""
+    off = np.asarray(offsets, dtype=np.float64)
+    if off.ndim == 3:
+        off = off.mean(0)
+    ref = make_skeleton()
+    # height proxy: root rest height + spine/neck/head chain
+    chain = [3, 6, 9, 12, 15]
+    est = off[0, 2] + sum(np.linalg.norm(off[c]) for c in chain)
+    tmpl = ref.offsets[0, 2] + sum(np.linalg.norm(ref.offsets[c]) for c in chain)
+    ratio = est / tmpl
+    h = height if height is not None else float(np.clip(ref.height * ratio, 0.5, 2.6))
+    skel = make_skeleton(h)
+    skel.offsets = off.copy()
+    return skel
+
+
+def fk(result_local: np.ndarray, skel: Skeleton, root_pos: np.ndarray):
+    """Forward kinematics convenience: (global_rot, joint_pos)."""
+    return forward_kinematics(result_local, skel.offsets, root_pos, skel.parents)
+
+
+# ---------------------------------------------------------------- quaternions (w, x, y, z)
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """[..., 3, 3] -> [..., 4] unit quaternions (w, x, y, z) with w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    # Shepperd: pick the largest of 4w^2, 4x^2, 4y^2, 4z^2 for stability
+    cand = np.stack([tr, m00 - m11 - m22, m11 - m00 - m22, m22 - m00 - m11], -1)
+    k = np.argmax(cand, -1)
+    q = np.empty(R.shape[:-2] + (4,))
+    s = np.sqrt(np.maximum(1.0 + np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-12)) * 2.0
+    r10, r01 = R[..., 1, 0], R[..., 0, 1]
+    r20, r02 = R[..., 2, 0], R[..., 0, 2]
+    r21, r12 = R[..., 2, 1], R[..., 1, 2]
+    opts = [
+        np.stack([0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1),
+        np.stack([(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s], -1),
+        np.stack([(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s], -1),
+        np.stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s], -1),
+    ]
+    for i in range(4):
+        q = np.where((k == i)[..., None], opts[i], q)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Flip signs along the time axis (axis 0) so consecutive keys interpolate the short way
+    (Blender interpolates quaternion fcurves component-wise)."""
+    q = np.array(q, dtype=np.float64, copy=True)
+    if len(q) < 2:
+        return q
+    dots = np.sum(q[1:] * q[:-1], -1)
+    sign = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    q[1:] *= sign[..., None]
+    return q
+
+
+def rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
+    """Geodesic angle (degrees) between rotations, [...]."""
+    Rd = np.swapaxes(R_est, -1, -2) @ R_true
+    c = np.clip((np.trace(Rd, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.degrees(np.arccos(c))
+
+
+def truth_skeleton(truth: dict) -> Skeleton:
+    """The subject's skeleton (end sites included) from a synthetic take's truth dict."""
+    from .skeleton import SEGMENTS
+    scales = {k: float(truth[f"subject_scale_{k}"]) for k in SEGMENTS if f"subject_scale_{k}" in truth}
+    skel = make_skeleton(float(truth["subject_height"]), scales)
+    skel.offsets = np.asarray(truth["bone_offsets"], dtype=np.float64).copy()
+    return skel
