@@ -9,7 +9,7 @@ from bpy_extras.io_utils import ImportHelper
 from ..romo_blender.c3d_io import read_c3d
 from ..romo_blender.errors import RomoError
 from ..romo_blender.keyframes import rate_to_fps, scene_frames
-from .empties import create_marker_empties, ensure_collection
+from .markers import create_markers, ensure_collection
 from .take_store import store_capture
 
 
@@ -29,7 +29,7 @@ def import_capture(context, capture, source_path, scale=1.0, keep_scene_rate=Fal
     collection = ensure_collection(capture.name or "take")
     collection["romo_frame_rate"] = capture.frame_rate
     collection["romo_scale"] = scale
-    create_marker_empties(capture, collection, frames, scale, progress)
+    create_markers(capture, collection, frames, scale, progress)
     store_capture(collection, capture, source_path, up_axis)
     if not keep_scene_rate:
         apply_scene_timing(scene, capture, frames)

@@ -1,0 +1,90 @@
+"""Marker objects of a take in one collection, animated in bulk (no bpy.ops).
+
+Raw points become empties. Labelled markers become small spheres sharing one
+mesh, with a material per body part, so Solid mode shows body / left hand /
+right hand / unlabelled apart without touching the user's shading settings.
+"""
+
+import bpy
+
+from ..romo_blender.keyframes import point_keys
+from .fcurves import new_action_channels, write_fcurve
+
+MARKER_SIZE = 0.0125  # metres: a 25 mm marker, visible without hiding the body
+PART_COLOURS = {
+    "body": (0.95, 0.55, 0.1, 1.0),
+    "left_hand": (0.15, 0.45, 0.95, 1.0),
+    "right_hand": (0.15, 0.8, 0.3, 1.0),
+    "unlabelled": (0.5, 0.5, 0.5, 1.0),
+}
+
+
+def ensure_collection(name: str, parent=None):
+    coll = bpy.data.collections.new(name)
+    (parent or bpy.context.scene.collection).children.link(coll)
+    return coll
+
+
+def part_material(part: str):
+    name = f"RoMo {part.replace('_', ' ')}"
+    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+    mat.diffuse_color = PART_COLOURS.get(part, PART_COLOURS["unlabelled"])
+    return mat
+
+
+def marker_mesh(scale: float):
+    """One low-poly sphere mesh shared by every labelled marker of this size."""
+    name = f"RoMo marker {scale:g}"
+    mesh = bpy.data.meshes.get(name)
+    if mesh is None:
+        import bmesh
+        mesh = bpy.data.meshes.new(name)
+        bm = bmesh.new()
+        bmesh.ops.create_icosphere(bm, subdivisions=1, radius=MARKER_SIZE * scale)
+        bm.to_mesh(mesh)
+        bm.free()
+    return mesh
+
+
+def new_marker_object(label: str, part: str = None, scale: float = 1.0):
+    if part is None:
+        obj = bpy.data.objects.new(label, None)
+        obj.empty_display_type = "SPHERE"
+        obj.empty_display_size = MARKER_SIZE * scale
+        return obj
+    obj = bpy.data.objects.new(label, marker_mesh(scale))
+    obj.material_slots[0].link = "OBJECT"
+    obj.material_slots[0].material = part_material(part)
+    obj["romo_part"] = part
+    return obj
+
+
+def animate_marker(obj, keys, action_name: str, group: str):
+    fcurves = new_action_channels(obj, action_name)
+    for axis in range(3):
+        write_fcurve(fcurves, "location", axis, keys.frames, keys.location[:, axis], group)
+    for path in ("hide_viewport", "hide_render"):
+        write_fcurve(fcurves, path, 0, keys.hide_frames, keys.hide_values, group, "CONSTANT")
+
+
+def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=None):
+    """One animated object per capture column, in column order.
+
+    parts: None for raw empties, else the body part of each column (labelled spheres).
+    """
+    objects = []
+    visible = capture.visible
+    for col in range(capture.n_points):
+        label = capture.labels[col] or f"*{col}"
+        obj = new_marker_object(label, None if parts is None else parts[col], scale)
+        obj["romo_column"] = int(col)
+        obj["romo_label"] = label
+        if capture.subjects[col]:
+            obj["romo_subject"] = capture.subjects[col]
+        collection.objects.link(obj)
+        keys = point_keys(capture, col, frames, scale, visible)
+        animate_marker(obj, keys, f"{collection.name}|{label}", label)
+        objects.append(obj)
+        if progress is not None:
+            progress(col + 1)
+    return objects
