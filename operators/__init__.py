@@ -2,9 +2,9 @@
 
 import bpy
 
-from . import import_c3d, take_store
+from . import import_c3d, settings, take_store
 
-MODULES = (import_c3d, take_store)
+MODULES = (settings, import_c3d, take_store)
 
 
 def register():
@@ -15,10 +15,14 @@ def register():
             menu.append(fn)
         for handlers, fn in getattr(mod, "HANDLERS", ()):
             handlers.append(fn)
+        if hasattr(mod, "register_props"):
+            mod.register_props()
 
 
 def unregister():
     for mod in reversed(MODULES):
+        if hasattr(mod, "unregister_props"):
+            mod.unregister_props()
         for handlers, fn in getattr(mod, "HANDLERS", ()):
             if fn in handlers:
                 handlers.remove(fn)

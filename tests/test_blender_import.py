@@ -106,3 +106,16 @@ def test_import_is_one_undo_step(scene, tmp_path):
         assert "walk" not in bpy.data.collections
         bpy.ops.ed.redo()
         assert "walk" in bpy.data.collections
+
+
+def test_sidebar_and_settings_are_registered(scene):
+    import bpy
+    for name in ("ROMO_PT_main", "ROMO_PT_import", "ROMO_PT_label", "ROMO_PT_solve"):
+        assert hasattr(bpy.types, name), name
+    settings = scene.romo
+    assert settings.layout in ("production", "cmu41")
+    params = settings.tracklet_params()
+    assert params.th_pos == pytest.approx(settings.th_pos)
+    settings.layout = "CUSTOM"
+    with pytest.raises(Exception, match="no layout file"):
+        settings.layout_name()

@@ -1,25 +1,97 @@
-"""The RoMo sidebar tab in the 3D viewport: the steps in order."""
+"""The RoMo sidebar tab in the 3D viewport: the steps in order, one sub-panel each.
+
+Panels only draw settings and call operators; a step whose operator is not
+available in this build is shown greyed out with a note instead of a button.
+"""
 
 import bpy
 
 
-class ROMO_PT_main(bpy.types.Panel):
-    bl_label = "RoMo"
-    bl_idname = "ROMO_PT_main"
+def takes():
+    return [c for c in bpy.data.collections if "romo_source" in c]
+
+
+def step_button(layout, idname, text, icon="NONE"):
+    module, name = idname.split(".", 1)
+    cls_name = f"{module.upper()}_OT_{name}"
+    row = layout.row()
+    if hasattr(bpy.types, cls_name):
+        row.operator(idname, text=text, icon=icon)
+    else:
+        row.enabled = False
+        row.label(text=f"{text} (not available: enable it or wait for this build)", icon=icon)
+
+
+class RomoPanel:
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "RoMo"
 
+
+class ROMO_PT_main(RomoPanel, bpy.types.Panel):
+    bl_label = "RoMo"
+    bl_idname = "ROMO_PT_main"
+
+    def draw(self, context):
+        settings = context.scene.romo
+        col = self.layout.column()
+        col.prop(settings, "layout")
+        if settings.layout == "CUSTOM":
+            col.prop(settings, "layout_file", text="")
+
+
+class ROMO_PT_import(RomoPanel, bpy.types.Panel):
+    bl_label = "1. Import"
+    bl_parent_id = "ROMO_PT_main"
+
     def draw(self, context):
         layout = self.layout
-        box = layout.box()
-        box.label(text="1. Import", icon="IMPORT")
-        box.operator("romo.import_c3d", text="Import C3D...")
-        takes = [c for c in bpy.data.collections if "romo_source" in c]
-        for coll in takes:
-            row = box.row()
+        layout.operator("romo.import_c3d", text="Import C3D...", icon="IMPORT")
+        for coll in takes():
+            row = layout.row()
             row.label(text=coll.name, icon="OUTLINER_COLLECTION")
             row.label(text=f"{len(coll.objects)} pts, {coll.get('romo_frame_rate', 0):g} Hz")
 
 
-CLASSES = (ROMO_PT_main,)
+class ROMO_PT_label(RomoPanel, bpy.types.Panel):
+    bl_label = "2. Label"
+    bl_parent_id = "ROMO_PT_main"
+
+    def draw(self, context):
+        settings = context.scene.romo
+        col = self.layout.column(align=True)
+        for name in ("lambda_fet", "th_pos", "th_fet", "q", "window", "null_threshold"):
+            col.prop(settings, name)
+        step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
+
+
+class ROMO_PT_review(RomoPanel, bpy.types.Panel):
+    bl_label = "3. Review & Fix"
+    bl_parent_id = "ROMO_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        step_button(self.layout, "romo.relabel", "Re-label with my fixes", "FILE_REFRESH")
+
+
+class ROMO_PT_solve(RomoPanel, bpy.types.Panel):
+    bl_label = "4. Solve"
+    bl_parent_id = "ROMO_PT_main"
+
+    def draw(self, context):
+        self.layout.prop(context.scene.romo, "max_fill_gap")
+        step_button(self.layout, "romo.solve", "Solve", "ARMATURE_DATA")
+
+
+class ROMO_PT_export(RomoPanel, bpy.types.Panel):
+    bl_label = "5. Export"
+    bl_parent_id = "ROMO_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        step_button(self.layout, "romo.export_c3d", "Labelled C3D...", "EXPORT")
+        step_button(self.layout, "export_anim.bvh", "BVH...", "EXPORT")
+        step_button(self.layout, "export_scene.fbx", "FBX...", "EXPORT")
+
+
+CLASSES = (ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)

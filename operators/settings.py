@@ -1,0 +1,72 @@
+"""Per-scene RoMo settings (saved in the .blend), mapped one to one onto the core's
+parameter dataclasses, and the add-on preferences holding their defaults."""
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..romo_blender.errors import RomoError
+from ..romo_blender.layouts import available_layouts
+from ..romo_blender.tracklets import TrackletParams
+
+_DEFAULTS = TrackletParams()
+
+
+def _layout_items(_self, _context):
+    items = [(name, name, f"Built-in marker layout '{name}'") for name in available_layouts()]
+    items.append(("CUSTOM", "Custom file", "A layout TOML file of your own (see the README)"))
+    return items
+
+
+class RomoSettings(bpy.types.PropertyGroup):
+    layout: EnumProperty(name="Layout", items=_layout_items,
+                         description="Marker layout (and its trained models) of this capture")
+    layout_file: StringProperty(name="Layout File", subtype="FILE_PATH",
+                                description="Custom layout TOML, used when Layout is 'Custom file'")
+    lambda_fet: FloatProperty(
+        name="Feature Weight", default=_DEFAULTS.lambda_fet, min=0.0, soft_max=2.0, unit="LENGTH",
+        description="lambda_fet (m): how much network feature dissimilarity counts against "
+                    "joining two points into one trajectory; 0 uses positions only")
+    th_pos: FloatProperty(
+        name="Max Step", default=_DEFAULTS.th_pos, min=0.001, soft_max=0.5, unit="LENGTH",
+        description="th_pos (m per 120 Hz frame): a point moving further than this between "
+                    "frames starts a new trajectory; scaled for other frame rates")
+    th_fet: FloatProperty(
+        name="Max Feature Distance", default=_DEFAULTS.th_fet, min=0.0, max=2.0,
+        description="th_fet (cosine distance 0-2): points less alike than this are never joined")
+    q: FloatProperty(
+        name="Vote Norm q", default=_DEFAULTS.q, min=0.0, soft_max=4.0,
+        description="L-q norm of per-frame confidences over a trajectory: 0 = majority vote, "
+                    "1 = sum of confidences, higher trusts confident frames more")
+    window: IntProperty(
+        name="Bridge Gaps", default=_DEFAULTS.window, min=1, soft_max=30,
+        description="Largest gap (120 Hz frames) one trajectory may jump over; 1 = adjacent frames only")
+    null_threshold: FloatProperty(
+        name="Null Below", default=0.2, min=0.0, max=1.0, subtype="FACTOR",
+        description="A point whose best label confidence is below this stays unlabelled")
+    max_fill_gap: IntProperty(
+        name="Max Fill Gap", default=60, min=0, soft_max=600,
+        description="Gaps longer than this many frames are left open instead of filled before solving")
+
+    def tracklet_params(self) -> TrackletParams:
+        params = TrackletParams(lambda_fet=self.lambda_fet, th_pos=self.th_pos, th_fet=self.th_fet,
+                                q=self.q, window=self.window)
+        params.check()
+        return params
+
+    def layout_name(self) -> str:
+        if self.layout == "CUSTOM":
+            if not self.layout_file:
+                raise RomoError("Layout is 'Custom file' but no layout file is set")
+            return bpy.path.abspath(self.layout_file)
+        return self.layout
+
+
+CLASSES = (RomoSettings,)
+
+
+def register_props():
+    bpy.types.Scene.romo = bpy.props.PointerProperty(type=RomoSettings)
+
+
+def unregister_props():
+    del bpy.types.Scene.romo
