@@ -24,12 +24,15 @@ Distances are in metres. Thresholds are specified per frame step of a 120 Hz
 capture and scale with elapsed time (see ``pos_radius``).
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
 
 REFERENCE_RATE = 120.0  # Hz at which th_pos and window are specified
+THREADS = min(2, os.cpu_count() or 1)  # edge building; 1 = all on the calling thread
 
 # The 27 cells around (and including) a cell: with cells as wide as the search
 # radius, every point within the radius lies in one of them.
@@ -89,73 +92,101 @@ def _bucket_count(points_per_frame: int) -> int:
     return m
 
 
+def _cell_hash(pos: np.ndarray, inv: np.float32, mask: int) -> np.ndarray:
+    """Bucket of each point's grid cell: a linear hash mod mask + 1, in int32
+    (wrapping int32 products keep the arithmetic mod 2^32, hence mod mask + 1)."""
+    h = np.zeros(len(pos), np.int32)
+    for k in range(3):
+        h += np.floor(pos[:, k] * inv).astype(np.int32) * np.int32(_HASH[k])
+    return h & np.int32(mask)
+
+
 def pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
                  table_size: int = 1 << 16) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``iter_pairs_within`` gathered into one (i, j, distance) triple."""
-    parts = list(iter_pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap, radius, table_size))
+    """All (i, j) with dst_frame[j] == src_frame[i] + gap and |src_pos[i] - dst_pos[j]| <= radius,
+    as (i int32, j int32, distance float32); see ``FrameGrid``."""
+    grid = FrameGrid(src_frame, src_pos, dst_frame, dst_pos, gap, radius, table_size)
+    parts = [p for p in map(grid.pairs, range(grid.n_chunks)) if p is not None]
     if not parts:
         e = np.zeros(0, np.int32)
         return e, e.copy(), np.zeros(0, np.float32)
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
-def iter_pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
-                      table_size: int = 1 << 16):
-    """All (i, j) with dst_frame[j] == src_frame[i] + gap and |src_pos[i] - dst_pos[j]| <= radius.
+class FrameGrid:
+    """Spatial hash for finding the points of frame t + gap near points of frame t.
 
     Both inputs must be sorted by frame. A uniform grid of cells ``radius``
     wide is hashed per frame into a dense bucket table covering a chunk of
     frames (``table_size`` buckets, sized to stay in cache), so a query is 27
-    table look-ups rather than a scan of the frame. Yields (i int32, j int32,
-    distance float32) per chunk of frames, small enough to stay in cache.
+    table look-ups rather than a scan of the frame. ``pairs(c)`` answers chunk
+    c on its own, so chunks can run on several threads.
     """
-    if len(src_frame) == 0 or len(dst_frame) == 0 or radius <= 0:
-        return
-    inv = np.float32(1.0 / radius)
-    n_buckets = _bucket_count(int(np.bincount(dst_frame).max()))
-    mask = n_buckets - 1
-    # Hashes reduced mod n_buckets up front: int32 keeps the look-ups light.
-    src_hash = ((np.floor(src_pos * inv).astype(np.int64) * _HASH).sum(axis=1) & mask).astype(np.int32)
-    dst_hash = ((np.floor(dst_pos * inv).astype(np.int64) * _HASH).sum(axis=1) & mask).astype(np.int32)
-    off_hash = ((_OFFSETS @ _HASH) & mask).astype(np.int32)[:, None]
-    # Coordinates as separate arrays: 1-D gathers are much faster than row gathers.
-    sx, sy, sz = (np.ascontiguousarray(src_pos[:, k]) for k in range(3))
-    dx, dy, dz = (np.ascontiguousarray(dst_pos[:, k]) for k in range(3))
-    chunk_frames = max(1, table_size // n_buckets)
-    r2 = np.float32(radius) ** 2
-    f_first = int(min(src_frame[0], dst_frame[0] - gap))
-    f_last = int(max(src_frame[-1], dst_frame[-1] - gap))
-    chunk_f0 = np.arange(f_first, f_last + chunk_frames + 1, chunk_frames)
-    src_at = np.searchsorted(src_frame, chunk_f0.astype(src_frame.dtype))
-    dst_at = np.searchsorted(dst_frame, (chunk_f0 + gap).astype(dst_frame.dtype))
-    for c in range(len(chunk_f0) - 1):
-        f0 = int(chunk_f0[c])
-        s0, s1 = int(src_at[c]), int(src_at[c + 1])
-        d0, d1 = int(dst_at[c]), int(dst_at[c + 1])
+
+    def __init__(self, src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
+                 table_size: int = 1 << 16):
+        self.n_chunks = 0
+        if len(src_frame) == 0 or len(dst_frame) == 0 or radius <= 0:
+            return
+        inv = np.float32(1.0 / radius)
+        self.n_buckets = _bucket_count(int(np.bincount(dst_frame).max()))
+        mask = self.n_buckets - 1
+        # Hashes reduced mod n_buckets up front: int32 keeps the look-ups light.
+        self.src_hash = _cell_hash(src_pos, inv, mask)
+        self.dst_hash = self.src_hash if dst_pos is src_pos else _cell_hash(dst_pos, inv, mask)
+        self.off_hash = ((_OFFSETS @ _HASH) & mask).astype(np.int32)[:, None]
+        # Coordinates as separate arrays: 1-D gathers are much faster than row gathers.
+        self.src_xyz = [np.ascontiguousarray(src_pos[:, k]) for k in range(3)]
+        self.dst_xyz = [np.ascontiguousarray(dst_pos[:, k]) for k in range(3)]
+        self.src_frame, self.dst_frame, self.gap = src_frame, dst_frame, gap
+        self.chunk_frames = max(1, table_size // self.n_buckets)
+        self.r2 = np.float32(radius) ** 2
+        f_first = int(min(src_frame[0], dst_frame[0] - gap))
+        f_last = int(max(src_frame[-1], dst_frame[-1] - gap))
+        self.chunk_f0 = np.arange(f_first, f_last + self.chunk_frames + 1, self.chunk_frames)
+        self.src_at = np.searchsorted(src_frame, self.chunk_f0.astype(src_frame.dtype))
+        self.dst_at = np.searchsorted(dst_frame, (self.chunk_f0 + gap).astype(dst_frame.dtype))
+        self.n_chunks = len(self.chunk_f0) - 1
+
+    def pairs(self, c: int):
+        """(i int32, j int32, distance float32) of chunk c, or None if it has none."""
+        f0 = int(self.chunk_f0[c])
+        s0, s1 = int(self.src_at[c]), int(self.src_at[c + 1])
+        d0, d1 = int(self.dst_at[c]), int(self.dst_at[c + 1])
         if s0 == s1 or d0 == d1:
-            continue
+            return None
+        nb = self.n_buckets
         # Bucket table of the destination nodes, indexed by source frame - f0.
-        dkey = (dst_frame[d0:d1] - np.int32(gap + f0)) * np.int32(n_buckets) + dst_hash[d0:d1]
+        dkey = (self.dst_frame[d0:d1] - np.int32(self.gap + f0)) * np.int32(nb) + self.dst_hash[d0:d1]
         order = np.argsort(dkey, kind="stable").astype(np.int32)
-        counts = np.bincount(dkey, minlength=chunk_frames * n_buckets).astype(np.int32)
-        starts = np.cumsum(counts, dtype=np.int32) - counts
-        sbase = (src_frame[s0:s1] - np.int32(f0)) * np.int32(n_buckets)
+        ds = np.take(dkey, order)
+        first_of = np.flatnonzero(np.r_[True, ds[1:] != ds[:-1]])
+        occupied = np.take(ds, first_of)
+        # Only occupied buckets are ever read from ``starts``.
+        counts = np.zeros(self.chunk_frames * nb, np.int32)
+        counts[occupied] = np.diff(np.r_[first_of, len(ds)])
+        starts = np.empty(self.chunk_frames * nb, np.int32)
+        starts[occupied] = first_of
+        sbase = (self.src_frame[s0:s1] - np.int32(f0)) * np.int32(nb)
         # One row of bucket keys per neighbour offset: [27, sources].
-        key = (((src_hash[None, s0:s1] + off_hash) & np.int32(mask)) + sbase).ravel()
-        cnt = counts[key]
+        key = (((self.src_hash[None, s0:s1] + self.off_hash) & np.int32(nb - 1)) + sbase).ravel()
+        # np.take / np.compress: several times faster than [] indexing here.
+        cnt = np.take(counts, key)
         hit = np.flatnonzero(cnt)
         if hit.size == 0:
-            continue
-        n = cnt[hit]
-        st = starts[key[hit]]
+            return None
+        n = np.take(cnt, hit)
+        st = np.take(starts, np.take(key, hit))
         first = np.cumsum(n) - n
         i = np.repeat((hit % (s1 - s0)).astype(np.int32) + np.int32(s0), n)
-        j = order[np.arange(first[-1] + n[-1], dtype=np.int32) + np.repeat(st - first, n)] + np.int32(d0)
-        d2 = (sx[i] - dx[j]) ** 2
-        d2 += (sy[i] - dy[j]) ** 2
-        d2 += (sz[i] - dz[j]) ** 2
-        near = d2 <= r2
-        yield i[near], j[near], np.sqrt(d2[near])
+        j = np.take(order, np.arange(first[-1] + n[-1], dtype=np.int32) + np.repeat(st - first, n))
+        j += np.int32(d0)
+        (sx, sy, sz), (dx, dy, dz) = self.src_xyz, self.dst_xyz
+        d2 = (np.take(sx, i) - np.take(dx, j)) ** 2
+        d2 += (np.take(sy, i) - np.take(dy, j)) ** 2
+        d2 += (np.take(sz, i) - np.take(dz, j)) ** 2
+        near = d2 <= self.r2
+        return np.compress(near, i), np.compress(near, j), np.sqrt(np.compress(near, d2))
 
 
 class FeatureCosine:
@@ -174,17 +205,22 @@ class FeatureCosine:
 
     def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
         """float32 cosine distances; callers pass cache-sized batches."""
-        cos = np.einsum("ij,ij->i", self.rows[flat_a], self.rows[flat_b], dtype=np.float32)
-        out = 1.0 - cos * self.inv[flat_a] * self.inv[flat_b]
+        cos = np.einsum("ij,ij->i", np.take(self.rows, flat_a, axis=0),
+                        np.take(self.rows, flat_b, axis=0), dtype=np.float32)
+        out = 1.0 - cos * np.take(self.inv, flat_a) * np.take(self.inv, flat_b)
         return np.clip(out, 0.0, 2.0, out=out)
 
 
 def sortable_key(weight: np.ndarray) -> np.ndarray:
     """int64 keys that order like (float32 weight, edge index): unique, for greedy ties."""
-    bits = np.asarray(weight, dtype=np.float32).view(np.int32).astype(np.int64)
+    key = np.asarray(weight, dtype=np.float32).view(np.int32).astype(np.int64)
     # Negative floats order backwards in their bit pattern.
-    bits = np.where(bits < 0, -(bits & 0x7FFFFFFF), bits)
-    return (bits << 32) + np.arange(len(bits), dtype=np.int64)
+    neg = key < 0
+    if neg.any():
+        key[neg] = -(key[neg] & 0x7FFFFFFF)
+    key <<= 32
+    key += np.arange(len(key), dtype=np.int64)
+    return key
 
 
 def greedy_matching(left: np.ndarray, right: np.ndarray, key: np.ndarray,
@@ -199,46 +235,56 @@ def greedy_matching(left: np.ndarray, right: np.ndarray, key: np.ndarray,
     accepted = np.zeros(len(key), bool)
     used_l = np.zeros(n_left, bool)
     used_r = np.zeros(n_right, bool)
-    live = np.arange(len(key), dtype=np.int32 if len(key) < 2 ** 31 else np.int64)
     best_l = np.empty(n_left, np.int64)
     best_r = np.empty(n_right, np.int64)
-    while live.size:
-        k, l, r = key[live], left[live], right[live]
+    live = None  # all edges, in the first round without copying them
+    k, l, r = key, left, right
+    while len(k):
         best_l[l] = _KEY_MAX
         best_r[r] = _KEY_MAX
         np.minimum.at(best_l, l, k)
         np.minimum.at(best_r, r, k)
-        win = (best_l[l] == k) & (best_r[r] == k)
-        accepted[live[win]] = True
-        used_l[l[win]] = True
-        used_r[r[win]] = True
-        keep = ~(used_l[l] | used_r[r])
-        live = live[keep]
+        win = (np.take(best_l, l) == k) & (np.take(best_r, r) == k)
+        accepted[win if live is None else np.compress(win, live)] = True
+        used_l[np.compress(win, l)] = True
+        used_r[np.compress(win, r)] = True
+        keep = ~(np.take(used_l, l) | np.take(used_r, r))
+        live = np.flatnonzero(keep) if live is None else np.compress(keep, live)
+        k, l, r = np.compress(keep, k), np.compress(keep, l), np.compress(keep, r)
     return accepted
 
 
-def _weighted_edges(nodes: Nodes, pairs, gap_scale, cosine: Optional[FeatureCosine],
+def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[FeatureCosine],
                     lambda_fet: float, th_fet: float, src_index=None, dst_index=None):
-    """Edges (i, j, w) from chunks of candidate pairs: weights in metres at
-    120 Hz, edges over th_fet dropped. Batches stay chunk-sized for the cache.
+    """Edges (i, j, w) of a grid query: weights in metres at 120 Hz, edges over
+    th_fet dropped. Chunks run on THREADS threads (numpy releases the GIL);
     ``src_index`` / ``dst_index`` map subset positions back to node indices."""
-    out_i, out_j, out_w = [], [], []
-    for i, j, d in pairs:
+
+    def chunk(c):
+        got = grid.pairs(c)
+        if got is None:
+            return None
+        i, j, d = got
         if src_index is not None:
-            i, j = src_index[i], dst_index[j]
+            i, j = np.take(src_index, i), np.take(dst_index, j)
         w = d * np.float32(gap_scale)
         if cosine is not None:
-            fd = cosine.distance(nodes.flat[i], nodes.flat[j])
+            fd = cosine.distance(np.take(nodes.flat, i), np.take(nodes.flat, j))
             keep = fd <= th_fet
-            w = (w + np.float32(lambda_fet) * fd)[keep]
-            i, j = i[keep], j[keep]
-        out_i.append(i)
-        out_j.append(j)
-        out_w.append(w)
-    if not out_i:
+            w = np.compress(keep, w + np.float32(lambda_fet) * fd)
+            i, j = np.compress(keep, i), np.compress(keep, j)
+        return i, j, w
+
+    if THREADS > 1 and grid.n_chunks > 1:
+        with ThreadPoolExecutor(THREADS) as pool:
+            parts = list(pool.map(chunk, range(grid.n_chunks)))
+    else:
+        parts = [chunk(c) for c in range(grid.n_chunks)]
+    parts = [p for p in parts if p is not None]
+    if not parts:
         e = np.zeros(0, np.int32)
         return e, e.copy(), np.zeros(0, np.float32)
-    return np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_w)
+    return tuple(np.concatenate(p) for p in zip(*parts))
 
 
 def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: float,
@@ -253,9 +299,8 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     succ = np.full(n, -1, np.int32)
     pred = np.full(n, -1, np.int32)
     scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
-    pairs = iter_pairs_within(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1,
-                              pos_radius(th_pos, frame_rate, 1))
-    i, j, w = _weighted_edges(nodes, pairs, scale, cosine, lambda_fet, th_fet)
+    grid = FrameGrid(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1, pos_radius(th_pos, frame_rate, 1))
+    i, j, w = _weighted_edges(nodes, grid, scale, cosine, lambda_fet, th_fet)
     won = greedy_matching(i, j, sortable_key(w), n, n)
     succ[i[won]] = j[won]
     pred[j[won]] = i[won]
@@ -274,9 +319,9 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     bi, bj, bw = [], [], []
     for gap in range(2, max_gap + 1):
         predicted = nodes.pos[tails] + vel * np.float32(gap)
-        pairs = iter_pairs_within(nodes.frame[tails], predicted, nodes.frame[heads],
-                                  nodes.pos[heads], gap, pos_radius(th_pos, frame_rate, gap))
-        i, j, w = _weighted_edges(nodes, pairs, scale, cosine, lambda_fet, th_fet, tails, heads)
+        grid = FrameGrid(nodes.frame[tails], predicted, nodes.frame[heads], nodes.pos[heads], gap,
+                         pos_radius(th_pos, frame_rate, gap))
+        i, j, w = _weighted_edges(nodes, grid, scale, cosine, lambda_fet, th_fet, tails, heads)
         bi.append(i)
         bj.append(j)
         bw.append(w)
