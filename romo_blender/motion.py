@@ -7,7 +7,8 @@ fast waving). Every activity is a closed-form function of time, so a motion can 
 evaluated at any frame times: a take uses a regular 120 Hz grid, the fast batch source
 uses sparse random times. Joint rotations are rotation vectors clamped into the
 skeleton's limits (``skeleton.LIMIT_LO/HI``); the root stays on the floor by foot
-contact (the lowest foot point touches z = 0) except in jump flights.
+contact (the lowest contact point touches z = 0) except in jump flights, and on a
+regular time grid the root moves so that the supporting foot does not slide.
 """
 
 from dataclasses import dataclass
@@ -27,6 +28,10 @@ DEFAULT_WEIGHTS = {"walk": 3, "run": 1.5, "turn": 1.5, "reach": 2.5, "squat": 1,
                    "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5, "floor": 0.8}
 J = JOINT_INDEX
 FADE_S = 0.45  # cross-fade between activities, seconds
+_LEGS = [J[f"{s}_{n}"] for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
+_NOISE_AMP = np.full(N_JOINTS, 0.025)  # small always-on variation per joint (radians)
+_NOISE_AMP[_LEGS] = 0.006
+_NOISE_AMP[J["pelvis"]] = 0.008
 
 
 @dataclass
@@ -107,17 +112,24 @@ def neutral_pose(n, rng=None, arm_down=1.22, elbow=0.45, neck=0.18):
 # neutral pose, forward speed [n] m/s, yaw rate [n] rad/s, lift [n] m).
 
 
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
 def _gait(t, rng, freq, hip_amp, knee_amp, arm_amp, elbow, lean, bounce=0.0):
     n = len(t)
     rv = np.zeros((n, N_JOINTS, 3))
     phase = 2 * np.pi * freq * t + rng.uniform(0, 2 * np.pi)
     for right, ph in ((False, phase), (True, phase + np.pi)):
+        # hip flexion peaks at ph = pi/2; the swing phase is ph in (-pi/2, pi/2)
         s = np.sin(ph)
         _side(rv, "left_hip", _xyz(-hip_amp * s - 0.1 * hip_amp, 0.02 * np.cos(ph)), right)
-        swing = np.clip(np.sin(ph + 1.0), 0, None) ** 1.5
+        # the other foot lands at ph = -pi/2: this knee flexes after that (early swing)
+        swing = np.exp(-0.5 * (_wrap(ph + 0.35) / 0.55) ** 2)
         _side(rv, "left_knee", _xyz(0.08 + knee_amp * swing), right)
-        _side(rv, "left_ankle", _xyz(0.18 * np.sin(ph - 0.4) * hip_amp / 0.35), right)
-        _side(rv, "left_foot", _xyz(-0.25 * np.clip(np.sin(ph - 1.0), 0, None)), right)
+        push = np.exp(-0.5 * (_wrap(ph + 1.6) / 0.3) ** 2)  # push-off in double support
+        _side(rv, "left_ankle", _xyz(0.3 * push * hip_amp / 0.35 - 0.12 * swing), right)
+        _side(rv, "left_foot", _xyz(-0.3 * np.exp(-0.5 * (_wrap(ph + 1.6) / 0.35) ** 2)), right)
         _side(rv, "left_shoulder", _xyz(0, -0.05, arm_amp * s), right)
         _side(rv, "left_elbow", _xyz(0, 0, -elbow - 0.35 * arm_amp * np.clip(-s, 0, None)), right)
     rv[:, J["pelvis"]] += _xyz(lean * 0.5, 0.04 * np.sin(phase), 0.1 * np.sin(phase))
@@ -239,7 +251,8 @@ def act_bend(t, dur, rng):
 def act_idle(t, dur, rng):
     n = len(t)
     rv = 0.04 * smooth_noise(t, (N_JOINTS, 3), rng, fmax=0.6)
-    rv[:, J["pelvis"]] *= 0.5
+    rv[:, _LEGS] *= 0.2  # feet stay put: the legs barely move when standing
+    rv[:, J["pelvis"]] *= 0.3
     shift = 0.06 * smooth_noise(t, 1, rng, fmax=0.3)[:, 0]
     for right, sg in ((False, 1), (True, -1)):
         _side(rv, "left_hip", _xyz(0, -sg * shift), right)
@@ -434,6 +447,7 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     ``energy`` speeds every activity up (>1) or down (<1); default random in 0.85-1.35.
     """
     skeleton = skeleton or make_skeleton()
+    regular = times is None
     times = np.arange(n_frames) / rate if times is None else np.sort(np.asarray(times, dtype=np.float64))
     names = list(activities or ACTIVITIES)
     for a in names:
@@ -457,7 +471,7 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     n = len(times)
     rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n, rng)
     speed, yaw_rate, lift = acc[:, -3] * speed_scale, acc[:, -2] * speed_scale, acc[:, -1]
-    rv += 0.025 * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
+    rv += _NOISE_AMP[:, None] * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
     if hands:
         hand_idx = LEFT_HAND + RIGHT_HAND + [J["left_wrist"], J["right_wrist"]]
         rv[:, hand_idx] += finger_motion(ts, rng)[:, hand_idx]
@@ -468,6 +482,9 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     glob = yaw_matrix(heading) @ pelvis
     rv[:, 0] = matrix_to_rotvec(glob)
     pos = np.concatenate([root[:, :2], np.zeros((n, 1))], 1)
+    if regular:  # a take: feet stay planted; sparse batch times keep the commanded path
+        pos = plant_feet(skeleton, rv, pos, lift, times)
+        pos[:, :2] -= (pos[:, :2].min(0) + pos[:, :2].max(0)) / 2  # centred in the volume
     pos = ground(skeleton, rv, pos, lift)
     return Motion(rotvec=rv, root_pos=pos, times=times, rate=rate)
 
@@ -497,19 +514,46 @@ _FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_kn
 _FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
 
 
-def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None):
-    """Set the root height so the lowest contact point touches the floor (plus ``lift``)."""
-    R = rotvec_to_matrix(rv)
+def _contacts(skeleton: Skeleton, R, root_pos, offsets=None):
+    """Floor-contact candidates: positions [T, C, 3] (each lowered to its skin surface)."""
     off = skeleton.offsets if offsets is None else offsets
-    pos0 = root_pos.copy()
-    pos0[:, 2] = 0.0
-    G, P = forward_kinematics(R, off, pos0)
-    idx = [J[n] for n in _FOOT_POINTS]
-    foot_z = P[:, idx, 2] - _FOOT_DEPTH * skeleton.height
+    G, P = forward_kinematics(R, off, root_pos)
+    pts = P[:, [J[n] for n in _FOOT_POINTS]].copy()
+    pts[..., 2] -= _FOOT_DEPTH * skeleton.height
     ends = [k for k, nm in enumerate(skeleton.end_names) if nm.endswith("toe_tip")]
     tips = P[:, skeleton.end_parents[ends]] + np.einsum("tkij,kj->tki", G[:, skeleton.end_parents[ends]],
                                                         skeleton.end_offsets[ends])
-    low = np.minimum(foot_z.min(1), tips[..., 2].min(1) - 0.009 * skeleton.height)
+    tips[..., 2] -= 0.009 * skeleton.height
+    return np.concatenate([pts, tips], 1)
+
+
+def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None):
+    """Set the root height so the lowest contact point touches the floor (plus ``lift``)."""
+    pos0 = root_pos.copy()
+    pos0[:, 2] = 0.0
+    low = _contacts(skeleton, rotvec_to_matrix(rv), pos0, offsets)[..., 2].min(1)
     out = root_pos.copy()
     out[:, 2] = -low + (0.0 if lift is None else lift)
+    return out
+
+
+def plant_feet(skeleton: Skeleton, rv, root_pos, lift, times):
+    """Move the root so that the supporting point (the lowest contact) does not slide on
+    the floor; in flight (``lift`` > 1 cm) the commanded root velocity is kept."""
+    rel = _contacts(skeleton, rotvec_to_matrix(rv), np.zeros_like(root_pos))
+    k = rel[..., 2].argmin(1)
+    t = np.arange(1, len(times))
+    sup = k[t - 1]  # the point that was the support during the interval
+    planted = -(rel[t, sup, :2] - rel[t - 1, sup, :2])
+    commanded = np.diff(root_pos[:, :2], axis=0)
+    step = np.where((lift[1:] > 0.01)[:, None], commanded, planted)
+    # support changes can kink the path: bound each step and smooth over ~50 ms
+    dt = np.diff(times)[:, None]
+    cap = 1.6 * np.maximum(np.linalg.norm(commanded, axis=1, keepdims=True), 0.3 * dt)
+    norm = np.linalg.norm(step, axis=1, keepdims=True)
+    step = step * np.minimum(1.0, cap / np.maximum(norm, 1e-12))
+    kernel = np.ones(7) / 7
+    step = np.stack([np.convolve(step[:, i], kernel, mode="same") for i in range(2)], 1)
+    out = root_pos.copy()
+    out[1:, :2] = root_pos[0, :2] + np.cumsum(step, 0)
     return out
