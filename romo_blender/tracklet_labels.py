@@ -21,7 +21,7 @@ def _row_blocks(conf_rows: np.ndarray, flat: np.ndarray):
     """(start, rows) blocks of confidence rows for nodes in frame order, which
     read the [T*P, N+1] array nearly sequentially."""
     for s in range(0, len(flat), _ROWS):
-        yield s, conf_rows[flat[s:s + _ROWS]]
+        yield s, np.take(conf_rows, flat[s:s + _ROWS], axis=0)
 
 
 def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:
@@ -110,9 +110,9 @@ def tracklet_scores(conf_rows: np.ndarray, flat: np.ndarray, node_trk: np.ndarra
         # Group the block's rows by tracklet and add each group's sum.
         trk = node_trk[s:s + len(rows)]
         o = np.argsort(trk, kind="stable")
-        ts = trk[o]
+        ts = np.take(trk, o)
         first = np.flatnonzero(np.r_[True, ts[1:] != ts[:-1]])
-        sums[ts[first]] += np.add.reduceat(rows[o], first, axis=0)
+        sums[np.take(ts, first)] += np.add.reduceat(np.take(rows, o, axis=0), first, axis=0)
     length = np.bincount(node_trk, minlength=K).astype(np.float64)
     if q == 0:
         votes = np.bincount(node_trk.astype(np.int64) * L + node_label, minlength=K * L)

@@ -133,6 +133,8 @@ def fixes_array(fixes: Fixes, shape: Tuple[int, int], n_labels: int) -> np.ndarr
         return out
     if isinstance(fixes, Mapping):
         for (t, p), lab in fixes.items():
+            if not (0 <= int(t) < shape[0] and 0 <= int(p) < shape[1]):
+                raise RomoError(f"fix at frame {t}, point {p} is outside the take {shape}")
             out[int(t), int(p)] = int(lab)
     else:
         arr = np.asarray(fixes)
@@ -154,8 +156,10 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
 
     ``fixes``: user-fixed labels that are honoured and spread to their
     tracklets, as {(frame, slot): label} or an int [T, P] array (label 0..N-1,
-    -1 = null, FIX_NONE = not fixed). A tracklet holding different fixes is cut
-    between them. ``tracklets`` reuses an earlier ``build_tracklets`` result.
+    -1 = null, FIX_NONE = not fixed); fixes at absent samples are ignored. A
+    tracklet holding different fixes is cut between them, where the per-frame
+    labels agree best with the two fixes. ``tracklets`` reuses an earlier
+    ``build_tracklets`` result (same positions, features and params).
 
     Returns labels int32 [T, P] (0..N-1, -1 null or absent), tracklet ids
     int32 [T, P] (-1 absent) and tracklet_conf float32 [T, P]: the tracklet's
@@ -188,6 +192,8 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     node_trk = np.empty_like(trk)
     node_trk[order] = trk
     scores = tracklet_scores(conf_rows, nodes.flat, node_trk, node_label, K, params.q)
+    if not np.isfinite(scores).all():
+        raise RomoError("confidences must be finite wherever a point is present")
     forced = np.full(K, FIX_NONE, np.int32)
     has = fixed != FIX_NONE
     forced[trk[has]] = fixed[has]  # one distinct fix per tracklet after the cuts

@@ -255,3 +255,13 @@ def test_chain_ids_across_blocks():
         tid, order, starts = chain_ids(pred, block=block)
         assert tid.tolist() == [0, 1, 0, 1, 2, 0, 1, 0, 1]
         assert order.tolist() == [0, 2, 5, 7, 1, 3, 6, 8, 4] and starts.tolist() == [0, 4, 8, 9]
+
+
+def test_non_finite_confidences_and_outside_fixes_are_refused():
+    pos = np.zeros((4, 1, 3), np.float32)
+    conf = np.full((4, 1, 3), 0.5, np.float32)
+    with pytest.raises(RomoError):
+        label_tracklets(pos, None, conf, 120.0, fixes={(9, 0): 1})
+    conf[2, 0, 1] = np.nan
+    with pytest.raises(RomoError):
+        label_tracklets(pos, None, conf, 120.0)
