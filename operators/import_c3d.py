@@ -1,4 +1,9 @@
-"""File > Import > C3D: raw markers as animated empties, one collection per take."""
+"""File > Import > C3D: raw markers as animated empties.
+
+Each take is a collection holding one child collection per stage: "<take> raw"
+(the points as read, never changed by later stages), then "labelled",
+"unlabelled" and "solved" as the artist goes on.
+"""
 
 import os
 
@@ -10,7 +15,7 @@ from ..romo_blender.c3d_io import read_c3d
 from ..romo_blender.errors import RomoError
 from ..romo_blender.keyframes import rate_to_fps, scene_frames
 from .markers import create_markers, ensure_collection
-from .take_store import store_capture
+from .take_store import stage_collection, store_capture
 
 
 def apply_scene_timing(scene, capture, frames):
@@ -29,7 +34,10 @@ def import_capture(context, capture, source_path, scale=1.0, keep_scene_rate=Fal
     collection = ensure_collection(capture.name or "take")
     collection["romo_frame_rate"] = capture.frame_rate
     collection["romo_scale"] = scale
-    create_markers(capture, collection, frames, scale, progress)
+    collection["romo_first_frame"] = float(frames[0]) if len(frames) else 1.0
+    collection["romo_frame_step"] = float(frames[1] - frames[0]) if len(frames) > 1 else 1.0
+    raw = stage_collection(collection, "raw")
+    create_markers(capture, raw, frames, scale, progress)
     store_capture(collection, capture, source_path, up_axis)
     if not keep_scene_rate:
         apply_scene_timing(scene, capture, frames)

@@ -47,12 +47,32 @@ def capture_for_collection(collection):
     return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"))
 
 
+def stage_collection(take, role: str, create: bool = True):
+    """The take's child collection for one stage (raw, labelled, unlabelled, solved)."""
+    for child in take.children:
+        if child.get("romo_role") == role:
+            return child
+    if not create:
+        return None
+    child = bpy.data.collections.new(f"{take.name} {role}")
+    child["romo_role"] = role
+    take.children.link(child)
+    return child
+
+
+def take_of(collection):
+    """The take a collection belongs to (itself, or the take holding this stage)."""
+    if "romo_source" in collection:
+        return collection
+    return next((c for c in bpy.data.collections if "romo_source" in c and collection.name in c.children), None)
+
+
 def take_collection(context):
     """The take the user means: the active collection, or the active object's."""
-    coll = context.collection if context.collection and "romo_source" in context.collection else None
+    coll = take_of(context.collection) if context.collection else None
     obj = context.active_object
     if coll is None and obj is not None:
-        coll = next((c for c in obj.users_collection if "romo_source" in c), None)
+        coll = next((t for t in map(take_of, obj.users_collection) if t is not None), None)
     if coll is None:
         coll = next((c for c in bpy.data.collections if "romo_source" in c), None)
     if coll is None:

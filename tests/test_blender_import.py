@@ -31,8 +31,9 @@ def test_import_creates_animated_empties(scene, tmp_path):
     path, pts = take_file(tmp_path)
     before = open(path, "rb").read()
     assert bpy.ops.romo.import_c3d(filepath=path) == {"FINISHED"}
-    coll = bpy.data.collections["walk"]
-    assert len(coll.objects) == 6
+    coll = bpy.data.collections["walk raw"]
+    assert len(coll.objects) == 6 and coll.get("romo_role") == "raw"
+    assert bpy.data.collections["walk"].children[0] == coll
     obj = coll.objects["M1"]
     assert obj["romo_subject"] == "Sub" and obj["romo_column"] == 1
     loc_x = fcurve(obj, "location", 0)
@@ -66,7 +67,7 @@ def test_options_scale_rate_and_several_files(scene, tmp_path):
     assert res == {"FINISHED"}
     assert {"a", "b"} <= set(bpy.data.collections.keys())
     assert scene.render.fps == 30  # kept
-    obj = bpy.data.collections["a"].objects["M0"]
+    obj = bpy.data.collections["a raw"].objects["M0"]
     # 60 Hz keys retimed onto a 30 fps scene: capture row 20 lands on frame 1 + 10.
     assert fcurve(obj, "location", 2).evaluate(1 + 10) == pytest.approx(2 * pts[20, 0, 2] / 1000, abs=1e-5)
 
@@ -119,3 +120,18 @@ def test_sidebar_and_settings_are_registered(scene):
     settings.layout = "CUSTOM"
     with pytest.raises(Exception, match="no layout file"):
         settings.layout_name()
+
+
+def test_raw_export_reads_back_what_blender_holds(scene, tmp_path):
+    import bpy
+    from romo_blender.c3d_io import read_c3d
+    path, pts = take_file(tmp_path)
+    bpy.ops.romo.import_c3d(filepath=path)
+    out = tmp_path / "out.c3d"
+    assert bpy.ops.romo.export_c3d(filepath=str(out), which="raw") == {"FINISHED"}
+    back = read_c3d(out)
+    np.testing.assert_allclose(back.positions, pts / 1000, atol=1e-5, equal_nan=True)
+    with pytest.raises(RuntimeError, match="no labelled markers"):
+        bpy.ops.romo.export_c3d(filepath=str(out))
+    with pytest.raises(RuntimeError, match="overwrite"):
+        bpy.ops.romo.export_c3d(filepath=path, which="raw")

@@ -50,7 +50,7 @@ class ROMO_PT_import(RomoPanel, bpy.types.Panel):
         for coll in takes():
             row = layout.row()
             row.label(text=coll.name, icon="OUTLINER_COLLECTION")
-            row.label(text=f"{len(coll.objects)} pts, {coll.get('romo_frame_rate', 0):g} Hz")
+            row.label(text=f"{len(coll.all_objects)} objects, {coll.get('romo_frame_rate', 0):g} Hz")
 
 
 class ROMO_PT_label(RomoPanel, bpy.types.Panel):

@@ -1,0 +1,83 @@
+"""File > Export > labelled C3D: the take's markers as they are now in Blender."""
+
+import os
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper
+
+from ..romo_blender.c3d_io import write_c3d
+from ..romo_blender.capture import Capture
+from ..romo_blender.errors import RomoError
+from .read_back import capture_from_objects
+from .take_store import capture_for_collection, stage_collection, take_collection
+
+
+def take_frames(take, n_frames):
+    start = take.get("romo_first_frame", 1.0)
+    step = take.get("romo_frame_step", 1.0)
+    return start + np.arange(n_frames, dtype=np.float32) * step
+
+
+def stage_capture(take, role, template):
+    coll = stage_collection(take, role, create=False)
+    if coll is None:
+        return None
+    objs = sorted(coll.objects, key=lambda o: o.get("romo_column", 0))
+    return capture_from_objects(objs, take_frames(take, template.n_frames), template.frame_rate,
+                                take.get("romo_scale", 1.0), take.name, template)
+
+
+def export_capture(take, which="labelled", include_unlabelled=True) -> Capture:
+    raw = capture_for_collection(take)
+    if which == "raw":
+        return stage_capture(take, "raw", raw)
+    labelled = stage_capture(take, "labelled", raw)
+    if labelled is None:
+        raise RomoError(f"take '{take.name}' has no labelled markers yet (press Label first)")
+    if include_unlabelled:
+        rest = stage_capture(take, "unlabelled", raw)
+        if rest is not None and rest.n_points:
+            pos = np.concatenate([labelled.positions, rest.positions], axis=1)
+            labelled = Capture(pos, labelled.labels + [f"*{i}" for i in range(rest.n_points)],
+                               labelled.frame_rate, first_frame=raw.first_frame,
+                               source_units=raw.source_units, source_axes=raw.source_axes, name=take.name)
+    return labelled
+
+
+class ROMO_OT_export_c3d(bpy.types.Operator, ExportHelper):
+    """Write the take's labelled markers (as edited in Blender) to a C3D file"""
+
+    bl_idname = "romo.export_c3d"
+    bl_label = "Export Labelled C3D (RoMo)"
+    filename_ext = ".c3d"
+    filter_glob: StringProperty(default="*.c3d", options={"HIDDEN"})
+    which: EnumProperty(name="Markers", default="labelled", items=[
+        ("labelled", "Labelled", "The labelled markers, named by the layout"),
+        ("raw", "Raw", "The raw points as imported")])
+    include_unlabelled: BoolProperty(name="Include Unlabelled", default=True,
+                                     description="Also write points left unlabelled, as *N")
+
+    def execute(self, context):
+        try:
+            take = take_collection(context)
+            capture = export_capture(take, self.which, self.include_unlabelled)
+            source = os.path.abspath(take.get("romo_source", ""))
+            if os.path.abspath(self.filepath) == source:
+                raise RomoError("refusing to overwrite the imported source file; choose another name",
+                                self.filepath)
+            write_c3d(capture, self.filepath)
+        except RomoError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Wrote {capture.n_points} markers x {capture.n_frames} frames to {self.filepath}")
+        return {"FINISHED"}
+
+
+def menu_export(self, context):
+    self.layout.operator(ROMO_OT_export_c3d.bl_idname, text="Labelled C3D (RoMo) (.c3d)")
+
+
+CLASSES = (ROMO_OT_export_c3d,)
+MENUS = ((bpy.types.TOPBAR_MT_file_export, menu_export),)
