@@ -42,7 +42,8 @@ def add_arguments(p):
     p.add_argument("--frames", type=int, default=1200, help="frames per generated take")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bvh", nargs="*", default=[], help="also drive generated takes with these BVH files")
-    p.add_argument("--plots", default="eval_synth", help="folder for the PNG histograms ('' = none)")
+    p.add_argument("--plots", default=os.path.join("out", "eval_synth"),
+                   help="folder for the PNG histograms (default out/eval_synth; '' = none)")
 
 
 def hist(x, kind):
