@@ -115,3 +115,44 @@ def _drain(gen, on_progress):
             on_progress(*next(gen))
     except StopIteration as stop:
         return stop.value
+
+
+class JobCancelled(Exception):
+    """Raised inside a worker's progress callback once the user pressed Esc."""
+
+
+def threaded(fn, *args, **kwargs):
+    """A job generator running ``fn(*args, progress=..., **kwargs)`` in a worker thread.
+
+    numpy and onnxruntime release the GIL, so the UI stays live. ``fn`` reports
+    ``progress(done, total)``; closing the generator (Esc) makes the next progress
+    call raise JobCancelled in the worker, and we wait for it to stop.
+    """
+    import threading
+
+    state = {"done": 0, "total": 1, "result": None, "error": None}
+    cancel = threading.Event()
+
+    def progress(done, total):
+        state["done"], state["total"] = done, max(total, 1)
+        if cancel.is_set():
+            raise JobCancelled()
+
+    def work():
+        try:
+            state["result"] = fn(*args, progress=progress, **kwargs)
+        except BaseException as exc:  # handed to the main thread below
+            state["error"] = exc
+
+    worker = threading.Thread(target=work, daemon=True)
+    worker.start()
+    try:
+        while worker.is_alive():
+            worker.join(0.02)
+            yield state["done"] / state["total"], f"{state['done']} / {state['total']}"
+    finally:
+        cancel.set()
+        worker.join()
+    if state["error"] is not None:
+        raise state["error"]
+    return state["result"]

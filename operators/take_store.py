@@ -37,6 +37,25 @@ def store_capture(collection, capture, source_path, up_axis):
     collection["romo_up_axis"] = up_axis
 
 
+def store_array(take, key: str, array):
+    """Stage results (labels, confidences...) saved beside the take's cache, path on the take."""
+    import numpy as np
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", take.name)
+    path = os.path.join(cache_dir(), f"{safe}_{take.session_uid}_{key}.npy")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.save(path, array)
+    take[f"romo_{key}"] = path
+    return path
+
+
+def load_array(take, key: str):
+    import numpy as np
+    path = take.get(f"romo_{key}", "")
+    if not path or not os.path.isfile(path):
+        raise RomoError(f"take '{take.name}' has no saved {key} (run that step again)")
+    return np.load(path)
+
+
 def capture_for_collection(collection):
     """The take's Capture: cached arrays, else the source C3D read again."""
     if "romo_source" not in collection:
@@ -88,16 +107,18 @@ def move_caches_beside_blend(*args):
         return
     target = cache_dir(blend_path)
     for coll in bpy.data.collections:
-        src = coll.get("romo_cache", "")
-        if not src or not os.path.isfile(src) or os.path.dirname(src) == target:
-            continue
-        try:
-            os.makedirs(target, exist_ok=True)
-            dst = os.path.join(target, os.path.basename(src))
-            shutil.copyfile(src, dst)
-            coll["romo_cache"] = dst
-        except OSError:
-            pass  # the source C3D stays the fallback
+        # Every cached array the take points at (the capture .npz, stage results .npy).
+        for key in [k for k in coll.keys() if isinstance(coll[k], str) and coll[k].endswith((".npz", ".npy"))]:
+            src = coll[key]
+            if not src or not os.path.isfile(src) or os.path.dirname(src) == target:
+                continue
+            try:
+                os.makedirs(target, exist_ok=True)
+                dst = os.path.join(target, os.path.basename(src))
+                shutil.copyfile(src, dst)
+                coll[key] = dst
+            except OSError:
+                pass  # the source C3D stays the fallback
 
 
 HANDLERS = ((bpy.app.handlers.save_pre, move_caches_beside_blend),)
