@@ -43,13 +43,27 @@ def _cut_between(seq: np.ndarray, a: int, b: int, la: int, lb: int) -> int:
     return a + 1 + int(np.argmax(got_a + got_b))
 
 
-def split_cuts(seq: np.ndarray, starts: np.ndarray, min_run: int) -> np.ndarray:
-    """Positions (in tracklet order) where a tracklet's labels change persistently.
+def _merge_runs(trk, lab, ps, pe):
+    """Join consecutive runs of one tracklet that carry the same label."""
+    if len(ps) == 0:
+        return trk, lab, ps, pe
+    dup = np.zeros(len(ps), bool)
+    dup[1:] = (trk[1:] == trk[:-1]) & (lab[1:] == lab[:-1])
+    first = np.flatnonzero(~dup)
+    last = np.append(first[1:], len(ps)) - 1
+    return trk[first], lab[first], ps[first], pe[last]
+
+
+def split_cuts(seq: np.ndarray, starts: np.ndarray, min_run: int, null: int) -> np.ndarray:
+    """Positions (in tracklet order) where a tracklet's labels change for good.
 
     A run of at least ``min_run`` equal per-frame labels is persistent; shorter
-    runs are noise. Between two consecutive persistent runs of one tracklet
-    with different labels the tracklet is cut where the labels agree best with
-    the two sides. Returns sorted int64 positions: a new tracklet begins there.
+    runs are noise. A persistent run between two runs of one other label
+    (A W A) is a burst of network error, not a swap, and is dropped, as are
+    null runs (the network losing confidence, e.g. near occlusions). Where one
+    tracklet then changes from one label to another, it is cut where the
+    per-frame labels agree best with the two sides. Returns sorted int64
+    positions: a new tracklet begins there.
     """
     n = len(seq)
     if n == 0 or min_run < 1:
@@ -60,15 +74,19 @@ def split_cuts(seq: np.ndarray, starts: np.ndarray, min_run: int) -> np.ndarray:
     brk[1:] |= seq[1:] != seq[:-1]
     run_start = np.flatnonzero(brk)
     run_end = np.append(run_start[1:], n)  # exclusive
-    keep = (run_end - run_start) >= min_run
+    keep = ((run_end - run_start) >= min_run) & (seq[run_start] != null)
     ps, pe = run_start[keep], run_end[keep]
-    if ps.size < 2:
-        return np.zeros(0, np.int64)
-    trk = np.cumsum(new_trk) - 1
-    same_trk = trk[ps[1:]] == trk[ps[:-1]]
-    changed = seq[ps[1:]] != seq[ps[:-1]]
-    cand = np.flatnonzero(same_trk & changed)
-    cuts = [_cut_between(seq, int(pe[c]) - 1, int(ps[c + 1]), int(seq[ps[c]]), int(seq[ps[c + 1]]))
+    trk = (np.cumsum(new_trk) - 1)[ps]
+    lab = seq[ps]
+    trk, lab, ps, pe = _merge_runs(trk, lab, ps, pe)
+    while len(ps) >= 3:
+        inner = np.zeros(len(ps), bool)
+        inner[1:-1] = (trk[:-2] == trk[2:]) & (trk[1:-1] == trk[:-2]) & (lab[:-2] == lab[2:])
+        if not inner.any():
+            break
+        trk, lab, ps, pe = _merge_runs(trk[~inner], lab[~inner], ps[~inner], pe[~inner])
+    cand = np.flatnonzero(trk[1:] == trk[:-1])  # consecutive runs differ in label after merging
+    cuts = [_cut_between(seq, int(pe[c]) - 1, int(ps[c + 1]), int(lab[c]), int(lab[c + 1]))
             for c in cand]
     return np.asarray(cuts, np.int64)
 

@@ -45,8 +45,10 @@ class TrackletParams:
     q: L-q norm of the tracklet confidences; 0 = voting, 1 = sum.
     window: largest frame gap an edge may bridge, in 120 Hz frames
         (1 = adjacent frames only; 4 bridges occlusions of up to 3 frames).
-    split_run: a tracklet is cut where its per-frame labels change to another
-        label held for at least this many 120 Hz frames (0 = never cut).
+    split_run: a tracklet is cut where its per-frame labels change for good
+        to another label held for at least this many 120 Hz frames; a burst
+        that returns to the first label, or a null run, is not a change
+        (0 = never cut).
     candidates: labels per tracklet tried in a per-frame conflict.
     """
 
@@ -55,7 +57,7 @@ class TrackletParams:
     th_fet: float = 0.5
     q: float = 1.0
     window: int = 4
-    split_run: int = 10
+    split_run: int = 20
     candidates: int = 4
 
     def check(self):
@@ -183,7 +185,7 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     fixed = fixes_array(fixes, (T, P), null).ravel()[flat]
 
     starts = tracklets.starts
-    starts = apply_cuts(starts, split_cuts(seq, starts, params.frames(params.split_run, frame_rate)))
+    starts = apply_cuts(starts, split_cuts(seq, starts, params.frames(params.split_run, frame_rate), null))
     fixed_seq = np.where(fixed < 0, np.where(fixed == -1, null, FIX_NONE), fixed)
     starts = apply_cuts(starts, fix_cuts(fixed_seq, seq, starts))
 

@@ -265,3 +265,18 @@ def test_non_finite_confidences_and_outside_fixes_are_refused():
     conf[2, 0, 1] = np.nan
     with pytest.raises(RomoError):
         label_tracklets(pos, None, conf, 120.0)
+
+
+def test_error_bursts_are_not_split():
+    # A network error burst (A W A) or a null run inside one trajectory keeps it whole.
+    take = marker_take(frames=400, markers=30, seed=8, ghosts=0, gaps_per_s=0, with_confidences=False)
+    called = take.truth.copy()
+    is_a = take.truth == 4
+    burst = np.zeros_like(is_a)
+    burst[100:140] = True
+    called[burst & is_a] = 9  # marker 9 is present too: a conflict the tracklet must win
+    called[(np.arange(400) >= 250)[:, None] & (np.arange(400) < 280)[:, None] & is_a] = -1
+    conf = label_confidences(called, 30, 0.1, np.random.default_rng(2))
+    labels, ids, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate)
+    assert len(np.unique(ids[is_a])) == 1
+    assert (labels[is_a] == 4).all() and (labels[take.truth == 9] == 9).all()
