@@ -52,12 +52,16 @@ def run(report: dict, args) -> None:
     from ..blender_session import empty_scene, enable_source_tree, import_bpy
     bpy = import_bpy()
     enable_source_tree()
-    empty_scene()
-    t = time.perf_counter()
-    result = bpy.ops.romo.import_c3d(filepath=path)
-    report["import_s"] = time.perf_counter() - t
-    if result != {"FINISHED"}:
-        raise RuntimeError(f"import operator returned {result}")
+    times = []
+    for _ in range(3):  # the first run also pays one-time start-up costs
+        empty_scene()
+        t = time.perf_counter()
+        result = bpy.ops.romo.import_c3d(filepath=path)
+        times.append(time.perf_counter() - t)
+        if result != {"FINISHED"}:
+            raise RuntimeError(f"import operator returned {result}")
+    report["import_cold_s"] = times[0]
+    report["import_s"] = float(np.median(times))
 
     # The naive import runs on a subset of the points (it takes minutes on all)
     # and is scaled by the point count: its cost is linear in samples.

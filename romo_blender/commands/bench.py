@@ -8,7 +8,7 @@ import sys
 HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
 
 # Each name is a module in romo_blender.benchmarks with run(report, args).
-STAGES = ["take_import"]
+STAGES = ["take_import", "synth"]
 
 
 def add_arguments(p):
