@@ -287,24 +287,40 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
-def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: float,
-                th_fet: float, max_gap: int, cosine: Optional[FeatureCosine] = None):
-    """Successor / predecessor of each node (-1 none) after greedy clustering.
-
-    Stage one matches every frame to the next; stage two bridges occlusions by
-    matching chain tails to chain heads 2..max_gap frames later, comparing the
-    head with the tail's constant-velocity prediction.
-    """
+def _match_adjacent(nodes: Nodes, src_pos, radius, scale, cosine, lambda_fet, th_fet):
+    """(succ, pred) int32 from greedy matching of each frame to the next,
+    frame t taken at ``src_pos`` (the positions, or predicted positions)."""
     n = len(nodes)
     succ = np.full(n, -1, np.int32)
     pred = np.full(n, -1, np.int32)
-    scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
-    grid = FrameGrid(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1, pos_radius(th_pos, frame_rate, 1))
+    grid = FrameGrid(nodes.frame, src_pos, nodes.frame, nodes.pos, 1, radius)
     i, j, w = _weighted_edges(nodes, grid, scale, cosine, lambda_fet, th_fet)
     won = greedy_matching(i, j, sortable_key(w), n, n)
     succ[i[won]] = j[won]
     pred[j[won]] = i[won]
-    del i, j, w, won
+    return succ, pred
+
+
+def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: float,
+                th_fet: float, max_gap: int, cosine: Optional[FeatureCosine] = None,
+                motion: bool = False):
+    """Successor / predecessor of each node (-1 none) after greedy clustering.
+
+    Stage one matches every frame to the next; with ``motion`` it is run again
+    with each point moved by its velocity from the first run, so position
+    distances become constant-velocity residuals (fast points passing close
+    ones). Stage two bridges occlusions by matching chain tails to chain heads
+    2..max_gap frames later, against the tail's constant-velocity prediction.
+    """
+    n = len(nodes)
+    scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
+    radius = pos_radius(th_pos, frame_rate, 1)
+    succ, pred = _match_adjacent(nodes, nodes.pos, radius, scale, cosine, lambda_fet, th_fet)
+    if motion:
+        has = pred >= 0
+        moved = nodes.pos.copy()
+        moved[has] += nodes.pos[has] - np.take(nodes.pos, pred[has], axis=0)
+        succ, pred = _match_adjacent(nodes, moved, radius, scale, cosine, lambda_fet, th_fet)
     if max_gap < 2:
         return succ, pred
 

@@ -50,6 +50,9 @@ class TrackletParams:
         that returns to the first label, or a null run, is not a change
         (0 = never cut).
     candidates: labels per tracklet tried in a per-frame conflict.
+    motion: link adjacent frames a second time with constant-velocity
+        predictions (position term = prediction residual): fewer swaps of
+        fast markers passing close ones, about 1.5x the clustering time.
     """
 
     lambda_fet: float = 0.2
@@ -59,6 +62,7 @@ class TrackletParams:
     window: int = 4
     split_run: int = 20
     candidates: int = 4
+    motion: bool = False
 
     def check(self):
         if self.th_pos <= 0:
@@ -123,7 +127,7 @@ def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame
     use_features = features is not None and params.lambda_fet > 0
     cosine = FeatureCosine(np.asarray(features, dtype=np.float32)) if use_features else None
     _, pred = link_chains(nodes, frame_rate, params.th_pos, params.lambda_fet, params.th_fet,
-                          params.frames(params.window, frame_rate), cosine)
+                          params.frames(params.window, frame_rate), cosine, params.motion)
     _, order, starts = chain_ids(pred)
     return Tracklets(nodes, order, starts)
 

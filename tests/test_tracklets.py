@@ -280,3 +280,11 @@ def test_error_bursts_are_not_split():
     labels, ids, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate)
     assert len(np.unique(ids[is_a])) == 1
     assert (labels[is_a] == 4).all() and (labels[take.truth == 9] == 9).all()
+
+
+def test_motion_prediction_helps_positions_only():
+    take = marker_take(frames=1200, markers=60, seed=5, ghosts=1.0, gaps_per_s=0.05, error_rate=0.2)
+    visible = ~np.isnan(take.positions[..., 0])
+    got = [f1(label_tracklets(take.positions, None, take.confidences, take.frame_rate,
+                              TrackletParams(motion=m))[0], take.truth, visible) for m in (False, True)]
+    assert got[1] > got[0]
