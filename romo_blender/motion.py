@@ -152,7 +152,7 @@ def act_run(t, dur, rng):
     f = rng.uniform(1.25, 1.5)
     stride = rng.uniform(1.8, 2.6)
     rv, lift = _gait(t, rng, f, rng.uniform(0.5, 0.7), rng.uniform(1.4, 1.9), rng.uniform(0.5, 0.8),
-                     rng.uniform(1.2, 1.6), 0.2, bounce=0.06)
+                     rng.uniform(1.2, 1.6), 0.2)  # grounded: no flight phase
     speed = stride * f * smoothstep(t / 0.8) * smoothstep((dur - t) / 0.8)
     return rv, speed, np.zeros(len(t)), lift
 
@@ -549,7 +549,7 @@ def plant_feet(skeleton: Skeleton, rv, root_pos, lift, times):
     step = np.where((lift[1:] > 0.01)[:, None], commanded, planted)
     # support changes can kink the path: bound each step and smooth over ~50 ms
     dt = np.diff(times)[:, None]
-    cap = 1.6 * np.maximum(np.linalg.norm(commanded, axis=1, keepdims=True), 0.3 * dt)
+    cap = np.maximum(1.6 * np.linalg.norm(commanded, axis=1, keepdims=True), 1.2 * dt)
     norm = np.linalg.norm(step, axis=1, keepdims=True)
     step = step * np.minimum(1.0, cap / np.maximum(norm, 1e-12))
     kernel = np.ones(7) / 7
