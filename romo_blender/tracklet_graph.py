@@ -193,20 +193,25 @@ class FeatureCosine:
     """Cosine distance between per-sample features, gathered lazily per edge.
 
     Keeps only the inverse norms (one float per sample) besides the caller's
-    [T, P, F] array, so a long take's features are never copied.
+    [T, P, F] array, so a long take's features are never copied; float16
+    features work too (computed in float32).
     """
 
     def __init__(self, features: np.ndarray):
         T, P, F = features.shape
         self.rows = features.reshape(T * P, F)
-        norm = np.sqrt(np.einsum("ij,ij->i", self.rows, self.rows, dtype=np.float32))
+        norm = np.empty(T * P, np.float32)
+        for s in range(0, T * P, 1 << 16):
+            blk = self.rows[s:s + (1 << 16)].astype(np.float32, copy=False)
+            norm[s:s + len(blk)] = np.sqrt(np.einsum("ij,ij->i", blk, blk))
         with np.errstate(divide="ignore"):
             self.inv = np.where(norm > 0, 1.0 / norm, 0.0).astype(np.float32)
 
     def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
         """float32 cosine distances; callers pass cache-sized batches."""
-        cos = np.einsum("ij,ij->i", np.take(self.rows, flat_a, axis=0),
-                        np.take(self.rows, flat_b, axis=0), dtype=np.float32)
+        fa = np.take(self.rows, flat_a, axis=0).astype(np.float32, copy=False)
+        fb = np.take(self.rows, flat_b, axis=0).astype(np.float32, copy=False)
+        cos = np.einsum("ij,ij->i", fa, fb)
         out = 1.0 - cos * np.take(self.inv, flat_a) * np.take(self.inv, flat_b)
         return np.clip(out, 0.0, 2.0, out=out)
 

@@ -18,10 +18,10 @@ _ROWS = 1 << 13  # confidence rows read at a time: cache-sized blocks
 
 
 def _row_blocks(conf_rows: np.ndarray, flat: np.ndarray):
-    """(start, rows) blocks of confidence rows for nodes in frame order, which
-    read the [T*P, N+1] array nearly sequentially."""
+    """(start, float32 rows) blocks of confidence rows for nodes in frame
+    order, which read the [T*P, N+1] array (float16 allowed) nearly sequentially."""
     for s in range(0, len(flat), _ROWS):
-        yield s, np.take(conf_rows, flat[s:s + _ROWS], axis=0)
+        yield s, np.take(conf_rows, flat[s:s + _ROWS], axis=0).astype(np.float32, copy=False)
 
 
 def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:

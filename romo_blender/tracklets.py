@@ -8,6 +8,11 @@ Inputs are plain arrays so any per-frame labeller plugs in:
 - confidences float32 [T, P, N+1] label scores per point, last column = null
 - frame_rate  Hz
 
+Features and confidences may be float16 to halve their memory (a 10-minute
+120 Hz take with 90 points and 90 labels holds 2.4 GB of float32 confidences);
+they are read in cache-sized blocks and computed in float32, never copied.
+Values at absent slots are never read.
+
 Pipeline: ``build_tracklets`` (graph + greedy K-partite clustering, see
 ``tracklet_graph``), then ``label_tracklets`` adds splitting at persistent
 label changes and at conflicting fixes, L-q scoring and per-frame conflict
@@ -125,7 +130,7 @@ def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame
         raise RomoError(f"frame rate must be positive, got {frame_rate}")
     nodes = flatten_nodes(positions)
     use_features = features is not None and params.lambda_fet > 0
-    cosine = FeatureCosine(np.asarray(features, dtype=np.float32)) if use_features else None
+    cosine = FeatureCosine(np.asarray(features)) if use_features else None
     _, pred = link_chains(nodes, frame_rate, params.th_pos, params.lambda_fet, params.th_fet,
                           params.frames(params.window, frame_rate), cosine, params.motion)
     _, order, starts = chain_ids(pred)
@@ -173,7 +178,9 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     of the confidences otherwise; 1 at fixed samples; NaN where absent).
     """
     params = params or TrackletParams()
+    params.check()
     positions = np.asarray(positions, dtype=np.float32)
+    confidences = np.asarray(confidences)
     _check_inputs(positions, features, confidences)
     T, P = positions.shape[:2]
     L = confidences.shape[2]

@@ -288,3 +288,9 @@ def test_motion_prediction_helps_positions_only():
     got = [f1(label_tracklets(take.positions, None, take.confidences, take.frame_rate,
                               TrackletParams(motion=m))[0], take.truth, visible) for m in (False, True)]
     assert got[1] > got[0]
+
+
+def test_float16_inputs_match_float32(noisy, noisy_result):
+    labels, ids, _ = label_tracklets(noisy.positions, noisy.features.astype(np.float16),
+                                     noisy.confidences.astype(np.float16), noisy.frame_rate)
+    assert (labels == noisy_result[0]).mean() > 0.999 and (ids == noisy_result[1]).mean() > 0.99
