@@ -70,13 +70,16 @@ def children_of(parents=PARENTS) -> List[List[int]]:
 
 
 def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = None,
-             end_positions: Optional[np.ndarray] = None, fk_correction: bool = True) -> IKResult:
+             end_positions: Optional[np.ndarray] = None, fk_correction: bool = True,
+             active: Optional[np.ndarray] = None, active_ends: Optional[np.ndarray] = None) -> IKResult:
     """Hybrid IK (see the module docstring).
 
     joints [T, J, 3] estimated global joint positions; skel: the take's skeleton (its
     ``offsets`` are the constant bone offsets; end offsets give leaf directions);
     twist [T, J] radians about each rest bone axis (None = 0); end_positions [T, E, 3]
     estimated end sites in ``skel.end_names`` order (None: leaves keep only their twist).
+    active [J] / active_ends [E] bool: which estimates exist (default all); a joint whose
+    children have no estimate keeps only its twist (e.g. fingers without hand markers).
     """
     P = np.asarray(joints, dtype=np.float64)
     if P.ndim != 3 or P.shape[1:] != (skel.n_joints, 3):
@@ -88,17 +91,20 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
     axes = bone_axes(skel)
     ch = children_of(parents)
     # targets per joint: (template vector in the joint's rest frame, estimated world point)
+    act = np.ones(J, bool) if active is None else np.asarray(active, bool)
     ends = {}
     if end_positions is not None:
         E = np.asarray(end_positions, dtype=np.float64)
+        act_e = np.ones(E.shape[1], bool) if active_ends is None else np.asarray(active_ends, bool)
         for e, j in enumerate(skel.end_parents):
-            ends.setdefault(int(j), []).append((skel.end_offsets[e], E[:, e]))
+            if act_e[e]:
+                ends.setdefault(int(j), []).append((skel.end_offsets[e], E[:, e]))
     L = np.empty((T, J, 3, 3))
     G = np.empty((T, J, 3, 3))
     Pf = np.empty((T, J, 3))
     for j in range(J):
         p = parents[j]
-        targets = [(off[c], P[:, c]) for c in ch[j]] + ([] if ch[j] else ends.get(j, []))
+        targets = [(off[c], P[:, c]) for c in ch[j] if act[c]] + ([] if ch[j] else ends.get(j, []))
         if p < 0:
             Gp = np.broadcast_to(np.eye(3), (T, 3, 3))
             Pf[:, j] = P[:, j]
@@ -112,7 +118,7 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
             L[:, j] = kabsch(np.stack([t for t, _ in targets]), np.stack(d, 1))
         else:
             R_tw = twist_matrix(tw[:, j], axes[j])
-            if targets:
+            if targets:  # the one target lies on the bone axis (primary child or end site)
                 L[:, j] = rotation_between(np.broadcast_to(axes[j], d[0].shape), d[0]) @ R_tw
             else:
                 L[:, j] = R_tw

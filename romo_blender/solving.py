@@ -1,0 +1,336 @@
+"""Solving labelled markers into a skeleton and its motion (RoMo hybrid solving).
+
+Pipeline of :func:`solve_capture`: gap filling (gap_fill.py) -> per-part normalisation
+(body: root-relative, yaw-aligned by the pelvis markers; each hand: in its wrist frame
+from the wrist markers) -> solver networks (ONNX, onnxruntime) estimating global joint
+and end-site positions, twist angles as [cos, sin] and per-frame bone offsets -> bone
+offsets averaged over the take -> hybrid IK (hybrid_ik.py).
+
+Parts (``part_specs``): ``body`` (all body-part markers; 22 body joints, both middle1
+joints and the toe tips / head top end sites), ``left_hand`` / ``right_hand`` (the hand's
+markers plus the body markers on its wrist; wrist, 15 finger joints and 5 finger tips),
+only for layouts with hand markers. Without hand models the fingers stay at rest and the
+wrist follows the body network's middle1 estimate.
+
+The normalisation functions here are the single definition used by training too.
+"""
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .capture import Capture
+from .errors import RomoError
+from .gap_fill import FillReport, capture_markers, fill_markers
+from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, skeleton_from_offsets, solve_ik)
+from .layouts import Layout, load_layout
+from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, PARENTS, RIGHT_HAND,
+                       Skeleton, make_skeleton)
+
+MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
+END_NAMES = make_skeleton().end_names  # skeleton end-site order
+NORMALISATION = {
+    "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
+            "about +Z) plus 3-D translation of the visible pelvis markers onto the reference "
+            "subject's rest pose (other body markers weigh 1e-3 as a fallback); missing markers 0",
+    "hand": "markers in the wrist frame: (R, t) Kabsch of the visible markers on the wrist joint "
+            "onto the reference rest pose (other hand markers weigh 1e-3); x' = R^T (x - t)",
+}
+
+
+def model_path(layout_name: str, model_dir: Optional[str] = None):
+    base = os.path.join(model_dir or MODEL_DIR, f"solve_{layout_name}")
+    return base + ".onnx", base + ".json"
+
+
+# ---------------------------------------------------------------- parts
+
+
+@dataclass
+class PartSpec:
+    name: str
+    markers: np.ndarray  # layout indices of the input markers
+    frame_markers: np.ndarray  # positions in ``markers`` that define the frame
+    points: List[str]  # output points: joint or end-site names
+    twist_joints: np.ndarray  # joint indices with a predicted twist
+    offset_joints: np.ndarray  # joint indices with predicted bone offsets
+    rest: np.ndarray  # [len(markers), 3] rest positions on the reference subject
+
+    @property
+    def n_in(self):
+        return len(self.markers)
+
+
+def _rest_markers(layout: Layout) -> np.ndarray:
+    from .synth import reference_subject
+    sub = reference_subject(layout)
+    return sub.skeleton.rest_positions()[layout.joints] + sub.marker_offsets
+
+
+def part_specs(layout) -> Dict[str, PartSpec]:
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    rest = _rest_markers(layout)
+    joints = np.asarray(layout.joints)
+    body = layout.part_markers("body")
+    pelvis = np.flatnonzero(joints[body] == 0)
+    specs = {"body": PartSpec(
+        "body", body, pelvis,
+        BODY_JOINTS + ["left_middle1", "right_middle1", "left_toe_tip", "right_toe_tip", "head_top"],
+        # no twist for the root (its heading is normalised away) nor spine3 (Kabsch of 3 children)
+        np.array([j for j in range(N_BODY) if j not in (0, 9)]), np.arange(N_JOINTS), rest[body])}
+    for side, hand in (("left", LEFT_HAND), ("right", RIGHT_HAND)):
+        own = layout.part_markers(f"{side}_hand")
+        if len(own) == 0:
+            continue
+        wrist = JOINT_INDEX[f"{side}_wrist"]
+        on_wrist = [int(m) for m in body if joints[m] == wrist]
+        idx = np.array(on_wrist + list(own))
+        fm = np.flatnonzero(joints[idx] == wrist)
+        if len(fm) < 3:  # fewer than 3 wrist markers: the knuckle-most markers help
+            fm = np.arange(min(3, len(idx)))
+        tips = [f"{side}_{f}_tip" for f in ("index", "middle", "pinky", "ring", "thumb")]
+        specs[f"{side}_hand"] = PartSpec(
+            f"{side}_hand", idx, fm, [f"{side}_wrist"] + [JOINT_NAMES[j] for j in hand] + tips,
+            np.array(hand), np.array(hand), rest[idx])
+    return specs
+
+
+def _centroids(x, vis, spec):
+    """Frame weights (frame markers 1, other visible ones 1e-3 as a fallback), markers with
+    the missing zeroed, and the weighted centroids of the observed and rest markers."""
+    w = vis.astype(np.float64) * 1e-3
+    w[:, spec.frame_markers] = vis[:, spec.frame_markers] * 1.0
+    sw = np.maximum(w.sum(1, keepdims=True), 1e-12)
+    xs = np.where(vis[..., None], x, 0.0)
+    return w, xs, (w[..., None] * xs).sum(1) / sw, (w[..., None] * spec.rest[None]).sum(1) / sw
+
+
+def body_frame(x: np.ndarray, vis: np.ndarray, spec: PartSpec):
+    """(R [N, 3, 3] yaw about +Z, t [N, 3]) with x ~ R @ rest + t on the weighted markers."""
+    w, xs, cx, cr = _centroids(x, vis, spec)
+    a = spec.rest[None] - cr[:, None]
+    b = xs - cx[:, None]
+    # yaw maximising sum w (R a) . b over the horizontal components
+    s = (w * (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])).sum(1)
+    c = (w * (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1])).sum(1)
+    yaw = np.arctan2(s, c)
+    R = np.zeros((len(x), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = np.cos(yaw), -np.sin(yaw), np.sin(yaw), np.cos(yaw), 1
+    t = cx - np.einsum("nij,nj->ni", R, cr)
+    return R, t
+
+
+def hand_frame(x: np.ndarray, vis: np.ndarray, spec: PartSpec):
+    """(R [N, 3, 3], t [N, 3]) rigid Kabsch of the wrist markers onto the rest pose."""
+    w, xs, cx, cr = _centroids(x, vis, spec)
+    R = kabsch(spec.rest[None] - cr[:, None], xs - cx[:, None], w)
+    return R, cx - np.einsum("nij,nj->ni", R, cr)
+
+
+def part_frame(x, vis, spec):
+    return body_frame(x, vis, spec) if spec.name == "body" else hand_frame(x, vis, spec)
+
+
+def normalise(markers: np.ndarray, visible: np.ndarray, spec: PartSpec):
+    """Network input of a part from layout-order markers [N, M, 3] and visibility [N, M]:
+    (x float32 [N, K, 3] in the part frame, 0 where missing; vis float32 [N, K]; R; t)."""
+    x = np.asarray(markers, dtype=np.float64)[:, spec.markers]
+    vis = np.asarray(visible, bool)[:, spec.markers] & np.isfinite(x).all(-1)
+    R, t = part_frame(x, vis, spec)
+    xl = np.einsum("nji,nkj->nki", R, np.where(vis[..., None], x, 0.0) - t[:, None])
+    xl = np.where(vis[..., None], xl, 0.0)
+    return xl.astype(np.float32), vis.astype(np.float32), R, t
+
+
+def to_world(points_local: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.einsum("nij,nkj->nki", R, points_local) + t[:, None]
+
+
+def to_local(points_world: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.einsum("nji,nkj->nki", R, points_world - t[:, None])
+
+
+# ---------------------------------------------------------------- inference
+
+
+@dataclass
+class SolveResult:
+    """A solved take. Quaternions are (w, x, y, z), sign-continuous over time; rotations are
+    local to the parent (root: global) in rest frames equal to the world frame (Z up)."""
+
+    root_translation: np.ndarray  # [T, 3] metres, world position of the pelvis joint
+    rotations: np.ndarray  # [T, J, 4] local quaternions (w, x, y, z)
+    skeleton: Skeleton  # the take's skeleton: constant offsets [J, 3], names, parents, end sites
+    joint_positions: np.ndarray  # [T, J, 3] FK of the solve
+    frame_rate: float
+    local_rot: np.ndarray = None  # [T, J, 3, 3] the same rotations as matrices
+    global_rot: np.ndarray = None  # [T, J, 3, 3]
+    estimated_joints: np.ndarray = None  # [T, J, 3] network joint estimates (world)
+    markers: np.ndarray = None  # [T, M, 3] filled input markers (layout order)
+    filled: np.ndarray = None  # [T, M] bool
+    measured: np.ndarray = None  # [T, M] bool
+    metrics: Dict[str, float] = field(default_factory=dict)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return self.skeleton.offsets
+
+    @property
+    def n_frames(self) -> int:
+        return self.rotations.shape[0]
+
+
+class SolverModel:
+    """The ONNX solver of one layout (inputs/outputs named by part, see the model card)."""
+
+    def __init__(self, layout, model_dir: Optional[str] = None, threads: int = 2):
+        self.layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+        onnx_path, card_path = model_path(self.layout.name, model_dir)
+        if not os.path.isfile(onnx_path):
+            raise RomoError(f"no solver model for layout {self.layout.name!r} ({onnx_path}); "
+                            f"train one: python -m romo_blender train solve --layout {self.layout.name}")
+        import onnxruntime as ort
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
+        self.card = json.load(open(card_path)) if os.path.isfile(card_path) else {}
+        self.specs = part_specs(self.layout)
+        names = {i.name for i in self.session.get_inputs()}
+        self.parts = [p for p in self.specs if f"{p}_x" in names]
+
+    def predict(self, markers, visible, chunk: int = 4096):
+        """Per part: dict(points world [T, K, 3], twist [T, Jt] radians, offsets [T, Jo, 3])."""
+        T = len(markers)
+        out = {p: {"points": [], "twist": [], "offsets": []} for p in self.parts}
+        for a in range(0, T, chunk):
+            feeds, frames = {}, {}
+            for p in self.parts:
+                x, v, R, t = normalise(markers[a:a + chunk], visible[a:a + chunk], self.specs[p])
+                feeds[f"{p}_x"], feeds[f"{p}_vis"] = x, v
+                frames[p] = (R, t)
+            names = [o.name for o in self.session.get_outputs()]
+            res = dict(zip(names, self.session.run(None, feeds)))
+            for p in self.parts:
+                R, t = frames[p]
+                out[p]["points"].append(to_world(res[f"{p}_points"].astype(np.float64), R, t))
+                cs = res[f"{p}_twist"].astype(np.float64)
+                out[p]["twist"].append(np.arctan2(cs[..., 1], cs[..., 0]))
+                out[p]["offsets"].append(res[f"{p}_offsets"].astype(np.float64))
+        return {p: {k: np.concatenate(v) for k, v in d.items()} for p, d in out.items()}
+
+
+def assemble(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
+    """Network outputs of all parts -> (joints [T, J, 3], end sites [T, E, 3], twist [T, J],
+    per-frame offsets [T, J, 3], active [J] joints with an estimate)."""
+    ref = make_skeleton()
+    J = np.zeros((T, N_JOINTS, 3))
+    E = np.full((T, len(END_NAMES), 3), np.nan)
+    tw = np.zeros((T, N_JOINTS))
+    off = np.broadcast_to(ref.offsets, (T, N_JOINTS, 3)).copy()
+    active = np.zeros(N_JOINTS, dtype=bool)
+    for p in ["body"] + [q for q in pred if q != "body"]:  # hands override the body's hand estimates
+        if p not in pred:
+            continue
+        s, d = specs[p], pred[p]
+        for k, name in enumerate(s.points):
+            if name in JOINT_INDEX:
+                j = JOINT_INDEX[name]
+                if p != "body" and name.endswith("_wrist"):
+                    continue  # the body network's wrist: the chain's own estimate
+                J[:, j] = d["points"][:, k]
+                active[j] = True
+            else:
+                E[:, END_NAMES.index(name)] = d["points"][:, k]
+        tw[:, s.twist_joints] = d["twist"]
+        off[:, s.offset_joints] = d["offsets"]
+    return J, E, tw, off, active
+
+
+def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
+                  fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
+                  offsets: Optional[np.ndarray] = None) -> SolveResult:
+    """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
+    use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject)."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    model = model or SolverModel(layout, model_dir)
+    t0 = time.perf_counter()
+    T = len(markers)
+    pred = model.predict(markers, visible)
+    t_net = time.perf_counter() - t0
+    Jest, E, tw, off_t, active = assemble(pred, model.specs, T)
+    skel = skeleton_from_offsets(off_t if offsets is None else offsets)
+    missing_end = ~np.isfinite(E).all(-1).all(0)
+    E = np.where(np.isfinite(E), E, 0.0)
+    ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end)
+    q = continuous_quaternions(matrix_to_quaternion(ik.local_rot))
+    metrics = {"frames": T, "network_s": t_net, "total_s": time.perf_counter() - t0,
+               "frames_per_s": T / max(time.perf_counter() - t0, 1e-9)}
+    return SolveResult(ik.root_pos, q, skel, ik.joint_pos, frame_rate, ik.local_rot, ik.global_rot, Jest,
+                       metrics=metrics)
+
+
+def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
+                  max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None) -> SolveResult:
+    """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
+    missing markers are gaps). Gap-filled samples feed the networks like measured ones but
+    stay flagged in ``SolveResult.filled``."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    X, F = capture_markers(capture, layout)
+    measured = np.isfinite(X).all(-1) & ~F
+    report = FillReport()
+    if fill:
+        X, method, report = fill_markers(X, layout, measured=measured, max_gap=max_gap)
+        F = F | (method > 0)
+    vis = np.isfinite(X).all(-1)
+    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate)
+    res.markers, res.filled, res.measured = X, F, measured
+    res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
+    return res
+
+
+# ---------------------------------------------------------------- quality without ground truth
+
+
+def calibrate_marker_offsets(res: SolveResult, layout, markers=None, measured=None) -> np.ndarray:
+    """Per-marker offsets [M, 3] in its joint's frame: the mean over measured frames of
+    G_j^T (x_m - p_j) (classic solvers' marker calibration)."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    X = res.markers if markers is None else markers
+    meas = res.measured if measured is None else measured
+    j = np.asarray(layout.joints)
+    G = res.global_rot[:, j]
+    local = np.einsum("tmji,tmj->tmi", G, np.where(meas[..., None], X, 0.0) - res.joint_positions[:, j])
+    n = np.maximum(meas.sum(0), 1)
+    return (local * meas[..., None]).sum(0) / n[:, None]
+
+
+def marker_residuals(res: SolveResult, layout, offsets=None, markers=None, measured=None) -> np.ndarray:
+    """[T, M] distance (m) between each measured marker and the one re-created from the solve
+    with calibrated offsets; NaN where not measured."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    X = res.markers if markers is None else markers
+    meas = res.measured if measured is None else measured
+    mo = calibrate_marker_offsets(res, layout, X, meas) if offsets is None else offsets
+    j = np.asarray(layout.joints)
+    rec = res.joint_positions[:, j] + np.einsum("tmij,mj->tmi", res.global_rot[:, j], mo)
+    d = np.linalg.norm(rec - X, axis=-1)
+    return np.where(meas, d, np.nan)
+
+
+def flip_frames(res: SolveResult, max_speed: float = 10.0, max_turn_deg: float = 25.0) -> int:
+    """Frames where a joint moves faster than ``max_speed`` m/s or a local rotation turns by
+    more than ``max_turn_deg`` from the previous frame at 120 Hz (scaled by the rate)."""
+    if res.n_frames < 2:
+        return 0
+    dt = 1.0 / res.frame_rate
+    v = np.linalg.norm(np.diff(res.joint_positions, axis=0), axis=-1) / dt
+    q = res.rotations
+    dots = np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1)
+    turn = np.degrees(2 * np.arccos(dots)) * (res.frame_rate / 120.0)
+    bad = (v > max_speed).any(1) | (turn > max_turn_deg).any(1)
+    return int(bad.sum())

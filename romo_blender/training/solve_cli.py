@@ -1,0 +1,48 @@
+"""``train solve --layout NAME``: the solver networks (registered by commands/train.py)."""
+
+from ..errors import RomoError
+
+
+def add_parser(sub):
+    t = sub.add_parser("solve", help="solver networks (joints, twist, bone offsets) for hybrid IK")
+    t.add_argument("--layout", default="production", help="layout name or .toml (default production)")
+    t.add_argument("--minutes", type=float, default=20.0, help="training budget in minutes, all parts "
+                   "together (default 20)")
+    t.add_argument("--parts", default="all", help="comma list of body,left_hand,right_hand (default: all "
+                   "the layout has)")
+    t.add_argument("--batch", type=int, default=256, help="frames per step (default 256)")
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
+    t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
+    return t
+
+
+def run(args) -> int:
+    try:
+        import torch
+    except ImportError:
+        raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
+    from ..layouts import load_layout
+    from ..solving import part_specs
+    from .solve_train import train_solver
+
+    torch.set_num_threads(max(1, args.threads))
+    layout = load_layout(args.layout)
+    have = list(part_specs(layout))
+    parts = have if args.parts == "all" else [p.strip() for p in args.parts.split(",")]
+    bad = [p for p in parts if p not in have]
+    if bad:
+        raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
+    train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
+                 eval_every=args.eval_every, parts=parts)
+    return 0
+
+
+if __name__ == "__main__":  # python -m romo_blender.training.solve_cli (without train.py)
+    import argparse
+    import sys
+    ap = argparse.ArgumentParser(prog="python -m romo_blender.training.solve_cli")
+    add_parser(ap.add_subparsers(dest="what", required=True))
+    sys.exit(run(ap.parse_args()))
