@@ -294,3 +294,9 @@ def test_float16_inputs_match_float32(noisy, noisy_result):
     labels, ids, _ = label_tracklets(noisy.positions, noisy.features.astype(np.float16),
                                      noisy.confidences.astype(np.float16), noisy.frame_rate)
     assert (labels == noisy_result[0]).mean() > 0.999 and (ids == noisy_result[1]).mean() > 0.99
+
+
+def test_bench_tracklets_runs_small():
+    from romo_blender.benchmarks.tracklets import bench_tracklets
+    out = bench_tracklets(frames=300, points=40)
+    assert out["tracklet_s"] > 0 and out["peak_mb"] > 0 and out["label_accuracy"] > 0.99

@@ -165,38 +165,46 @@ def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0,
     return MarkerTake(positions, features, confidences, truth, float(frame_rate))
 
 
+def _maxrss_mb() -> float:
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+
 def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
-                    with_labels: bool = True, feature_dim: int = 16) -> dict:
-    """Seconds and memory to cluster (and label) a take of ``frames`` x ``points``.
+                    with_labels: bool = True, feature_dim: int = 16, params=None) -> dict:
+    """Seconds and memory to cluster (and label) a synthetic take of
+    ``frames`` x ``points`` (default: 10 minutes at 120 Hz, 90 markers plus ghosts).
 
     tracklet_s: clustering (graph + greedy K-partite); label_s: the labelling
-    after it (splits, L-q scores, conflicts). peak_mb: the process's peak
-    resident memory (ru_maxrss), inputs and their generation included, so an
-    upper bound; input_mb: the arrays handed in (positions, features,
-    confidences). Timed without tracemalloc, which slows numpy-heavy code ~1.5x;
-    the *_cpu_s twins are process CPU time, steadier than wall time on a busy machine.
+    after it (splits, L-q scores, conflicts), on float32 confidences generated
+    after the clustering. *_cpu_s: the same in process CPU time, steadier than
+    wall time on a busy machine. cluster_peak_mb / peak_mb: the process's peak
+    resident memory (ru_maxrss) after clustering / at the end, inputs and their
+    generation included, so upper bounds. Timed without tracemalloc, which
+    slows numpy-heavy code ~1.5x.
     """
     from ..tracklets import TrackletParams, build_tracklets, label_tracklets
 
-    take = marker_take(frames, points, seed=seed, feature_dim=feature_dim,
-                       with_confidences=with_labels)
-    inputs = [a for a in (take.positions, take.features, take.confidences) if a is not None]
-    params = TrackletParams()
+    params = params or TrackletParams()
+    take = marker_take(frames, points, seed=seed, feature_dim=feature_dim, with_confidences=False)
     t0, c0 = time.perf_counter(), time.process_time()
     trk = build_tracklets(take.positions, take.features, take.frame_rate, params)
     t1, c1 = time.perf_counter(), time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
            "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
-           "tracklet_cpu_s": round(c1 - c0, 3)}
+           "tracklet_cpu_s": round(c1 - c0, 3), "cluster_peak_mb": _maxrss_mb()}
+    inputs = take.positions.nbytes + take.features.nbytes
     if with_labels:
-        labels, _, _ = label_tracklets(take.positions, take.features, take.confidences,
-                                       take.frame_rate, params, tracklets=trk)
+        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed))
+        inputs += conf.nbytes
+        t1, c1 = time.perf_counter(), time.process_time()
+        labels, _, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate,
+                                       params, tracklets=trk)
         out["label_s"] = round(time.perf_counter() - t1, 3)
         out["label_cpu_s"] = round(time.process_time() - c1, 3)
         real = take.truth >= 0
         out["label_accuracy"] = round(float((labels[real] == take.truth[real]).mean()), 5)
-    out["input_mb"] = round(sum(a.nbytes for a in inputs) / 2 ** 20, 1)
-    out["peak_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    out["input_mb"] = round(inputs / 2 ** 20, 1)
+    out["peak_mb"] = _maxrss_mb()
     return out
 
 
