@@ -1,0 +1,61 @@
+"""``solve labelled.c3d --layout L -o take.bvh``: gap fill, solver networks, hybrid IK, BVH."""
+
+import os
+
+import numpy as np
+
+from ..errors import RomoError
+
+HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
+
+
+def add_arguments(p):
+    p.add_argument("input", metavar="LABELLED.c3d", help="labelled C3D (marker names of the layout)")
+    p.add_argument("-o", "--output", required=True, metavar="TAKE.bvh", help="BVH file to write")
+    p.add_argument("--layout", default="production", help="marker layout name or .toml (default production)")
+    p.add_argument("--max-gap", type=int, default=200, help="longest gap (frames) to fill (default 200)")
+    p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
+    p.add_argument("--no-fk-correction", action="store_true",
+                   help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
+    p.add_argument("--units", default="cm", choices=["m", "cm", "mm"], help="BVH units (default cm)")
+    p.add_argument("--z-up", action="store_true", help="keep Blender's Z-up axes in the BVH (default Y up)")
+    p.add_argument("--npz", metavar="FILE.npz", help="also save the solve (root, quaternions w,x,y,z, offsets, "
+                   "joint positions, names, parents)")
+    p.add_argument("--models", default=None, help="model folder (default: the repository's models/)")
+
+
+def save_npz(path, res):
+    np.savez_compressed(
+        path, root_translation=res.root_translation.astype(np.float32),
+        rotations_wxyz=res.rotations.astype(np.float32), offsets=res.offsets,
+        joint_positions=res.joint_positions.astype(np.float32), joint_names=np.array(res.skeleton.names),
+        parents=np.asarray(res.skeleton.parents), end_names=np.array(res.skeleton.end_names),
+        end_parents=res.skeleton.end_parents, end_offsets=res.skeleton.end_offsets,
+        frame_rate=np.array(res.frame_rate), filled=res.filled)
+
+
+def run(args) -> int:
+    from ..bvh_write import write_result_bvh
+    from ..c3d_io import read_c3d
+    from ..layouts import load_layout
+    from ..solving import flip_frames, marker_residuals, solve_capture
+
+    out = os.fspath(args.output)
+    if not out.lower().endswith(".bvh"):
+        raise RomoError("output must end in .bvh", out)
+    layout = load_layout(args.layout)
+    cap = read_c3d(args.input)
+    res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
+                        fk_correction=not args.no_fk_correction, model_dir=args.models)
+    write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
+    if args.npz:
+        save_npz(args.npz, res)
+    resid = marker_residuals(res, layout)
+    m = res.metrics
+    print(f"solved {res.n_frames} frames at {res.frame_rate:g} Hz in {m['total_s']:.2f} s "
+          f"({m['frames_per_s']:.0f} frames/s); filled {int(res.filled.sum())} samples, "
+          f"{m.get('fill_unfilled_samples', 0)} left as gaps")
+    print(f"marker residual {100 * np.nanmean(resid):.2f} cm mean, {100 * np.nanpercentile(resid, 95):.2f} cm p95; "
+          f"{flip_frames(res)} flip frames; subject height {res.skeleton.height:.2f} m")
+    print(f"wrote {out}" + (f" and {args.npz}" if args.npz else ""))
+    return 0
