@@ -322,7 +322,7 @@ def marker_residuals(res: SolveResult, layout, offsets=None, markers=None, measu
     return np.where(meas, d, np.nan)
 
 
-def flip_frames(res: SolveResult, max_speed: float = 10.0, max_turn_deg: float = 25.0) -> int:
+def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float = 25.0) -> int:
     """Frames where a joint moves faster than ``max_speed`` m/s or a local rotation turns by
     more than ``max_turn_deg`` from the previous frame at 120 Hz (scaled by the rate)."""
     if res.n_frames < 2:

@@ -1,0 +1,109 @@
+"""Solving pipeline: normalisation frames, the core path with a truth-fed stand-in for the
+networks (exact), and the shipped ONNX models end to end (skipped when absent)."""
+
+import os
+
+import numpy as np
+import pytest
+
+from romo_blender.bvh import Y_UP_TO_Z_UP, bvh_global, load_bvh
+from romo_blender.bvh_write import write_result_bvh
+from romo_blender.capture import Capture
+from romo_blender.hybrid_ik import quaternion_to_matrix, rotation_error_deg, truth_skeleton
+from romo_blender.layouts import load_layout
+from romo_blender.rotations import rotvec_to_matrix, yaw_matrix
+from romo_blender.skeleton import JOINT_INDEX, end_site_positions, forward_kinematics
+from romo_blender.solving import (END_NAMES, body_frame, flip_frames, hand_frame, marker_residuals, model_path,
+                                  part_specs, solve_capture, solve_markers)
+from romo_blender.synth import generate_take
+
+
+@pytest.fixture(scope="module")
+def take():
+    tk = generate_take("production", n_frames=240, seed=21, noise="clean")
+    tr = tk.truth
+    skel = truth_skeleton(tr)
+    R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
+    G, P = forward_kinematics(R, skel.offsets, tr["joint_positions"][:, 0].astype(np.float64))
+    return tr, skel, R, G, P
+
+
+def test_frames_recover_yaw_and_wrist_rotation():
+    L = load_layout("production")
+    specs = part_specs(L)
+    for name, spec in specs.items():
+        yaw = np.linspace(-3, 3, 7)
+        Rt = yaw_matrix(yaw) if name == "body" else rotvec_to_matrix(np.random.default_rng(0).normal(0, 1, (7, 3)))
+        x = np.einsum("nij,kj->nki", Rt, spec.rest) + np.array([0.3, -1.0, 0.2])
+        vis = np.ones(x.shape[:2], bool)
+        vis[:, -1] = False
+        R, t = (body_frame if name == "body" else hand_frame)(x, vis, spec)
+        assert np.abs(R - Rt).max() < 1e-9
+        assert np.abs(t - np.array([0.3, -1.0, 0.2])).max() < 1e-9
+
+
+class TruthModel:
+    """Stands in for SolverModel: 'predicts' the ground truth of a take."""
+
+    def __init__(self, layout, tr, skel, G, P):
+        self.layout, self.specs = layout, part_specs(layout)
+        self.parts = list(self.specs)
+        E = end_site_positions(skel, G, P)
+        self.tw, self.off = tr["twist_angles"].astype(np.float64), skel.offsets
+        self.pts = {n: np.stack([P[:, JOINT_INDEX[p]] if p in JOINT_INDEX else E[:, END_NAMES.index(p)]
+                                 for p in s.points], 1) for n, s in self.specs.items()}
+
+    def predict(self, markers, visible):
+        T = len(markers)
+        return {n: {"points": self.pts[n], "twist": self.tw[:, s.twist_joints],
+                    "offsets": np.broadcast_to(self.off[s.offset_joints], (T, len(s.offset_joints), 3))}
+                for n, s in self.specs.items()}
+
+
+def test_core_pipeline_is_exact_with_true_estimates(take, tmp_path):
+    tr, skel, R, G, P = take
+    L = load_layout("production")
+    model = TruthModel(L, tr, skel, G, P)
+    X = tr["markers"].astype(np.float64)
+    res = solve_markers(X, np.ones(X.shape[:2], bool), L, model=model)
+    err = rotation_error_deg(res.local_rot, R)
+    assert err[:, 1:].max() < 1e-3 and err[:, 0].max() < 1e-3
+    assert np.abs(res.joint_positions - P).max() < 1e-6
+    # quaternions (w, x, y, z) are the same rotations, sign-continuous
+    assert np.abs(quaternion_to_matrix(res.rotations) - res.local_rot).max() < 1e-9
+    assert (np.sum(res.rotations[1:] * res.rotations[:-1], -1) >= 0).all()
+    # BVH round trip (Y up, cm)
+    res.markers, res.measured = X, np.ones(X.shape[:2], bool)
+    path = tmp_path / "take.bvh"
+    write_result_bvh(path, res)
+    b = load_bvh(path)
+    _, Pb = bvh_global(b)
+    idx = [b.names.index(n) for n in res.skeleton.names]
+    assert np.abs(Pb[:, idx] @ Y_UP_TO_Z_UP.T / 100.0 - P).max() < 1e-4
+    assert np.nanmean(marker_residuals(res, L)) < 1e-6
+    assert flip_frames(res) == 0
+
+
+needs_model = pytest.mark.skipif(not os.path.isfile(model_path("production")[0]),
+                                 reason="models/solve_production.onnx is absent (python -m romo_blender train solve)")
+
+
+@needs_model
+def test_onnx_solve_of_a_noisy_labelled_take():
+    L = load_layout("production")
+    tk = generate_take("production", n_frames=360, seed=77, noise="production")
+    tr = tk.truth
+    X = tr["markers"].copy()
+    X[tr["occluded"]] = np.nan
+    cap = Capture(positions=X, labels=list(L.names), frame_rate=120.0)
+    res = solve_capture(cap, L)
+    T = cap.n_frames
+    assert res.rotations.shape == (T, 52, 4) and res.root_translation.shape == (T, 3)
+    assert res.offsets.shape == (52, 3)
+    assert res.filled.sum() > 0 and not (res.filled & res.measured).any()
+    _, P = forward_kinematics(quaternion_to_matrix(res.rotations), res.offsets, res.root_translation)
+    assert np.abs(P - res.joint_positions).max() < 1e-6  # constant bone lengths by construction
+    e = np.linalg.norm(res.joint_positions - tr["joint_positions"], axis=-1) * 100
+    assert e[:, :22].mean() < 3.0 and e[:, 22:].mean() < 3.0
+    assert np.nanmean(marker_residuals(res, L)) < 0.02
+    assert flip_frames(res) < T * 0.02
