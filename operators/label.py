@@ -3,50 +3,25 @@
 The raw collection is never touched. A new run replaces the previous labelled
 and unlabelled collections; the whole step is one undo step and, cancelled,
 changes nothing (Blender data is created only once the networks are done).
+"Re-label with my fixes" runs the tracklet labelling again with the artist's
+corrections as hard constraints.
 """
 
 import bpy
 import numpy as np
 
 from ..romo_blender.errors import RomoError
-from ..romo_blender.labelled_take import assemble
 from ..romo_blender.labelling import label_capture
 from ..romo_blender.layouts import load_layout
 from .jobs import JobOperator, threaded
-from .markers import create_markers
-from .take_store import capture_for_collection, stage_collection, store_array, take_collection
+from .label_state import LabelState
+from .take_store import capture_for_collection, take_collection
 
 
-def clear_stage(take, role):
-    coll = stage_collection(take, role, create=False)
-    if coll is None:
-        return
-    for obj in list(coll.objects):
-        action = obj.animation_data.action if obj.animation_data else None
-        bpy.data.objects.remove(obj)
-        if action is not None and action.users == 0:
-            bpy.data.actions.remove(action)
-    bpy.data.collections.remove(coll)
-
-
-def write_labelled(context, take, layout, raw, result):
-    """Blender data for a labelling result; returns a one-line summary."""
-    labelled = assemble(raw, result.labels, layout.names, result.confidence)
-    frames = take["romo_first_frame"] + np.arange(raw.n_frames, dtype=np.float32) * take["romo_frame_step"]
-    scale = take.get("romo_scale", 1.0)
-    for role in ("labelled", "unlabelled"):
-        clear_stage(take, role)
-    parts = [layout.parts[i] for i in range(layout.n_markers)]
-    coll = stage_collection(take, "labelled")
-    create_markers(labelled.markers, coll, frames, scale, parts=parts)
-    rest = stage_collection(take, "unlabelled")
-    create_markers(labelled.unlabelled, rest, frames, scale, parts=["unlabelled"] * labelled.unlabelled.n_points)
-    take["romo_layout"] = layout.name
-    store_array(take, "labels", result.labels)
-    store_array(take, "confidence", result.confidence)
+def summary(state, labelled, what="Labelled"):
     found = np.isfinite(labelled.markers.positions[..., 0]).mean()
-    return (f"Labelled {raw.n_frames} frames with '{layout.name}': markers present {100 * found:.1f}% "
-            f"of samples, {labelled.unlabelled.n_points} unlabelled trajectories")
+    return (f"{what} {state.raw.n_frames} frames with '{state.layout.name}': markers present "
+            f"{100 * found:.1f}% of samples, {labelled.unlabelled.n_points} unlabelled trajectories")
 
 
 class ROMO_OT_label(JobOperator, bpy.types.Operator):
@@ -60,6 +35,9 @@ class ROMO_OT_label(JobOperator, bpy.types.Operator):
         name="Per Frame Only", default=False,
         description="Skip tracklets: label each frame on its own (for comparison)")
 
+    def fixes(self):
+        return None
+
     def prepare(self, context):
         settings = context.scene.romo
         self._take = take_collection(context)
@@ -68,13 +46,31 @@ class ROMO_OT_label(JobOperator, bpy.types.Operator):
         self._raw = capture_for_collection(self._take)
         if self._raw.n_points == 0:
             raise RomoError(f"take '{self._take.name}' has no points to label")
+        self._fixes = self.fixes()
 
     def job(self, context):
         return threaded(label_capture, self._raw, self._layout, per_frame=self.per_frame,
-                        tracklet_params=self._params)
+                        tracklet_params=self._params, fixes=self._fixes)
 
     def apply(self, context, result):
-        return write_labelled(context, self._take, self._layout, self._raw, result)
+        state = LabelState(self._take, self._layout, self._raw, result.labels, result.confidence,
+                           self._fixes, result.tracklet_ids)
+        return summary(state, state.rebuild(context), self.bl_label)
 
 
-CLASSES = (ROMO_OT_label,)
+class ROMO_OT_relabel(ROMO_OT_label):
+    """Label the take again through tracklets, keeping every correction you made as a hard constraint"""
+
+    bl_idname = "romo.relabel"
+    bl_label = "Re-label with my fixes"
+
+    def fixes(self):
+        state = LabelState.load(self._take)
+        if state.layout.name != self._layout.name:
+            raise RomoError(f"the fixes were made with layout '{state.layout.name}', "
+                            f"not '{self._layout.name}'")
+        self.per_frame = False
+        return state.fixes
+
+
+CLASSES = (ROMO_OT_label, ROMO_OT_relabel)

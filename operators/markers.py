@@ -43,6 +43,7 @@ def marker_mesh(scale: float):
         bmesh.ops.create_icosphere(bm, subdivisions=1, radius=MARKER_SIZE * scale)
         bm.to_mesh(mesh)
         bm.free()
+        mesh.materials.append(part_material("unlabelled"))  # one slot, overridden per object
     return mesh
 
 

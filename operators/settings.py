@@ -17,7 +17,22 @@ def _layout_items(_self, _context):
     return items
 
 
+class RomoLabelItem(bpy.types.PropertyGroup):
+    """One row of the label list (written by the label and fix operators)."""
+
+    present: FloatProperty(name="Present", subtype="PERCENTAGE", min=0, max=100,
+                           description="Share of the take's frames where this marker was found")
+    confidence: FloatProperty(name="Confidence", min=0, max=1, subtype="FACTOR",
+                              description="Mean labelling confidence where found")
+    problems: IntProperty(name="Problems", description="Stretches with a gap or low confidence")
+
+
 class RomoSettings(bpy.types.PropertyGroup):
+    label_items: bpy.props.CollectionProperty(type=RomoLabelItem)
+    label_index: IntProperty(name="Label", default=0, min=0)
+    quick_label_index: IntProperty(
+        name="Quick Label", default=0, min=0,
+        description="Quick-label mode: the label the next click assigns (advances after each)")
     layout: EnumProperty(name="Layout", items=_layout_items,
                          description="Marker layout (and its trained models) of this capture")
     layout_file: StringProperty(name="Layout File", subtype="FILE_PATH",
@@ -61,7 +76,7 @@ class RomoSettings(bpy.types.PropertyGroup):
         return self.layout
 
 
-CLASSES = (RomoSettings,)
+CLASSES = (RomoLabelItem, RomoSettings)
 
 
 def register_props():

@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 import tempfile
+import uuid
 
 import bpy
 
@@ -38,12 +39,16 @@ def store_capture(collection, capture, source_path, up_axis):
 
 
 def store_array(take, key: str, array):
-    """Stage results (labels, confidences...) saved beside the take's cache, path on the take."""
+    """Stage results (labels, confidences...) saved beside the take, path on the take.
+
+    Every store writes a new file: the take's property is undo-able, so undo
+    brings back the path of the previous version, which is still on disk.
+    """
     import numpy as np
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", take.name)
-    path = os.path.join(cache_dir(), f"{safe}_{take.session_uid}_{key}.npy")
+    path = os.path.join(cache_dir(), f"{safe}_{key}_{uuid.uuid4().hex[:12]}.npz")
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    np.save(path, array)
+    np.savez_compressed(path, data=array)
     take[f"romo_{key}"] = path
     return path
 
@@ -53,7 +58,8 @@ def load_array(take, key: str):
     path = take.get(f"romo_{key}", "")
     if not path or not os.path.isfile(path):
         raise RomoError(f"take '{take.name}' has no saved {key} (run that step again)")
-    return np.load(path)
+    with np.load(path) as data:
+        return data["data"]
 
 
 def capture_for_collection(collection):

@@ -65,13 +65,45 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
 
+class ROMO_UL_labels(bpy.types.UIList):
+    """Layout markers with how present and how sure they are."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.label(text=item.name, icon="ERROR" if item.problems else "CHECKMARK")
+        row.label(text=f"{item.present:.1f}%")
+        row.label(text=f"{item.confidence:.2f}")
+        row.label(text=str(item.problems))
+
+
 class ROMO_PT_review(RomoPanel, bpy.types.Panel):
     bl_label = "3. Review & Fix"
     bl_parent_id = "ROMO_PT_main"
-    bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        step_button(self.layout, "romo.relabel", "Re-label with my fixes", "FILE_REFRESH")
+        settings = context.scene.romo
+        layout = self.layout
+        header = layout.row()
+        for text in ("Label", "Present", "Conf.", "Problems"):
+            header.label(text=text)
+        layout.template_list("ROMO_UL_labels", "", settings, "label_items", settings, "label_index", rows=6)
+        layout.operator("romo.next_problem", icon="FORWARD")
+        col = layout.column(align=True)
+        if settings.label_items:
+            name = settings.label_items[min(settings.label_index, len(settings.label_items) - 1)].name
+            row = col.row(align=True)
+            for mode, icon in (("BACKWARD", "TRIA_LEFT"), ("WHOLE", "RESTRICT_SELECT_OFF"),
+                               ("FORWARD", "TRIA_RIGHT")):
+                op = row.operator("romo.assign_label", text=mode.title(), icon=icon)
+                op.label, op.mode = name, mode
+            col.label(text=f"assigns '{name}' to the active marker")
+        row = col.row(align=True)
+        row.operator("romo.swap_labels", icon="UV_SYNC_SELECT")
+        row.operator("romo.unlabel", icon="X")
+        row = col.row(align=True)
+        row.operator("romo.quick_label", icon="EYEDROPPER")
+        row.prop(settings, "quick_label_index", text="")
+        step_button(layout, "romo.relabel", "Re-label with my fixes", "FILE_REFRESH")
 
 
 class ROMO_PT_solve(RomoPanel, bpy.types.Panel):
@@ -94,4 +126,4 @@ class ROMO_PT_export(RomoPanel, bpy.types.Panel):
         step_button(self.layout, "export_scene.fbx", "FBX...", "EXPORT")
 
 
-CLASSES = (ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)
+CLASSES = (ROMO_UL_labels, ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)

@@ -1,0 +1,112 @@
+"""Review & Fix tools on a synthetic take with known truth labels."""
+
+import importlib
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.blender
+
+
+def module(name):
+    return importlib.import_module(f"bl_ext.user_default.romo.operators.{name}")
+
+
+@pytest.fixture
+def labelled_take(scene, tmp_path):
+    """A take imported from C3D whose labels are the generator's truth (no network needed)."""
+    import bpy
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.layouts import load_layout
+    from romo_blender.synth import generate_take
+    take = generate_take("production", n_frames=240, seed=11, noise="production")
+    path = tmp_path / "truth.c3d"
+    write_c3d(take.capture, path)
+    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
+    coll = bpy.data.collections["truth"]
+    store = module("take_store")
+    raw = store.capture_for_collection(coll)
+    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
+    truth[~raw.visible] = -1
+    LabelState = module("label_state").LabelState
+    state = LabelState(coll, load_layout("production"), raw, truth, np.where(raw.visible, 0.9, np.nan))
+    state.rebuild(bpy.context)
+    return coll, truth, LabelState
+
+
+def select(names, coll):
+    import bpy
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    objs = [o for o in coll.all_objects if o.get("romo_label") in names]
+    for o in objs:
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objs[0]
+    return objs
+
+
+def test_rebuild_makes_one_marker_per_label_and_the_list(labelled_take):
+    import bpy
+    coll, truth, _ = labelled_take
+    labelled = bpy.data.collections["truth labelled"]
+    assert len(labelled.objects) == 77
+    assert labelled.objects["LFHD"]["romo_part"] == "body"
+    assert labelled.objects["LIDX6"]["romo_part"] == "left_hand"
+    items = bpy.context.scene.romo.label_items
+    assert len(items) == 77 and items[0].present > 90
+
+
+def test_injected_swap_is_fixed_by_one_swap(labelled_take):
+    import bpy
+    coll, truth, LabelState = labelled_take
+    state = LabelState.load(coll)
+    a, b = state.layout.names.index("LFHD"), state.layout.names.index("RFHD")
+    wrong = truth.copy()
+    wrong[120:][truth[120:] == a] = b
+    wrong[120:][truth[120:] == b] = a
+    state.labels = wrong
+    state.rebuild(bpy.context)
+    bpy.context.scene.frame_set(int(state.frames()[120]))
+    select(["LFHD", "RFHD"], coll)
+    with bpy.context.temp_override(screen=bpy.data.screens[0]):
+        bpy.ops.ed.undo_push(message="before swap")
+        assert bpy.ops.romo.swap_labels() == {"FINISHED"}
+        bpy.ops.ed.undo_push(message="swap")
+        np.testing.assert_array_equal(LabelState.load(bpy.data.collections["truth"]).labels, truth)
+        fixes = LabelState.load(bpy.data.collections["truth"]).fixes
+        assert (fixes[120:] >= -1).any()  # the decision is recorded for re-labelling
+        bpy.ops.ed.undo()
+        np.testing.assert_array_equal(LabelState.load(bpy.data.collections["truth"]).labels, wrong)
+
+
+def test_assign_and_unlabel(labelled_take):
+    import bpy
+    coll, truth, LabelState = labelled_take
+    state = LabelState.load(coll)
+    t = 100
+    bpy.context.scene.frame_set(int(state.frames()[t]))
+    select(["LELB"], coll)
+    assert bpy.ops.romo.unlabel(mode="FORWARD") == {"FINISHED"}
+    after = LabelState.load(coll)
+    m = state.layout.names.index("LELB")
+    assert not (after.labels[t:] == m).any() or (after.labels[t:] == m).sum() < (truth[t:] == m).sum()
+    assert (after.labels[:t] == m).sum() == (truth[:t] == m).sum()
+    loose = [o for o in bpy.data.collections["truth unlabelled"].objects
+             if after.raw.visible[t, o["romo_raw_column"]] and after.labels[t, o["romo_raw_column"]] == -1
+             and truth[t, o["romo_raw_column"]] == m]
+    assert loose, "the unlabelled stretch shows up as a grey marker"
+    bpy.context.view_layer.objects.active = loose[0]
+    assert bpy.ops.romo.assign_label(label="LELB", mode="FORWARD") == {"FINISHED"}
+    again = LabelState.load(coll)
+    assert (again.labels[t] == m).sum() == 1
+
+
+def test_bad_review_actions_say_why(labelled_take):
+    import bpy
+    coll, _, _ = labelled_take
+    select(["LFHD"], coll)
+    with pytest.raises(RuntimeError, match="exactly two"):
+        bpy.ops.romo.swap_labels()
+    with pytest.raises(RuntimeError, match="not a label"):
+        bpy.ops.romo.assign_label(label="NOPE")
+    assert bpy.ops.romo.next_problem() in ({"FINISHED"}, {"CANCELLED"})
