@@ -17,22 +17,26 @@ def build_armature(name: str, bones, collection, scale: float = 1.0):
     # One mode switch for the whole skeleton: edit bones exist only in edit mode.
     bpy.ops.object.mode_set(mode="EDIT")
     try:
-        edit = []
-        for b in bones:
-            eb = arm.edit_bones.new(b.name)
-            eb.head = Vector(b.head * scale)
-            eb.tail = Vector(b.tail * scale)
-            eb.align_roll(Vector(b.frame[:, 2]))
-            edit.append(eb)
-        for eb, b in zip(edit, bones):
-            if b.parent >= 0:
-                eb.parent = edit[b.parent]
+        _add_edit_bones(arm, bones, scale)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
         view_layer.objects.active = previous
     for pb in obj.pose.bones:
         pb.rotation_mode = "QUATERNION"
     return obj
+
+
+def _add_edit_bones(arm, bones, scale):
+    edit = []
+    for b in bones:
+        eb = arm.edit_bones.new(b.name)
+        eb.head = Vector(b.head * scale)
+        eb.tail = Vector(b.tail * scale)
+        eb.align_roll(Vector(b.frame[:, 2]))
+        edit.append(eb)
+    for eb, b in zip(edit, bones):
+        if b.parent >= 0:
+            eb.parent = edit[b.parent]
 
 
 def bake_pose(obj, bones, frames, root_location, quaternions, scale: float = 1.0, action_name=None):
@@ -56,3 +60,27 @@ def bone_world_heads(obj):
 
 def bone_rest_matrix(obj, name) -> Matrix:
     return obj.data.bones[name].matrix_local.to_3x3()
+
+
+def rebuild_bones(obj, bones, scale: float = 1.0):
+    """Replace an armature's bones with a new skeleton's, keeping the object itself."""
+    arm = obj.data
+    view_layer = bpy.context.view_layer
+    previous = view_layer.objects.active
+    view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        for eb in list(arm.edit_bones):
+            arm.edit_bones.remove(eb)
+        _add_edit_bones(arm, bones, scale)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = previous
+    old = obj.animation_data.action if obj.animation_data else None
+    if old is not None:
+        obj.animation_data.action = None
+        if old.users == 0:
+            bpy.data.actions.remove(old)
+    for pb in obj.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+    return obj

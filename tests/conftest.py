@@ -80,3 +80,33 @@ def blender(extension_zip):
 def scene(blender):
     blender.ops.wm.read_homefile(use_empty=True)
     return blender.context.scene
+
+
+def addon_module(name):
+    """A module of the installed extension (operators.<name>)."""
+    import importlib
+    return importlib.import_module(f"bl_ext.user_default.romo.operators.{name}")
+
+
+@pytest.fixture
+def labelled_take(scene, tmp_path):
+    """A take imported from C3D whose labels are the generator's truth (no network needed)."""
+    import bpy
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.layouts import load_layout
+    from romo_blender.synth import generate_take
+    take = generate_take("production", n_frames=240, seed=11, noise="production")
+    path = tmp_path / "truth.c3d"
+    write_c3d(take.capture, path)
+    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
+    coll = bpy.data.collections["truth"]
+    store = addon_module("take_store")
+    raw = store.capture_for_collection(coll)
+    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
+    truth[~raw.visible] = -1
+    LabelState = addon_module("label_state").LabelState
+    state = LabelState(coll, load_layout("production"), raw, truth, np.where(raw.visible, 0.9, np.nan))
+    state.rebuild(bpy.context)
+    return coll, truth, LabelState
+
+

@@ -1,0 +1,74 @@
+"""Solve: the take's labelled markers (as they are now in Blender, fixes included)
+-> an armature with baked root location and bone quaternions.
+
+Re-solving updates the same armature object in place (its bones are rebuilt
+from the new skeleton and its action replaced), so anything the artist hung on
+it stays attached. Cancelled, nothing changes; done, it is one undo step.
+"""
+
+import bpy
+import numpy as np
+
+from ..romo_blender.errors import RomoError
+from ..romo_blender.layouts import load_layout
+from ..romo_blender.rig import pose_channels, rig_from_skeleton
+from ..romo_blender.solving import marker_residuals, solve_capture
+from .armature import bake_pose, build_armature, rebuild_bones
+from .export_c3d import stage_capture, take_frames
+from .jobs import JobOperator, threaded
+from .take_store import capture_for_collection, stage_collection, take_collection
+
+
+def _solve(capture, layout, max_gap, progress):
+    result = solve_capture(capture, layout, max_gap=max_gap)
+    progress(1, 1)  # a cancel pressed meanwhile stops here, before any Blender data
+    return result
+
+
+def write_solve(take, layout, result):
+    """Armature + bake for a solve result; returns a one-line summary."""
+    bones = rig_from_skeleton(result.skeleton)
+    loc, quats = pose_channels(bones, result.root_translation, result.local_rot)
+    frames = take_frames(take, result.n_frames)
+    scale = take.get("romo_scale", 1.0)
+    coll = stage_collection(take, "solved")
+    existing = next((o for o in coll.objects if o.type == "ARMATURE"), None)
+    if existing is None:
+        obj = build_armature(f"{take.name}_skeleton", bones, coll, scale)
+    else:
+        obj = rebuild_bones(existing, bones, scale)
+    bake_pose(obj, bones, frames, loc, quats, scale, action_name=f"{take.name}|solve")
+    obj["romo_layout"] = layout.name
+    residual = marker_residuals(result, layout)
+    mean_mm = 1000 * float(np.nanmean(residual)) if np.isfinite(residual).any() else float("nan")
+    return (f"Solved {result.n_frames} frames: armature '{obj.name}', mean marker residual "
+            f"{mean_mm:.1f} mm, {int(result.filled.sum()) if result.filled is not None else 0} samples gap-filled")
+
+
+class ROMO_OT_solve(JobOperator, bpy.types.Operator):
+    """Solve the take's labelled markers to a skeleton and bake its animation"""
+
+    bl_idname = "romo.solve"
+    bl_label = "Solve"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def prepare(self, context):
+        self._take = take_collection(context)
+        name = self._take.get("romo_layout")
+        if not name:
+            raise RomoError(f"take '{self._take.name}' is not labelled yet (press Label first)")
+        self._layout = load_layout(self._take.get("romo_layout_path") or name)
+        raw = capture_for_collection(self._take)
+        self._markers = stage_capture(self._take, "labelled", raw)
+        if self._markers is None or self._markers.n_points == 0:
+            raise RomoError(f"take '{self._take.name}' has no labelled markers")
+        self._max_gap = context.scene.romo.max_fill_gap
+
+    def job(self, context):
+        return threaded(_solve, self._markers, self._layout, self._max_gap)
+
+    def apply(self, context, result):
+        return write_solve(self._take, self._layout, result)
+
+
+CLASSES = (ROMO_OT_solve,)
