@@ -88,6 +88,33 @@ class TrackletParams:
         return max(1, int(round(count * frame_rate / REFERENCE_RATE)))
 
 
+# The parameters as CLI flags (field, type, help), for the label and eval commands.
+_FLAGS = (("lambda_fet", float, "feature weight in the edge weight, metres"),
+          ("th_pos", float, "largest step between frames, metres per 120 Hz frame"),
+          ("th_fet", float, "largest feature cosine distance of an edge (0-2)"),
+          ("q", float, "L-q norm of tracklet confidences: 0 votes, 1 sums"),
+          ("window", int, "largest frame gap bridged, in 120 Hz frames"),
+          ("split_run", int, "120 Hz frames a new label must hold to split a tracklet (0 never)"))
+
+
+def add_tracklet_arguments(parser) -> None:
+    """Add ``--lambda-fet``, ``--th-pos``, ... (defaults: TrackletParams) and ``--motion``."""
+    defaults = TrackletParams()
+    for name, kind, text in _FLAGS:
+        parser.add_argument("--" + name.replace("_", "-"), type=kind, default=getattr(defaults, name),
+                            help=f"{text} (default {getattr(defaults, name)})")
+    parser.add_argument("--motion", action="store_true",
+                        help="relink adjacent frames with constant-velocity predictions")
+
+
+def tracklet_params_from_args(args) -> TrackletParams:
+    """TrackletParams from arguments added by ``add_tracklet_arguments``, checked."""
+    params = TrackletParams(**{name: getattr(args, name) for name, _, _ in _FLAGS},
+                            motion=bool(args.motion))
+    params.check()
+    return params
+
+
 @dataclass
 class Tracklets:
     """A take's tracklets over its flattened visible samples (``tracklet_graph.Nodes``)."""

@@ -300,3 +300,15 @@ def test_bench_tracklets_runs_small():
     from romo_blender.benchmarks.tracklets import bench_tracklets
     out = bench_tracklets(frames=300, points=40)
     assert out["tracklet_s"] > 0 and out["peak_mb"] > 0 and out["label_accuracy"] > 0.99
+
+
+def test_cli_arguments_round_trip():
+    import argparse
+    from romo_blender.tracklets import add_tracklet_arguments, tracklet_params_from_args
+    parser = argparse.ArgumentParser()
+    add_tracklet_arguments(parser)
+    assert tracklet_params_from_args(parser.parse_args([])) == TrackletParams()
+    got = tracklet_params_from_args(parser.parse_args(["--lambda-fet", "0", "--q", "0", "--motion"]))
+    assert got.lambda_fet == 0 and got.q == 0 and got.motion
+    with pytest.raises(RomoError):
+        tracklet_params_from_args(parser.parse_args(["--window", "0"]))
