@@ -1,15 +1,11 @@
 """Review & Fix tools on a synthetic take with known truth labels."""
 
-import importlib
-
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.blender
-
-
 from conftest import addon_module as module
 
+pytestmark = pytest.mark.blender
 
 def select(names, coll):
     import bpy

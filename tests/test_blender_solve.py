@@ -1,0 +1,42 @@
+"""Solve on a truth-labelled take: an armature with baked keys, re-solved in place."""
+
+import os
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture
+def solver_model():
+    if not os.path.isfile(os.path.join(ROOT, "models", "solve_production.onnx")):
+        pytest.skip("models/solve_production.onnx is not built (python -m romo_blender train solve)")
+
+
+def test_solve_bakes_an_armature_and_resolves_in_place(labelled_take, solver_model):
+    import bpy
+    coll, _, _ = labelled_take
+    assert bpy.ops.romo.solve() == {"FINISHED"}
+    solved = bpy.data.collections["truth solved"]
+    arm = next(o for o in solved.objects if o.type == "ARMATURE")
+    assert len(arm.data.bones) == 52
+    assert arm.animation_data.action is not None
+    name = arm.name
+    bpy.context.scene.frame_set(100)
+    head = arm.matrix_world @ arm.pose.bones["head"].head
+    lfhd = bpy.data.collections["truth labelled"].objects["LFHD"].matrix_world.translation
+    assert (head - lfhd).length < 0.2  # the skeleton sits inside the markers
+    assert bpy.ops.romo.solve() == {"FINISHED"}
+    assert [o.name for o in solved.objects if o.type == "ARMATURE"] == [name]
+
+
+def test_solve_before_label_says_why(scene, tmp_path):
+    import bpy
+    from conftest import write_raw_c3d
+    pts = np.random.default_rng(0).uniform(0, 1000, (20, 3, 3))
+    bpy.ops.romo.import_c3d(filepath=str(write_raw_c3d(tmp_path / "raw.c3d", pts, ["A", "B", "C"])))
+    with pytest.raises(RuntimeError, match="not labelled"):
+        bpy.ops.romo.solve()
