@@ -8,8 +8,8 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ..romo_blender.c3d_io import write_c3d
-from ..romo_blender.capture import Capture
 from ..romo_blender.errors import RomoError
+from ..romo_blender.labelled_take import with_unlabelled
 from .read_back import capture_from_objects
 from .take_store import capture_for_collection, stage_collection, take_collection
 
@@ -29,21 +29,15 @@ def stage_capture(take, role, template):
                                 take.get("romo_scale", 1.0), take.name, template)
 
 
-def export_capture(take, which="labelled", include_unlabelled=True) -> Capture:
+def export_capture(take, which="labelled", include_unlabelled=True):
     raw = capture_for_collection(take)
     if which == "raw":
         return stage_capture(take, "raw", raw)
     labelled = stage_capture(take, "labelled", raw)
     if labelled is None:
         raise RomoError(f"take '{take.name}' has no labelled markers yet (press Label first)")
-    if include_unlabelled:
-        rest = stage_capture(take, "unlabelled", raw)
-        if rest is not None and rest.n_points:
-            pos = np.concatenate([labelled.positions, rest.positions], axis=1)
-            labelled = Capture(pos, labelled.labels + [f"*{i}" for i in range(rest.n_points)],
-                               labelled.frame_rate, first_frame=raw.first_frame,
-                               source_units=raw.source_units, source_axes=raw.source_axes, name=take.name)
-    return labelled
+    rest = stage_capture(take, "unlabelled", raw) if include_unlabelled else None
+    return labelled if rest is None else with_unlabelled(labelled, rest)
 
 
 class ROMO_OT_export_c3d(bpy.types.Operator, ExportHelper):

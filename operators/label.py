@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..romo_blender.errors import RomoError
+from ..romo_blender.labelled_take import drop_unsure
 from ..romo_blender.labelling import label_capture
 from ..romo_blender.layouts import load_layout
 from .jobs import JobOperator, threaded
@@ -47,13 +48,15 @@ class ROMO_OT_label(JobOperator, bpy.types.Operator):
         if self._raw.n_points == 0:
             raise RomoError(f"take '{self._take.name}' has no points to label")
         self._fixes = self.fixes()
+        self._null_threshold = settings.null_threshold
 
     def job(self, context):
         return threaded(label_capture, self._raw, self._layout, per_frame=self.per_frame,
                         tracklet_params=self._params, fixes=self._fixes)
 
     def apply(self, context, result):
-        state = LabelState(self._take, self._layout, self._raw, result.labels, result.confidence,
+        labels = drop_unsure(result.labels, result.confidence, self._null_threshold)
+        state = LabelState(self._take, self._layout, self._raw, labels, result.confidence,
                            self._fixes, result.tracklet_ids)
         return summary(state, state.rebuild(context), self.bl_label)
 

@@ -5,6 +5,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..romo_blender.errors import RomoError
+from ..romo_blender.labelled_take import DEFAULT_NULL_THRESHOLD
 from ..romo_blender.layouts import available_layouts
 from ..romo_blender.tracklets import TrackletParams
 
@@ -56,7 +57,7 @@ class RomoSettings(bpy.types.PropertyGroup):
         name="Bridge Gaps", default=_DEFAULTS.window, min=1, soft_max=30,
         description="Largest gap (120 Hz frames) one trajectory may jump over; 1 = adjacent frames only")
     null_threshold: FloatProperty(
-        name="Null Below", default=0.2, min=0.0, max=1.0, subtype="FACTOR",
+        name="Null Below", default=DEFAULT_NULL_THRESHOLD, min=0.0, max=1.0, subtype="FACTOR",
         description="A point whose best label confidence is below this stays unlabelled")
     max_fill_gap: IntProperty(
         name="Max Fill Gap", default=60, min=0, soft_max=600,

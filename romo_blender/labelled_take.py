@@ -65,3 +65,24 @@ def assemble(raw: Capture, labels: np.ndarray, marker_names, confidence=None) ->
                    residuals=None if rest.residuals is None else np.where(null[:, cols], rest.residuals, np.nan),
                    name=f"{raw.name}_unlabelled" if raw.name else "unlabelled")
     return LabelledTake(markers, rest, conf, src)
+
+
+def with_unlabelled(markers: Capture, unlabelled: Capture) -> Capture:
+    """Labelled markers followed by the unlabelled points as ``*N``: what a labelled C3D holds."""
+    if unlabelled.n_points == 0:
+        return markers
+    return Capture(np.concatenate([markers.positions, unlabelled.positions], axis=1),
+                   markers.labels + [f"*{i}" for i in range(unlabelled.n_points)], markers.frame_rate,
+                   first_frame=markers.first_frame, source_units=markers.source_units,
+                   source_axes=markers.source_axes, name=markers.name)
+
+
+def drop_unsure(labels: np.ndarray, confidence: np.ndarray, threshold: float) -> np.ndarray:
+    """Labels whose confidence is below ``threshold`` become null (the artist fixes them)."""
+    if not 0.0 <= threshold <= 1.0:
+        raise RomoError(f"null threshold must be in 0..1, got {threshold}")
+    unsure = np.nan_to_num(np.asarray(confidence, dtype=np.float32), nan=0.0) < threshold
+    return np.where(unsure, NULL, labels).astype(labels.dtype)
+
+
+DEFAULT_NULL_THRESHOLD = 0.1

@@ -1,68 +1,161 @@
 """``process IN.c3d... -o OUTDIR``: the whole job on takes, without opening Blender.
 
-Today: read and check each take, write it back as C3D and a JSON report, and
-with ``--blend`` build the Blender scene (markers as animated empties) and save
-it. Labelling and solving join here as they land.
+Per take: read -> label (networks + tracklets) -> solve -> write
+``<take>.labelled.c3d``, ``<take>.bvh`` and ``<take>.report.json``; with
+``--blend`` also the Blender scene (raw and labelled markers, solved armature)
+as ``<take>.blend``. Many takes run in parallel with ``-j N``; a take that fails
+prints one error line and the others still complete (exit status 2 if any failed).
 """
 
 import json
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from ..c3d_io import read_c3d, take_name, write_c3d
 from ..errors import RomoError
+from ..labelled_take import DEFAULT_NULL_THRESHOLD
 
-HELP = "run the pipeline on C3D takes: writes C3D, a JSON report and optionally a .blend"
+HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
 
 
 def add_arguments(p):
     p.add_argument("inputs", nargs="+", metavar="IN.c3d")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the results")
+    p.add_argument("--layout", default="production", help="marker layout name or TOML file (default production)")
+    p.add_argument("--per-frame", action="store_true", help="label each frame alone (no tracklets)")
+    p.add_argument("--no-solve", action="store_true", help="stop after labelling")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
+    p.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
+    from ..tracklets import TrackletParams
+    d = TrackletParams()
+    p.add_argument("--lambda-fet", type=float, default=d.lambda_fet, help="feature weight in tracklet edges (m)")
+    p.add_argument("--th-pos", type=float, default=d.th_pos, help="max step per 120 Hz frame (m)")
+    p.add_argument("--th-fet", type=float, default=d.th_fet, help="max feature cosine distance (0-2)")
+    p.add_argument("--q", type=float, default=d.q, help="L-q norm of tracklet confidences (0 vote, 1 sum)")
+    p.add_argument("--window", type=int, default=d.window, help="largest gap an edge bridges (120 Hz frames)")
+    p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
+                   help="labels less confident than this (0-1) are left unlabelled")
+    p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
 
 
-def take_report(capture, seconds) -> dict:
-    return {
-        "take": capture.name,
-        "frames": capture.n_frames,
-        "frame_rate": capture.frame_rate,
-        "points": capture.n_points,
-        "missing_percent": round(100 * capture.missing_fraction(), 3),
-        "read_s": round(seconds, 4),
+def tracklet_params(args):
+    from ..tracklets import TrackletParams
+    params = TrackletParams(lambda_fet=args.lambda_fet, th_pos=args.th_pos, th_fet=args.th_fet,
+                            q=args.q, window=args.window)
+    params.check()
+    return params
+
+
+def take_name(path):
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+def label_and_solve(path, outdir, options) -> dict:
+    """The Blender-free pipeline for one take; returns its report."""
+    import numpy as np
+
+    from ..c3d_io import read_c3d, write_c3d
+    from ..labelled_take import assemble, drop_unsure, with_unlabelled
+    from ..labelling import label_capture
+    from ..layouts import load_layout
+
+    name = take_name(path)
+    timings = {}
+    t = time.perf_counter()
+    raw = read_c3d(path)
+    timings["read_s"] = time.perf_counter() - t
+    layout = load_layout(options["layout"])
+    t = time.perf_counter()
+    result = label_capture(raw, layout, per_frame=options["per_frame"], tracklet_params=options["params"])
+    timings["label_s"] = time.perf_counter() - t
+    labels = drop_unsure(result.labels, result.confidence, options["null_threshold"])
+    take = assemble(raw, labels, layout.names, result.confidence)
+    out_c3d = os.path.join(outdir, f"{name}.labelled.c3d")
+    markers = take.markers
+    markers.name = name
+    write_c3d(with_unlabelled(markers, take.unlabelled), out_c3d)
+    present = np.isfinite(markers.positions[..., 0])
+    report = {
+        "take": name, "input": path, "frames": raw.n_frames, "frame_rate": raw.frame_rate,
+        "raw_points": raw.n_points, "layout": layout.name,
+        "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
+        "markers_present_percent": round(100 * float(present.mean()), 3),
+        "mean_confidence": round(float(np.nanmean(take.confidence)), 4) if present.any() else None,
+        "unlabelled_trajectories": take.unlabelled.n_points,
     }
+    if not options["no_solve"]:
+        from ..bvh_write import write_bvh
+        from ..solving import flip_frames, marker_residuals, solve_capture
+        t = time.perf_counter()
+        res = solve_capture(markers, layout, max_gap=options["max_fill_gap"])
+        timings["solve_s"] = time.perf_counter() - t
+        out_bvh = os.path.join(outdir, f"{name}.bvh")
+        write_bvh(out_bvh, res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
+        resid = marker_residuals(res, layout)
+        report.update({
+            "bvh": out_bvh,
+            "marker_residual_mm": round(1000 * float(np.nanmean(resid)), 2) if np.isfinite(resid).any() else None,
+            "filled_samples": int(res.filled.sum()) if res.filled is not None else 0,
+            "flip_frames": flip_frames(res),
+        })
+    report["timings"] = {k: round(v, 3) for k, v in timings.items()}
+    return report
 
 
-def save_blend(c3d_path, blend_path) -> dict:
+def build_blend(path, outdir, options) -> dict:
+    """The same take through the add-on's operators, saved as a .blend."""
     from ..blender_session import empty_scene, enable_source_tree, import_bpy
 
     bpy = import_bpy()
     if not hasattr(bpy.types, "ROMO_OT_import_c3d"):
         enable_source_tree()
     empty_scene()
-    t = time.perf_counter()
-    if bpy.ops.romo.import_c3d(filepath=c3d_path) != {"FINISHED"}:
-        raise RomoError("Blender import failed", c3d_path)
-    seconds = time.perf_counter() - t
-    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(blend_path))
-    return {"blend": blend_path, "blender_import_s": round(seconds, 4),
-            "empties": len(bpy.data.objects)}
+    settings = bpy.context.scene.romo
+    settings.layout = options["layout"] if options["layout"] in _builtin_layouts() else "CUSTOM"
+    if settings.layout == "CUSTOM":
+        settings.layout_file = os.path.abspath(options["layout"])
+    p = options["params"]
+    settings.lambda_fet, settings.th_pos, settings.th_fet, settings.q, settings.window = (
+        p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
+    settings.max_fill_gap = options["max_fill_gap"]
+    settings.null_threshold = options["null_threshold"]
+    steps = [("import", lambda: bpy.ops.romo.import_c3d(filepath=os.path.abspath(path))),
+             ("label", lambda: bpy.ops.romo.label(per_frame=options["per_frame"]))]
+    if not options["no_solve"]:
+        steps.append(("solve", lambda: bpy.ops.romo.solve()))
+    for step, call in steps:
+        try:
+            if call() != {"FINISHED"}:
+                raise RomoError(f"Blender {step} step did not finish", path)
+        except RuntimeError as exc:  # an operator's error report
+            raise RomoError(f"Blender {step} step failed: {str(exc).splitlines()[0]}", path) from None
+    blend = os.path.abspath(os.path.join(outdir, f"{take_name(path)}.blend"))
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    return {"blend": blend}
 
 
-def process_one(path, outdir, blend) -> dict:
-    t = time.perf_counter()
-    capture = read_c3d(path)
-    report = take_report(capture, time.perf_counter() - t)
-    out_c3d = os.path.join(outdir, f"{take_name(path)}.c3d")
-    if os.path.abspath(out_c3d) == os.path.abspath(path):
-        raise RomoError("output would overwrite the input; choose another -o folder", path)
-    write_c3d(capture, out_c3d)
-    report["c3d"] = out_c3d
-    if blend:
-        report.update(save_blend(path, os.path.join(outdir, f"{take_name(path)}.blend")))
-    with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
-        json.dump(report, fh, indent=2)
-    return report
+def _builtin_layouts():
+    from ..layouts import available_layouts
+    return available_layouts()
+
+
+def process_one(path, outdir, options) -> dict:
+    try:
+        if not os.path.isfile(path):
+            raise RomoError("file not found", path)
+        if os.path.abspath(os.path.dirname(path)) == os.path.abspath(outdir) and path.endswith(".labelled.c3d"):
+            raise RomoError("this is an output of process; pick the original take", path)
+        report = label_and_solve(path, outdir, options)
+        if options["blend"]:
+            report.update(build_blend(path, outdir, options))
+        with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
+            json.dump(report, fh, indent=2)
+        return report
+    except RomoError as exc:
+        if exc.path is None:
+            exc.path = path
+        return {"error": str(exc)}
 
 
 def run(args) -> int:
@@ -70,13 +163,38 @@ def run(args) -> int:
         os.makedirs(args.output, exist_ok=True)
     except OSError as exc:
         raise RomoError(f"cannot create output folder ({exc.strerror})", args.output) from None
+    if not os.access(args.output, os.W_OK):
+        raise RomoError("output folder is not writable", args.output)
+    if args.jobs < 1:
+        raise RomoError(f"-j must be at least 1, got {args.jobs}")
+    if not 0.0 <= args.null_threshold <= 1.0:
+        raise RomoError(f"--null-threshold must be in 0..1, got {args.null_threshold}")
+    from ..layouts import load_layout
+    load_layout(args.layout)  # a bad layout is one error up front, not one per take
+    options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
+               "blend": args.blend, "params": tracklet_params(args), "max_fill_gap": args.max_fill_gap,
+               "null_threshold": args.null_threshold}
+    inputs = list(dict.fromkeys(args.inputs))
     failed = 0
-    for path in args.inputs:
-        try:
-            report = process_one(path, args.output, args.blend)
-        except RomoError as exc:
-            print(f"error: {exc}", file=sys.stderr)
+    done = 0
+
+    def show(path, report):
+        nonlocal failed, done
+        done += 1
+        if "error" in report:
             failed += 1
-            continue
-        print(json.dumps(report))
+            print(f"error: {report['error']}", file=sys.stderr)
+        else:
+            print(json.dumps(report))
+        print(f"[{done}/{len(inputs)}] {os.path.basename(path)} {'FAILED' if 'error' in report else 'ok'}",
+              file=sys.stderr)
+
+    if args.jobs == 1 or len(inputs) == 1:
+        for path in inputs:
+            show(path, process_one(path, args.output, options))
+    else:
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = {pool.submit(process_one, p, args.output, options): p for p in inputs}
+            for fut in as_completed(futures):
+                show(futures[fut], fut.result())
     return 2 if failed else 0
