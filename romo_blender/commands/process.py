@@ -76,6 +76,7 @@ def label_and_solve(path, outdir, options) -> dict:
     markers.name = name
     write_c3d(with_unlabelled(markers, take.unlabelled), out_c3d)
     present = np.isfinite(markers.positions[..., 0])
+    res = None
     report = {
         "take": name, "input": path, "frames": raw.n_frames, "frame_rate": raw.frame_rate,
         "raw_points": raw.n_points, "layout": layout.name,
@@ -99,6 +100,13 @@ def label_and_solve(path, outdir, options) -> dict:
             "filled_samples": int(res.filled.sum()) if res.filled is not None else 0,
             "flip_frames": flip_frames(res),
         })
+    from ..quality_report import take_report, write_report_png
+    present = np.isfinite(markers.positions[..., 0])
+    filled = res.filled if not options["no_solve"] and res.filled is not None else None
+    shown = present | filled if filled is not None else present
+    report["quality"] = take_report(layout.names, shown, filled, take.confidence, frame_rate=raw.frame_rate)
+    report["quality_png"] = write_report_png(os.path.join(outdir, f"{name}.quality.png"),
+                                             shown, filled, take.confidence)
     report["timings"] = {k: round(v, 3) for k, v in timings.items()}
     return report
 
