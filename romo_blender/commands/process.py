@@ -101,9 +101,8 @@ def label_and_solve(path, outdir, options) -> dict:
             "flip_frames": flip_frames(res),
         })
     from ..quality_report import take_report, write_report_png
-    present = np.isfinite(markers.positions[..., 0])
-    filled = res.filled if not options["no_solve"] and res.filled is not None else None
-    shown = present | filled if filled is not None else present
+    filled = res.filled if res is not None else None
+    shown = present if filled is None else present | filled
     report["quality"] = take_report(layout.names, shown, filled, take.confidence, frame_rate=raw.frame_rate)
     report["quality_png"] = write_report_png(os.path.join(outdir, f"{name}.quality.png"),
                                              shown, filled, take.confidence)
