@@ -135,3 +135,29 @@ def test_raw_export_reads_back_what_blender_holds(scene, tmp_path):
         bpy.ops.romo.export_c3d(filepath=str(out))
     with pytest.raises(RuntimeError, match="overwrite"):
         bpy.ops.romo.export_c3d(filepath=path, which="raw")
+
+
+@pytest.mark.shared
+def test_every_shared_file_imports_or_reports(scene, shared_data):
+    import glob
+
+    import bpy
+    for path in sorted(glob.glob(os.path.join(shared_data, "c3d", "*", "*.c3d"))):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        try:
+            assert bpy.ops.romo.import_c3d(filepath=path) == {"FINISHED"}
+        except RuntimeError as exc:  # the operator's one-line error report
+            assert os.path.basename(path) in str(exc) and "Traceback" not in str(exc)
+            continue
+        assert len(bpy.data.collections) >= 2, path
+
+
+@pytest.mark.shared
+def test_cmu_take_imports_with_its_frames_rate_and_labels(scene, shared_data):
+    import bpy
+    bpy.ops.romo.import_c3d(filepath=os.path.join(shared_data, "c3d", "real", "cmu_85_02.c3d"))
+    raw = bpy.data.collections["cmu_85_02 raw"]
+    assert len(raw.objects) == 41 and "LFHD" in raw.objects
+    assert (scene.frame_start, scene.frame_end, scene.render.fps) == (1, 810, 120)
+    scene.frame_set(100)
+    assert 1.3 < raw.objects["LFHD"].matrix_world.translation.z < 2.0  # metres, Z up
