@@ -213,3 +213,12 @@ if __name__ == "__main__":
     import sys
 
     print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))
+
+
+def run(report: dict, args) -> None:
+    """bench stage: a 10-minute 120 Hz take with 90 points per frame."""
+    out = bench_tracklets(frames=int(getattr(args, "tracklet_frames", 72000)), points=90)
+    report["tracklet_take"] = f"{out['frames']} frames x {out['points']} points"
+    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy"):
+        if key in out:
+            report[key if key.startswith("tracklet") else f"tracklet_{key}"] = out[key]

@@ -8,7 +8,7 @@ import sys
 HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
 
 # Each name is a module in romo_blender.benchmarks with run(report, args).
-STAGES = ["take_import", "synth"]
+STAGES = ["take_import", "synth", "tracklets", "pipeline"]
 
 
 def add_arguments(p):
@@ -17,6 +17,8 @@ def add_arguments(p):
     p.add_argument("--minutes", type=float, default=5.0, help="length of the generated take (import stage)")
     p.add_argument("--points", type=int, default=80, help="points per frame of the generated take")
     p.add_argument("--naive-points", type=int, default=1, help="points the naive keyframe_insert import runs on")
+    p.add_argument("--tracklet-frames", type=int, default=72000, help="frames of the tracklet stage's take")
+    p.add_argument("--pipeline-frames", type=int, default=2400, help="frames of the label/solve/bake take")
 
 
 def peak_mb() -> float:
