@@ -314,8 +314,9 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     Stage one matches every frame to the next; with ``motion`` it is run again
     with each point moved by its velocity from the first run, so position
     distances become constant-velocity residuals (fast points passing close
-    ones). Stage two bridges occlusions by matching chain tails to chain heads
-    2..max_gap frames later, against the tail's constant-velocity prediction.
+    ones). Stage two matches chain tails to chain heads 1..max_gap frames
+    later against the tail's constant-velocity prediction: it bridges
+    occlusions and rejoins fast points whose raw step exceeded th_pos.
     """
     n = len(nodes)
     scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
@@ -326,9 +327,9 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
         moved = nodes.pos.copy()
         moved[has] += nodes.pos[has] - np.take(nodes.pos, pred[has], axis=0)
         succ, pred = _match_adjacent(nodes, moved, radius, scale, cosine, lambda_fet, th_fet)
-    if max_gap < 2:
-        return succ, pred
-
+    # Bridging starts at gap 1: a chain broken because a fast point moved
+    # further than th_pos in one frame is rejoined when the step is close to
+    # its predicted one (residual within th_pos).
     tails = np.flatnonzero(succ < 0).astype(np.int32)
     heads = np.flatnonzero(pred < 0).astype(np.int32)
     # Per-frame velocity of each tail from its predecessor; zero for singletons.
@@ -338,7 +339,7 @@ def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: floa
     vel[has] = (nodes.pos[tails[has]] - nodes.pos[tp[has]]) / \
         (nodes.frame[tails[has]] - nodes.frame[tp[has]])[:, None].astype(np.float32)
     bi, bj, bw = [], [], []
-    for gap in range(2, max_gap + 1):
+    for gap in range(1, max(1, max_gap) + 1):
         predicted = nodes.pos[tails] + vel * np.float32(gap)
         grid = FrameGrid(nodes.frame[tails], predicted, nodes.frame[heads], nodes.pos[heads], gap,
                          pos_radius(th_pos, frame_rate, gap))

@@ -45,7 +45,9 @@ class TrackletParams:
         120 Hz frame step (distance * rate / 120). 0 ignores the features
         (positions only, th_fet unused).
     th_pos: metres per 120 Hz frame step; edges longer than
-        th_pos * (120 / rate) * gap are dropped. 0.05 m allows 6 m/s.
+        th_pos * (120 / rate) * gap are dropped. 0.08 m allows 9.6 m/s (fast
+        hands and feet: samples/sample_production.c3d reaches 8 m/s at its 99th
+        percentile; 0.05 m breaks its finger tracklets every ~30 frames).
     th_fet: cosine distance in [0, 2]; edges between less similar features are dropped.
     q: L-q norm of the tracklet confidences; 0 = voting, 1 = sum.
     window: largest frame gap an edge may bridge, in 120 Hz frames
@@ -61,7 +63,7 @@ class TrackletParams:
     """
 
     lambda_fet: float = 0.2
-    th_pos: float = 0.05
+    th_pos: float = 0.08
     th_fet: float = 0.5
     q: float = 1.0
     window: int = 4
