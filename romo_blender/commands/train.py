@@ -1,0 +1,57 @@
+"""``train label --layout NAME``: train the labelling networks on synthetic frames and
+export them to ONNX with model cards (needs torch: requirements-train.txt)."""
+
+import os
+
+from ..errors import RomoError
+
+HELP = "train networks (label, solve) on synthetic data with torch on the CPU; export ONNX to models/"
+STAGES = ("align", "seg", "body", "hand")
+
+
+def add_arguments(p):
+    sub = p.add_subparsers(dest="what", metavar="WHAT", required=True)
+    t = sub.add_parser("label", help="alignment, segmentation and part labelling networks")
+    t.add_argument("--layout", default="production", help="layout name or .toml (default production)")
+    t.add_argument("--stages", default="all", help="comma list of align,seg,body,hand (default: all the layout needs)")
+    t.add_argument("--minutes", type=float, default=10.0, help="training budget per stage in minutes (default 10)")
+    t.add_argument("--batch", type=int, default=64, help="frames per step (default 64)")
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
+    t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (resumed from; default checkpoints/)")
+    t.add_argument("--fresh", action="store_true", help="ignore existing checkpoints")
+    t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
+    t.set_defaults(_train=run_label)
+    try:  # training/ is left out of the extension zip
+        from ..training import solve_cli
+    except ImportError:
+        return
+    solve_cli.add_parser(sub).set_defaults(_train=solve_cli.run)
+
+
+def run(args) -> int:
+    return args._train(args)
+
+
+def run_label(args) -> int:
+    try:
+        import torch  # only the training command needs it
+    except ImportError:
+        raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
+    from ..labelling import stages
+    from ..layouts import load_layout
+    from ..training.label import train_stage
+
+    torch.set_num_threads(max(1, args.threads))
+    layout = load_layout(args.layout)
+    wanted = stages(layout) if args.stages == "all" else [s.strip() for s in args.stages.split(",")]
+    for s in wanted:
+        if s not in stages(layout):
+            raise RomoError(f"stage {s!r} is not used by layout {layout.name!r} (it uses {', '.join(stages(layout))})")
+    for s in wanted:
+        train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
+                    out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
+                    eval_every=args.eval_every)
+    return 0

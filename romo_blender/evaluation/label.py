@@ -1,0 +1,144 @@
+"""``eval label``: labelling quality against ground truth.
+
+Sources: held-out synthetic takes (``--synth``: ``synth.generate_take`` with the given
+noise and seeds; training uses ``sample_frames`` streams, never these takes) or a real
+labelled C3D (``--c3d``: its labels are stripped, the points shuffled per frame, the take
+labelled and compared with the file's labels).
+
+Metrics (percent), over every present point sample:
+
+* ``body_f1`` / ``hand_f1``: F1 macro-averaged over the layout's body / hand labels.
+  For label j: TP = points of marker j labelled j; FP = other points (ghosts included)
+  labelled j; FN = points of marker j given another label or null. Null is not a
+  class of the average: a ghost or ``*`` point labelled null costs nothing, labelled
+  as a marker it is a false positive of that marker.
+* ``body_acc`` / ``hand_acc``: share of the points of body / hand markers that get their
+  own label (null counts as wrong).
+* ``null_acc``: share of true-null points (ghosts, ``*`` points, labels not in the layout)
+  labelled null.
+
+Hand keys are null for a layout without hands. Default: through tracklets;
+``--per-frame``: the per-frame network labels only.
+"""
+
+import time
+
+import numpy as np
+
+from ..errors import RomoError
+from ..layouts import load_layout
+
+HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D"
+
+
+def add_arguments(p):
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--synth", action="store_true", help="held-out synthetic takes")
+    src.add_argument("--c3d", metavar="FILE", help="real labelled C3D")
+    p.add_argument("--layout", default=None, help="layout (default: production for --synth, cmu41 for --c3d)")
+    p.add_argument("--noise", default="production", help="noise preset of the synthetic takes")
+    p.add_argument("--seeds", default="1000-1019", help="seed range A-B or comma list (default 1000-1019)")
+    p.add_argument("--frames", type=int, default=1200, help="frames per synthetic take (default 1200)")
+    p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
+    p.add_argument("--models", default=None, help="model folder (default models/)")
+    p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
+
+
+def parse_seeds(text):
+    out = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    if not out:
+        raise RomoError(f"no seeds in {text!r}")
+    return out
+
+
+def f1_per_label(true, pred, labels):
+    f1 = []
+    for j in labels:
+        tp = np.sum((pred == j) & (true == j))
+        fp = np.sum((pred == j) & (true != j))
+        fn = np.sum((pred != j) & (true == j))
+        if tp + fp + fn:
+            f1.append(2 * tp / (2 * tp + fp + fn))
+    return 100.0 * float(np.mean(f1)) if f1 else None
+
+
+def metrics(true, pred, layout):
+    """true/pred int arrays of present points: layout index or -1 (null)."""
+    out = {}
+    for key, parts in (("body", ("body",)), ("hand", ("left_hand", "right_hand"))):
+        labs = np.concatenate([layout.part_markers(p) for p in parts])
+        if len(labs) == 0:
+            out[f"{key}_f1"] = out[f"{key}_acc"] = None
+            continue
+        out[f"{key}_f1"] = f1_per_label(true, pred, labs)
+        sel = np.isin(true, labs)
+        out[f"{key}_acc"] = 100.0 * float(np.mean(pred[sel] == true[sel])) if sel.any() else None
+    nul = true < 0
+    out["null_acc"] = 100.0 * float(np.mean(pred[nul] == -1)) if nul.any() else None
+    out["null_points"] = int(nul.sum())
+    return out
+
+
+def _shuffle(positions, truth, rng):
+    T, P = truth.shape
+    perm = np.argsort(rng.random((T, P)), axis=1)
+    rows = np.arange(T)[:, None]
+    return positions[rows, perm], truth[rows, perm]
+
+
+def run(args) -> dict:
+    from ..capture import Capture
+    from ..labelling import label_capture
+
+    t0 = time.time()
+    trues, preds, frames = [], [], 0
+    label_s = 0.0
+    if args.synth:
+        from ..synth import generate_take
+        layout = load_layout(args.layout or "production")
+        for seed in parse_seeds(args.seeds):
+            take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise)
+            t1 = time.time()
+            res = label_capture(take.capture, layout, per_frame=args.per_frame, model_dir=args.models)
+            label_s += time.time() - t1
+            truth = take.truth["point_marker"].astype(np.int64)
+            present = truth != -2
+            trues.append(truth[present])
+            preds.append(res.labels[present])
+            frames += take.capture.n_frames
+        source = {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(parse_seeds(args.seeds))}
+    else:
+        from ..c3d_io import read_c3d
+        layout = load_layout(args.layout or "cmu41")
+        cap = read_c3d(args.c3d)
+        idx = {n: i for i, n in enumerate(layout.names)}
+        truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
+        n_star = sum(1 for l in cap.labels if l not in idx)
+        missing = [n for n in layout.names if n not in cap.labels]
+        if len(missing) == layout.n_markers:
+            raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
+        vis = np.isfinite(cap.positions).all(2)
+        truth = np.where(vis, truth_col[None], -2)
+        pos, truth = _shuffle(cap.positions, truth, np.random.default_rng(args.shuffle_seed))
+        blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
+        t1 = time.time()
+        res = label_capture(blind, layout, per_frame=args.per_frame, model_dir=args.models)
+        label_s += time.time() - t1
+        present = truth != -2
+        trues.append(truth[present])
+        preds.append(res.labels[present])
+        frames = cap.n_frames
+        source = {"source": args.c3d, "unlabelled_or_unknown_points": n_star,
+                  "layout_markers_absent": missing}
+    true, pred = np.concatenate(trues), np.concatenate(preds)
+    out = {"layout": layout.name, **metrics(true, pred, layout), "frames": frames,
+           "per_frame": bool(args.per_frame), **source,
+           "label_fps": round(frames / max(label_s, 1e-9), 1), "seconds": round(time.time() - t0, 1)}
+    return out

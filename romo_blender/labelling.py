@@ -1,0 +1,329 @@
+"""Per-frame labelling with the RoMo networks (paper: "Point Cloud Pre-processing"),
+run with onnxruntime + numpy only.
+
+Pipeline per frame (batched over frames):
+
+1. centre the cloud on its median; the alignment network predicts a 3x3 matrix that is
+   projected onto SO(3) by SVD; the cloud is rotated into the body's heading frame
+   (the networks are trained against the root's heading, a rotation about +Z);
+2. the segmentation network splits points into body / left hand / right hand (layouts
+   without hands skip it);
+3. each part is centred on its own median and labelled by its part network (the left
+   hand is mirrored in x and labelled by the right-hand network); each network ends in a
+   log-domain Sinkhorn with a dustbin row and column, so a point may be null;
+4. scores of the parts are assembled into [T, P, N + 1] and each label is kept by its
+   most confident point only (one-to-one; the others become null).
+
+``per_frame=False`` then labels through tracklets (``tracklets.label_tracklets``).
+
+Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
+``<layout>_<stage>.json`` (layout, label order, normalisation, training, metrics).
+"""
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Dict, Optional
+
+import numpy as np
+
+from .errors import RomoError
+from .layouts import PARTS, Layout, load_layout
+
+MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
+MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
+CHUNK = 256  # frames per onnxruntime call
+NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
+                 "rotated into the heading frame by the alignment model (R^T p), part clouds "
+                 "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
+
+
+# ---------------------------------------------------------------- numpy pre-processing (shared with training)
+
+def masked_median(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per-frame median [B, 3] of the real points (0 for an empty frame)."""
+    x = np.where(mask[..., None], points, np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            m = np.nanmedian(x, axis=1)
+    return np.nan_to_num(m).astype(np.float32)
+
+
+def centre(points, mask):
+    c = masked_median(points, mask)
+    return np.where(mask[..., None], points - c[:, None], 0).astype(np.float32), c
+
+
+def heading_matrix(root_rot: np.ndarray) -> np.ndarray:
+    """Rotation about +Z [B, 3, 3] taking the template's forward (-Y) to the root's
+    horizontal forward direction: the alignment target (yaw only)."""
+    f = root_rot[:, :, 1] * -1.0  # R @ (0, -1, 0)
+    yaw = np.arctan2(f[:, 0], -f[:, 1])
+    return yaw_matrices(yaw)
+
+
+def yaw_matrices(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3), dtype=np.float32)
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1
+    return R
+
+
+def project_so3(a: np.ndarray) -> np.ndarray:
+    """Nearest rotation [B, 3, 3] to each 3x3 matrix (SVD, determinant fixed to +1)."""
+    u, _, vt = np.linalg.svd(a.astype(np.float64))
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    return (u @ vt).astype(np.float32)
+
+
+def rotate_into(points, mask, R):
+    """p' = R^T p for every point (rows: p @ R)."""
+    return np.where(mask[..., None], points @ R, 0).astype(np.float32)
+
+
+def gather_part(points, mask, sel, mirror=False, min_points=MIN_POINTS):
+    """Part cloud: the points where ``sel`` [B, P] holds, compacted to the front, padded to
+    max(count, min_points), centred on the part median, mirrored in x for a left hand.
+    Returns (pts [B, Q, 3], mask [B, Q], index [B, Q] into P, -1 = padding)."""
+    sel = sel & mask
+    B, P = sel.shape
+    Q = max(int(sel.sum(1).max(initial=0)), min_points)
+    if Q > P:
+        points = np.concatenate([points, np.zeros((B, Q - P, 3), points.dtype)], 1)
+        sel = np.concatenate([sel, np.zeros((B, Q - P), bool)], 1)
+    order = np.argsort(~sel, axis=1, kind="stable")[:, :Q]
+    rows = np.arange(B)[:, None]
+    m = sel[rows, order]
+    pts = np.where(m[..., None], points[rows, order], 0).astype(np.float32)
+    if mirror:
+        pts[..., 0] *= -1
+    pts, _ = centre(pts, m)
+    return pts, m, np.where(m, order, -1)
+
+
+def hand_mirror_map(layout: Layout) -> np.ndarray:
+    """For each left-hand marker (layout order) the position of its right-hand twin in
+    the right-hand label order; a RomoError when the hands don't pair by L/R prefix."""
+    right = [layout.names[i] for i in layout.part_markers("right_hand")]
+    out = []
+    for i in layout.part_markers("left_hand"):
+        n = layout.names[i]
+        twin = "R" + n[1:] if n[:1] == "L" else None
+        if twin not in right:
+            raise RomoError(f"layout {layout.name!r}: left-hand marker {n!r} has no right-hand twin {twin!r}")
+        out.append(right.index(twin))
+    if len(out) != len(right):
+        raise RomoError(f"layout {layout.name!r}: hands have different marker counts")
+    return np.array(out, dtype=np.int64)
+
+
+def stages(layout: Layout):
+    """Model stages a layout needs: align, seg (only with hands), body, hand (only with hands)."""
+    has_hands = len(layout.part_markers("right_hand")) > 0
+    return ["align", "seg", "body", "hand"] if has_hands else ["align", "body"]
+
+
+def stage_labels(layout: Layout, stage: str):
+    """Label order a stage's model outputs (marker names), or None for align/seg."""
+    if stage == "body":
+        return [layout.names[i] for i in layout.part_markers("body")]
+    if stage == "hand":
+        return [layout.names[i] for i in layout.part_markers("right_hand")]
+    return None
+
+
+# ---------------------------------------------------------------- models
+
+_SESSIONS: Dict[str, object] = {}
+
+
+def model_paths(layout_name: str, stage: str, model_dir: Optional[str] = None):
+    base = os.path.join(model_dir or MODEL_DIR, f"{layout_name}_{stage}")
+    return base + ".onnx", base + ".json"
+
+
+def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
+    """(onnxruntime session, card) for a stage; cached. Refuses a card whose layout or
+    label order differs from ``layout``."""
+    onnx_path, card_path = model_paths(layout.name, stage, model_dir)
+    for p in (onnx_path, card_path):
+        if not os.path.isfile(p):
+            raise RomoError(f"no {stage} model for layout {layout.name!r} "
+                            f"(train one: python -m romo_blender train label --layout {layout.name})", p)
+    with open(card_path) as f:
+        card = json.load(f)
+    if card.get("layout") != layout.name or card.get("markers") != list(layout.names):
+        raise RomoError(f"model was trained for layout {card.get('layout')!r} with a different "
+                        f"marker list; this capture uses {layout.name!r}", card_path)
+    want = stage_labels(layout, stage)
+    if want is not None and card.get("label_order") != want:
+        raise RomoError("model label order differs from the layout's", card_path)
+    key = os.path.abspath(onnx_path)
+    sess = _SESSIONS.get(key)
+    if sess is None:
+        import onnxruntime as ort
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(os.environ.get("ROMO_THREADS", "0"))
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.log_severity_level = 3
+        sess = ort.InferenceSession(onnx_path, sess_options=opts, providers=["CPUExecutionProvider"])
+        _SESSIONS[key] = sess
+    return sess, card
+
+
+def _run(sess, pts, mask):
+    return sess.run(None, {"points": pts.astype(np.float32), "mask": mask.astype(np.float32)})
+
+
+# ---------------------------------------------------------------- per-frame labelling
+
+@dataclass
+class LabelResult:
+    labels: np.ndarray  # int32 [T, P]: layout index, -1 null or absent
+    confidence: np.ndarray  # float32 [T, P]: probability of the chosen label (null's if null), NaN absent
+    scores: np.ndarray  # float32 [T, P, N + 1]: Sinkhorn probabilities, last column null; 0 absent
+    features: np.ndarray  # float32 [T, P, F]: per-point network features (0 absent)
+    parts: np.ndarray  # int8 [T, P]: segmentation (0 body, 1 left, 2 right), -1 absent
+    heading: np.ndarray  # float32 [T, 3, 3]: the alignment rotation per frame
+    per_frame: bool = True
+    tracklet_ids: Optional[np.ndarray] = None  # int32 [T, P] when labelled through tracklets
+
+
+def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Row argmax, then each label kept only by its most probable point (others null).
+    scores [B, P, N+1] (last = null) -> labels int32 [B, P], -1 null/absent."""
+    B, P, N1 = scores.shape
+    N = N1 - 1
+    lab = scores.argmax(2)
+    lab = np.where(mask, lab, N)
+    p = np.take_along_axis(scores, lab[..., None], 2)[..., 0]
+    p = np.where(lab < N, p, -1.0)
+    best = np.full((B, N1), -1.0)
+    rows = np.repeat(np.arange(B), P)
+    np.maximum.at(best, (rows, lab.ravel()), p.ravel())
+    keep = (lab < N) & (p >= best[np.arange(B)[:, None], lab]) & mask
+    # ties (equal probabilities) keep the first point only
+    lab = np.where(keep, lab, N)
+    flat = lab + np.arange(B)[:, None] * N1
+    _, first = np.unique(flat.ravel(), return_index=True)
+    dup = np.ones(B * P, dtype=bool)
+    dup[first] = False
+    lab = np.where(dup.reshape(B, P) & (lab < N), N, lab)
+    return np.where(lab < N, lab, -1).astype(np.int32)
+
+
+def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None):
+    """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
+    Returns (scores [B, P, N+1], features [B, P, F], parts int8 [B, P], heading [B, 3, 3])."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    st = stages(layout)
+    B, P = mask.shape
+    N = layout.n_markers
+    if P < MIN_POINTS:
+        points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
+        mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
+    pts, _ = centre(points.astype(np.float32), mask)
+    sess, _ = load_model(layout, "align", model_dir)
+    R = project_so3(_run(sess, pts, mask)[0])
+    pts = rotate_into(pts, mask, R)
+    if "seg" in st:
+        sess, _ = load_model(layout, "seg", model_dir)
+        parts = _run(sess, pts, mask)[0].argmax(2)
+    else:
+        parts = np.zeros(mask.shape, dtype=np.int64)
+    Pw = mask.shape[1]
+    scores = np.zeros((B, Pw, N + 1), np.float32)
+    feats = None
+    jobs = [("body", 0, False, layout.part_markers("body"))]
+    if "hand" in st:
+        right = layout.part_markers("right_hand")
+        left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
+        jobs += [("hand", 1, True, left), ("hand", 2, False, right)]
+    rows = np.arange(B)[:, None]
+    for stage, part, mirror, cols in jobs:
+        sess, _ = load_model(layout, stage, model_dir)
+        q, qm, idx = gather_part(pts, mask, parts == part, mirror)
+        z, f = _run(sess, q, qm)
+        prob = np.exp(z[:, :-1])  # drop the dustbin row
+        if feats is None:
+            feats = np.zeros((B, Pw, f.shape[2]), np.float32)
+        r, c = np.nonzero(qm)
+        dst = idx[r, c]
+        scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
+        feats[r, dst] = f[r, c]
+    del rows
+    scores[~mask] = 0
+    parts = np.where(mask, parts, -1).astype(np.int8)
+    return scores[:, :P], feats[:, :P], parts[:, :P], R
+
+
+def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
+                  tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None) -> LabelResult:
+    """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
+
+    Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
+    and run ``chunk`` at a time. ``per_frame=False`` labels through tracklets using the
+    per-point features and Sinkhorn scores. ``progress(done, total)`` is called per chunk.
+    """
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    pos = np.asarray(capture.positions, dtype=np.float32)
+    T, P = pos.shape[:2]
+    N = layout.n_markers
+    vis = np.isfinite(pos).all(2)
+    labels = np.full((T, P), -1, np.int32)
+    conf = np.full((T, P), np.nan, np.float32)
+    scores = np.zeros((T, P, N + 1), np.float32)
+    parts = np.full((T, P), -1, np.int8)
+    heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
+    feats = None
+    for a in range(0, T, chunk):
+        b = min(T, a + chunk)
+        m = vis[a:b]
+        n_max = int(m.sum(1).max(initial=0))
+        if n_max == 0:
+            continue
+        order = np.argsort(~m, axis=1, kind="stable")[:, :n_max]
+        rows = np.arange(b - a)[:, None]
+        cm = m[rows, order]
+        cp = np.where(cm[..., None], pos[a:b][rows, order], 0)
+        s, f, pt, R = label_frames(cp, cm, layout, model_dir)
+        lab = one_to_one(s, cm)
+        if feats is None:
+            feats = np.zeros((T, P, f.shape[2]), np.float32)
+        r, c = np.nonzero(cm)
+        dst = order[r, c]
+        scores[a + r, dst] = s[r, c]
+        feats[a + r, dst] = f[r, c]
+        labels[a + r, dst] = lab[r, c]
+        parts[a + r, dst] = pt[r, c]
+        heading[a:b] = R
+        if progress is not None:
+            progress(b, T)
+    if feats is None:
+        feats = np.zeros((T, P, 1), np.float32)
+    conf = _confidence(scores, labels, vis)
+    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
+    if not per_frame:
+        from .tracklets import label_tracklets
+        positions = np.where(vis[..., None], pos, np.nan)
+        lab, ids, tconf = label_tracklets(positions, feats, scores, capture.frame_rate,
+                                          tracklet_params, fixes)
+        result.labels, result.tracklet_ids, result.per_frame = lab.astype(np.int32), ids, False
+        result.confidence = np.where(vis, tconf, np.nan).astype(np.float32)
+    return result
+
+
+def _confidence(scores, labels, vis):
+    N = scores.shape[2] - 1
+    col = np.where(labels >= 0, labels, N)
+    c = np.take_along_axis(scores, col[..., None], 2)[..., 0]
+    return np.where(vis, c, np.nan).astype(np.float32)
+
+
+def label(capture, layout, **kw) -> LabelResult:
+    """Alias of :func:`label_capture` (the issue's ``romo_blender.label``)."""
+    return label_capture(capture, layout, **kw)

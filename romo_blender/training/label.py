@@ -1,0 +1,262 @@
+"""Training of the labelling stages on on-the-fly synthetic frames.
+
+Stages: ``align`` (heading rotation), ``seg`` (body / left / right hand), ``body`` and
+``hand`` (part labellers; the left hand is mirrored onto the right-hand network).
+Each stage trains on ground-truth inputs of the earlier stages, perturbed the way the
+earlier stage errs (heading off by a few degrees; ghosts go to the part of their nearest
+marker, as the segmentation does with them).
+"""
+
+import datetime
+import json
+import os
+import time
+
+import numpy as np
+import torch
+
+from .. import labelling as L
+from ..layouts import load_layout
+from ..synth import noise_config, sample_frames
+from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
+
+CONFIGS = {
+    "align": dict(c=48, layers=4, heads=4, k=8),
+    "seg": dict(c=48, layers=4, heads=4, k=8),
+    "body": dict(c=64, layers=4, heads=4, k=8, iters=10),
+    "hand": dict(c=64, layers=4, heads=4, k=6, iters=10),
+}
+NOISE_MIX = ("production", "grab")
+YAW_NOISE_DEG = 5.0  # heading error fed to the later stages (alignment's measured error is ~1-3 deg)
+CHECKPOINTS = "checkpoints"
+
+
+def build(stage, layout):
+    cfg = dict(CONFIGS[stage])
+    if stage == "align":
+        return AlignNet(**cfg), cfg
+    if stage == "seg":
+        return SegNet(**cfg), cfg
+    n = len(L.stage_labels(layout, stage))
+    return LabelNet(n, **cfg), cfg
+
+
+def _ghost_parts(pts, mask, lab, part_index):
+    """Part of every point: its marker's part; a ghost takes its nearest marker's part."""
+    part = np.where(lab >= 0, part_index[np.maximum(lab, 0)], -1)
+    g = (lab == -1) & mask
+    if g.any():
+        d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
+        d = np.where((lab >= 0)[:, None, :], d, np.inf)
+        near = np.take_along_axis(part, d.argmin(2), 1)
+        part = np.where(g, near, part)
+    return np.where(mask, part, -1)
+
+
+def make_batch(layout, stage, rng, n, noise=None):
+    """Numpy batch for one stage: dict with pts, mask and the stage's target."""
+    cfg = noise_config(noise or NOISE_MIX[rng.integers(len(NOISE_MIX))])
+    fb = sample_frames(layout, n, rng, noise=cfg, frames_per_subject=8)
+    mask, lab = fb.mask, fb.labels.astype(np.int64)
+    pts, _ = L.centre(fb.points, mask)
+    R = L.heading_matrix(fb.local_rot[:, 0])
+    if stage == "align":
+        return dict(pts=pts, mask=mask, target=R)
+    Rn = R @ L.yaw_matrices(np.radians(rng.standard_normal(n) * YAW_NOISE_DEG))
+    pts = L.rotate_into(pts, mask, Rn)
+    part = _ghost_parts(pts, mask, lab, layout.part_index)
+    if stage == "seg":
+        return dict(pts=pts, mask=mask, target=np.where(mask, part, -100))
+    if stage == "body":
+        jobs = [(0, False, layout.part_markers("body"))]
+    else:
+        jobs = [(2, False, layout.part_markers("right_hand")),
+                (1, True, layout.part_markers("left_hand")[np.argsort(L.hand_mirror_map(layout))])]
+    out = []
+    for p, mirror, cols in jobs:
+        to_local = np.full(layout.n_markers + 2, -1, np.int64)  # index -1/-2 wrap to the tail
+        to_local[cols] = np.arange(len(cols))
+        q, qm, idx = L.gather_part(pts, mask, part == p, mirror)
+        ql = np.where(qm, to_local[np.take_along_axis(lab, np.maximum(idx, 0), 1)], -2)
+        out.append((q, qm, ql))
+    Q = max(o[0].shape[1] for o in out)
+    pad = lambda a, v: np.pad(a, [(0, 0), (0, Q - a.shape[1])] + [(0, 0)] * (a.ndim - 2), constant_values=v)
+    return dict(pts=np.concatenate([pad(o[0], 0) for o in out]), mask=np.concatenate([pad(o[1], False) for o in out]),
+                target=np.concatenate([pad(o[2], -2) for o in out]))
+
+
+def _t(b):
+    return (torch.from_numpy(b["pts"]), torch.from_numpy(b["mask"].astype(np.float32)),
+            torch.from_numpy(b["target"]))
+
+
+def loss_of(stage, model, b):
+    pts, mask, tgt = _t(b)
+    if stage == "align":
+        return align_loss(model(pts, mask), tgt)
+    if stage == "seg":
+        return torch.nn.functional.cross_entropy(model(pts, mask).reshape(-1, 3), tgt.reshape(-1), ignore_index=-100)
+    z, _ = model(pts, mask)
+    return label_loss(z, tgt, mask, z.shape[2] - 1)
+
+
+def macro_f1(true, pred, n_labels):
+    """Macro F1 (percent) over labels 0..n-1 of point arrays; -1 = null. A ghost
+    labelled as marker j is a false positive of j; a marker left null a false negative."""
+    f1 = []
+    for j in range(n_labels):
+        tp = np.sum((pred == j) & (true == j))
+        fp = np.sum((pred == j) & (true != j))
+        fn = np.sum((pred != j) & (true == j))
+        if tp + fp + fn:
+            f1.append(2 * tp / (2 * tp + fp + fn))
+    return 100.0 * float(np.mean(f1)) if f1 else float("nan")
+
+
+@torch.no_grad()
+def evaluate(stage, model, val):
+    model.eval()
+    out = {}
+    if stage == "align":
+        errs = []
+        for b in val:
+            pts, mask, tgt = _t(b)
+            R = L.project_so3(model(pts, mask).numpy())
+            rel = np.einsum("bji,bjk->bik", R, b["target"])
+            errs.append(np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))))
+        e = np.concatenate(errs)
+        out = {"yaw_err_mean_deg": float(e.mean()), "yaw_err_p99_deg": float(np.percentile(e, 99)),
+               "score": -float(e.mean())}
+    elif stage == "seg":
+        ok = tot = 0
+        for b in val:
+            pts, mask, tgt = _t(b)
+            pr = model(pts, mask).argmax(2).numpy()
+            m = b["mask"]
+            ok += np.sum((pr == b["target"]) & m)
+            tot += m.sum()
+        out = {"seg_acc": 100.0 * ok / tot}
+        out["score"] = out["seg_acc"]
+    else:
+        t_all, p_all = [], []
+        for b in val:
+            pts, mask, tgt = _t(b)
+            z, _ = model(pts, mask)
+            s = np.exp(z[:, :-1].numpy())
+            pr = L.one_to_one(s, b["mask"])
+            t_all.append(b["target"][b["mask"]])
+            p_all.append(pr[b["mask"]])
+        t, p = np.concatenate(t_all), np.concatenate(p_all)
+        n = z.shape[2] - 1
+        out = {"f1": macro_f1(t, p, n), "acc": 100.0 * float(np.mean(p[t >= 0] == t[t >= 0])),
+               "ghost_null": 100.0 * float(np.mean(p[t < 0] == -1)) if np.any(t < 0) else None}
+        out["score"] = out["f1"]
+    model.train()
+    return out
+
+
+def export_onnx(stage, model, path):
+    model.eval()
+    P = 40
+    pts = torch.randn(2, P, 3) * 0.3
+    mask = torch.ones(2, P)
+    mask[1, 30:] = 0
+    outs = ["A"] if stage == "align" else (["logits"] if stage == "seg" else ["log_assign", "features"])
+    dyn = {"points": {0: "batch", 1: "points"}, "mask": {0: "batch", 1: "points"}}
+    for o in outs:
+        dyn[o] = {0: "batch"} if o == "A" else {0: "batch", 1: "points"}
+    torch.onnx.export(model, (pts, mask), path, dynamo=False, input_names=["points", "mask"],
+                      output_names=outs, dynamic_axes=dyn, opset_version=17)
+    model.train()
+
+
+def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
+                out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0):
+    layout = load_layout(layout_name)
+    torch.manual_seed(seed)
+    model, cfg = build(stage, layout)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=5e-5)
+    os.makedirs(ckpt_dir, exist_ok=True)
+    ckpt = os.path.join(ckpt_dir, f"{layout.name}_{stage}.pt")
+    state = {"step": 0, "seconds": 0.0, "best": -1e9, "history": []}
+    if os.path.isfile(ckpt) and not fresh:
+        c = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(c["model"])
+        opt.load_state_dict(c["opt"])
+        state = c["state"]
+        log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
+    vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
+    val = [make_batch(layout, stage, vrng, 128, noise) for noise in NOISE_MIX for _ in range(val_frames // 256)]
+    rng = np.random.default_rng([seed, state["step"]])
+    budget = minutes * 60.0
+    t0 = time.time()
+    last_eval = t0
+    best_state = {k: v.clone() for k, v in model.state_dict().items()}
+    metrics = evaluate(stage, model, val) if state["step"] else {"score": -1e9}
+    losses = []
+    while True:
+        el = time.time() - t0
+        if el >= budget:
+            break
+        frac = el / budget
+        for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
+            g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
+        b = make_batch(layout, stage, rng, batch)
+        loss = loss_of(stage, model, b)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        losses.append(float(loss.detach()))
+        state["step"] += 1
+        now = time.time()
+        if now - last_eval >= eval_every or now - t0 >= budget:
+            metrics = evaluate(stage, model, val)
+            state["seconds"] += now - last_eval
+            last_eval = now
+            shown = " ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k != "score" and v is not None)
+            log(f"{layout.name}/{stage} step {state['step']} {state['seconds'] / 60:.1f} min "
+                f"loss {np.mean(losses[-50:]):.4f} val {shown}", flush=True)
+            state["history"].append([state["step"], round(state["seconds"]), float(np.mean(losses[-50:])), metrics])
+            if metrics["score"] >= state["best"]:
+                state["best"] = metrics["score"]
+                best_state = {k: v.clone() for k, v in model.state_dict().items()}
+            torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "state": state, "config": cfg,
+                        "best_model": best_state}, ckpt)
+    if state["step"] == 0:
+        return None
+    if state["history"] and state["best"] > metrics["score"]:
+        model.load_state_dict(best_state)
+        metrics = evaluate(stage, model, val)
+    out_dir = out_dir or L.MODEL_DIR
+    os.makedirs(out_dir, exist_ok=True)
+    onnx_path, card_path = L.model_paths(layout.name, stage, out_dir)
+    export_onnx(stage, model, onnx_path)
+    card = {
+        "layout": layout.name, "markers": list(layout.names), "stage": stage,
+        "label_order": L.stage_labels(layout, stage),
+        "inputs": {"points": "float32 [B, P, 3]", "mask": "float32 [B, P], 1 real, 0 padding (P >= %d)" % L.MIN_POINTS},
+        "outputs": {"align": {"A": "float32 [B, 3, 3], project onto SO(3); heading rotation"},
+                    "seg": {"logits": "float32 [B, P, 3]: body, left_hand, right_hand"}}.get(
+            stage, {"log_assign": "float32 [B, P+1, N+1] log Sinkhorn probabilities, last row/col dustbin",
+                    "features": "float32 [B, P, F] per-point features"}),
+        "normalisation": L.NORMALISATION,
+        "mirror": "left hand mirrored (x -> -x) onto the right-hand label order" if stage == "hand" else None,
+        "architecture": {"type": type(model).__name__, **cfg,
+                         "blocks": "alternating self-attention / local aggregation (kNN in feature space)"},
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "training": {"steps": state["step"], "minutes": round(state["seconds"] / 60, 1), "batch_frames": batch,
+                     "lr": lr, "optimizer": "Adam wd 5e-5, cosine per run", "seed": seed,
+                     "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
+                     "yaw_noise_deg": YAW_NOISE_DEG if stage != "align" else None,
+                     "ghost_parts": "nearest marker's part", "data": "romo_blender.synth.sample_frames",
+                     "threads": torch.get_num_threads(), "torch": torch.__version__},
+        "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
+                    "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "onnx_bytes": os.path.getsize(onnx_path),
+    }
+    with open(card_path, "w") as f:
+        json.dump(card, f, indent=1)
+    log(f"exported {onnx_path} ({card['onnx_bytes'] / 1e6:.2f} MB) val {metrics}")
+    return card

@@ -1,0 +1,157 @@
+"""Labelling stage: Sinkhorn, ONNX export parity, run-time inference (onnxruntime)."""
+
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from romo_blender import labelling as L
+from romo_blender.errors import RomoError
+from romo_blender.layouts import load_layout
+
+PROD = load_layout("production")
+
+
+def _have_models(layout):
+    return all(os.path.isfile(p) for s in L.stages(layout) for p in L.model_paths(layout.name, s))
+
+
+needs_models = pytest.mark.skipif(not _have_models(PROD), reason="models/production_*.onnx not trained yet")
+
+
+def _frames(n=24, seed=3, noise="grab"):
+    from romo_blender.synth import sample_frames
+    return sample_frames(PROD, n, np.random.default_rng(seed), noise=noise)
+
+
+# ---------------------------------------------------------------- torch side (skipped without torch)
+
+def test_sinkhorn_rows_cols_and_dustbins():
+    torch = pytest.importorskip("torch")
+    from romo_blender.training.nets import NEG, log_sinkhorn
+    g = torch.Generator().manual_seed(0)
+    B, P, N = 2, 7, 5
+    s = torch.randn(B, P, N, generator=g) * 3
+    s[0, 6] = -30.0  # a point that matches nothing: goes to the null column
+    s[0, :, 4] = -30.0  # a label no point matches: goes to the dustbin row
+    mask = torch.ones(B, P)
+    mask[1, 5:] = 0  # padding
+    z = log_sinkhorn(s, torch.tensor(0.0).reshape(1, 1, 1), mask, iters=200)
+    p = z.exp()
+    real = mask > 0.5
+    assert torch.allclose(p[:, :P].sum(2)[real], torch.ones(int(real.sum())), atol=1e-5)  # rows incl. null
+    assert torch.allclose(p[:, :, :N].sum(1), torch.ones(B, N), atol=1e-4)  # columns incl. dustbin row
+    assert p[0, 6, N] > 0.99 and p[0, P, 4] > 0.99
+    assert torch.all(z[1, 5:P] <= NEG / 2)  # padded rows stay empty
+    # mass conservation: labels left to the dustbin row = point mass sent to the null column
+    assert abs(float(p[1, P, :N].sum()) - float(p[1, :5, N].sum())) < 1e-3
+
+
+def test_onnx_export_matches_torch(tmp_path):
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    import onnxruntime as ort
+    from romo_blender.training.label import export_onnx
+    from romo_blender.training.nets import LabelNet
+    torch.manual_seed(0)
+    model = LabelNet(10, c=32, layers=4, heads=4, k=6, iters=10).eval()
+    path = str(tmp_path / "m.onnx")
+    export_onnx("hand", model, path)
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(1)
+    for B, P in ((3, 12), (5, 31)):  # dynamic batch and point count
+        pts = (rng.standard_normal((B, P, 3)) * 0.05).astype(np.float32)
+        mask = np.ones((B, P), np.float32)
+        mask[0, 9:] = 0
+        pts[mask == 0] = 0
+        z, f = sess.run(None, {"points": pts, "mask": mask})
+        with torch.no_grad():
+            tz, tf = model(torch.from_numpy(pts), torch.from_numpy(mask))
+        real = mask > 0.5
+        # a kNN near-tie (float rounding of the distance) can flip one point's neighbour
+        # in a random-init net, which attention then spreads over its frame: most frames
+        # agree tightly, none by much
+        for got, want in ((z[:, :P], tz.numpy()[:, :P]), (f, tf.numpy())):
+            d = np.where(real[..., None], np.abs(got - want), 0).max((1, 2))
+            assert np.mean(d < 1e-4) >= 0.5 and d.max() < 0.05
+
+
+# ---------------------------------------------------------------- numpy / onnxruntime side
+
+def test_one_to_one_keeps_best_point():
+    s = np.zeros((1, 3, 3), np.float32)  # 2 labels + null
+    s[0, 0] = [0.6, 0.1, 0.3]
+    s[0, 1] = [0.9, 0.05, 0.05]
+    s[0, 2] = [0.1, 0.1, 0.8]
+    lab = L.one_to_one(s, np.ones((1, 3), bool))
+    assert lab.tolist() == [[-1, 0, -1]]
+
+
+def test_project_so3_and_heading():
+    rng = np.random.default_rng(0)
+    yaw = rng.uniform(-np.pi, np.pi, 8)
+    R = L.yaw_matrices(yaw)
+    noisy = R + rng.standard_normal(R.shape).astype(np.float32) * 0.05
+    Q = L.project_so3(noisy)
+    np.testing.assert_allclose(Q @ Q.transpose(0, 2, 1), np.tile(np.eye(3), (8, 1, 1)), atol=1e-5)
+    np.testing.assert_allclose(np.linalg.det(Q), 1, atol=1e-5)
+    np.testing.assert_allclose(L.heading_matrix(R), R, atol=1e-5)
+
+
+@needs_models
+def test_label_frames_padding_and_order_invariant():
+    fb = _frames()
+    s1, f1, _, _ = L.label_frames(fb.points, fb.mask, PROD)
+    B, P = fb.mask.shape
+    pad_pts = np.concatenate([fb.points, np.zeros((B, 9, 3), np.float32)], 1)
+    pad_mask = np.concatenate([fb.mask, np.zeros((B, 9), bool)], 1)
+    s2, f2, _, _ = L.label_frames(pad_pts, pad_mask, PROD)
+    np.testing.assert_allclose(s2[:, :P][fb.mask], s1[fb.mask], atol=1e-4)
+    np.testing.assert_allclose(f2[:, :P][fb.mask], f1[fb.mask], atol=1e-4)
+    perm = np.random.default_rng(0).permutation(P)
+    s3, _, _, _ = L.label_frames(fb.points[:, perm], fb.mask[:, perm], PROD)
+    lab1 = L.one_to_one(s1, fb.mask)
+    lab3 = L.one_to_one(s3, fb.mask[:, perm])
+    assert np.mean(lab3[fb.mask[:, perm]] == lab1[:, perm][fb.mask[:, perm]]) > 0.999
+
+
+@needs_models
+def test_label_capture_deterministic_and_shapes():
+    from romo_blender.synth import generate_take
+    take = generate_take(PROD, n_frames=40, seed=7, noise="production")
+    a = L.label_capture(take.capture, PROD, chunk=16)
+    b = L.label_capture(take.capture, PROD, chunk=40)
+    T, P = take.capture.positions.shape[:2]
+    assert a.labels.shape == (T, P) and a.scores.shape == (T, P, PROD.n_markers + 1)
+    assert a.features.shape[:2] == (T, P) and a.confidence.shape == (T, P)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    np.testing.assert_allclose(a.scores, b.scores, atol=1e-5)
+    for t in range(T):  # one point per label
+        lab = a.labels[t][a.labels[t] >= 0]
+        assert len(lab) == len(set(lab.tolist()))
+    absent = ~np.isfinite(take.capture.positions).all(2)
+    assert np.all(a.labels[absent] == -1) and np.all(np.isnan(a.confidence[absent]))
+    truth = take.truth["point_marker"]
+    present = truth >= 0
+    assert np.mean(a.labels[present] == truth[present]) > 0.8  # sanity, not the metric
+
+
+@needs_models
+def test_layout_mismatch_refused(tmp_path):
+    cmu = load_layout("cmu41")
+    onnx_p, card_p = L.model_paths("production", "align")
+    shutil.copy(onnx_p, tmp_path / "cmu41_align.onnx")
+    shutil.copy(card_p, tmp_path / "cmu41_align.json")  # card still says production
+    with pytest.raises(RomoError, match="layout"):
+        L.load_model(cmu, "align", str(tmp_path))
+    onnx_p, card_p = L.model_paths("production", "body")
+    shutil.copy(onnx_p, tmp_path / "production_body.onnx")
+    card = json.load(open(card_p))
+    card["label_order"] = card["label_order"][::-1]
+    json.dump(card, open(tmp_path / "production_body.json", "w"))
+    with pytest.raises(RomoError, match="label order"):
+        L.load_model(PROD, "body", str(tmp_path))
+    with pytest.raises(RomoError, match="no seg model"):
+        L.load_model(PROD, "seg", str(tmp_path))
