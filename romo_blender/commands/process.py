@@ -51,8 +51,9 @@ def take_name(path):
     return os.path.splitext(os.path.basename(path))[0]
 
 
-def label_and_solve(path, outdir, options) -> dict:
-    """The Blender-free pipeline for one take; returns its report."""
+def label_and_solve(path, outdir, options):
+    """The Blender-free pipeline for one take; returns its report and the results
+    (layout, labels, confidence, tracklet ids, solve or None) for the .blend."""
     import numpy as np
 
     from ..c3d_io import read_c3d, write_c3d
@@ -107,36 +108,42 @@ def label_and_solve(path, outdir, options) -> dict:
     report["quality_png"] = write_report_png(os.path.join(outdir, f"{name}.quality.png"),
                                              shown, filled, take.confidence)
     report["timings"] = {k: round(v, 3) for k, v in timings.items()}
-    return report
+    return report, (layout, labels, result.confidence, result.tracklet_ids, res)
 
 
-def build_blend(path, outdir, options) -> dict:
-    """The same take through the add-on's operators, saved as a .blend."""
+def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids, solved) -> dict:
+    """The take in Blender from the results already computed (no second labelling):
+    the add-on's import operator, then its own label and solve writers."""
+    import importlib
+    import sys
+
     from ..blender_session import empty_scene, enable_source_tree, import_bpy
 
     bpy = import_bpy()
     if not hasattr(bpy.types, "ROMO_OT_import_c3d"):
         enable_source_tree()
+    package = next(m for m in sys.modules if m.startswith("bl_ext.") and m.endswith(".romo"))
+    label_state = importlib.import_module(f"{package}.operators.label_state")
+    solve_op = importlib.import_module(f"{package}.operators.solve")
+    take_store = importlib.import_module(f"{package}.operators.take_store")
     empty_scene()
-    settings = bpy.context.scene.romo
-    settings.layout = options["layout"] if options["layout"] in _builtin_layouts() else "CUSTOM"
-    if settings.layout == "CUSTOM":
-        settings.layout_file = os.path.abspath(options["layout"])
+    if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path)) != {"FINISHED"}:
+        raise RomoError("Blender import did not finish", path)
+    take = take_store.take_collection(bpy.context)
+    raw = take_store.capture_for_collection(take)
+    settings = bpy.context.scene.romo  # so Re-label in the .blend uses the same settings
+    if layout.name in _builtin_layouts():
+        settings.layout = layout.name
+    else:
+        settings.layout, settings.layout_file = "CUSTOM", os.path.abspath(options["layout"])
     p = options["params"]
     settings.lambda_fet, settings.th_pos, settings.th_fet, settings.q, settings.window = (
         p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
-    settings.max_fill_gap = options["max_fill_gap"]
-    settings.null_threshold = options["null_threshold"]
-    steps = [("import", lambda: bpy.ops.romo.import_c3d(filepath=os.path.abspath(path))),
-             ("label", lambda: bpy.ops.romo.label(per_frame=options["per_frame"]))]
-    if not options["no_solve"]:
-        steps.append(("solve", lambda: bpy.ops.romo.solve()))
-    for step, call in steps:
-        try:
-            if call() != {"FINISHED"}:
-                raise RomoError(f"Blender {step} step did not finish", path)
-        except RuntimeError as exc:  # an operator's error report
-            raise RomoError(f"Blender {step} step failed: {str(exc).splitlines()[0]}", path) from None
+    settings.null_threshold, settings.max_fill_gap = options["null_threshold"], options["max_fill_gap"]
+    state = label_state.LabelState(take, layout, raw, labels, confidence, None, tracklet_ids)
+    state.rebuild(bpy.context)
+    if solved is not None:
+        solve_op.write_solve(take, layout, solved)
     blend = os.path.abspath(os.path.join(outdir, f"{take_name(path)}.blend"))
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     return {"blend": blend}
@@ -153,9 +160,9 @@ def process_one(path, outdir, options) -> dict:
             raise RomoError("file not found", path)
         if os.path.abspath(os.path.dirname(path)) == os.path.abspath(outdir) and path.endswith(".labelled.c3d"):
             raise RomoError("this is an output of process; pick the original take", path)
-        report = label_and_solve(path, outdir, options)
+        report, results = label_and_solve(path, outdir, options)
         if options["blend"]:
-            report.update(build_blend(path, outdir, options))
+            report.update(build_blend(path, outdir, options, *results))
         with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
             json.dump(report, fh, indent=2)
         return report
