@@ -23,6 +23,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from .blas import single_thread_blas
 from .capture import Capture
 from .errors import RomoError
 from .gap_fill import FillReport, capture_markers, fill_markers
@@ -266,7 +267,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     skel = skeleton_from_offsets(off_t if offsets is None else offsets)
     missing_end = ~np.isfinite(E).all(-1).all(0)
     E = np.where(np.isfinite(E), E, 0.0)
-    ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end)
+    with single_thread_blas():
+        ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end)
     q = continuous_quaternions(matrix_to_quaternion(ik.local_rot))
     metrics = {"frames": T, "network_s": t_net, "total_s": time.perf_counter() - t0,
                "frames_per_s": T / max(time.perf_counter() - t0, 1e-9)}
