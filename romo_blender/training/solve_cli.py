@@ -16,6 +16,8 @@ def add_parser(sub):
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
     t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
+    t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default checkpoints/)")
+    t.add_argument("--resume", action="store_true", help="continue from the checkpoint (e.g. with a lower --lr)")
     return t
 
 
@@ -36,7 +38,7 @@ def run(args) -> int:
     if bad:
         raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
     train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
-                 eval_every=args.eval_every, parts=parts)
+                 eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume)
     return 0
 
 

@@ -170,19 +170,30 @@ def fit_stats(model, b):
 
 
 def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk=4096, log=print,
-                eval_every=60.0):
+                eval_every=60.0, ckpt=None, resume=False):
     """Train the parts' networks together on shared synthetic frames for ``minutes``
-    (one step of each per batch). Returns (models, metrics, training info) per part."""
+    (one step of each per batch). ``ckpt``: checkpoint file written at every validation
+    (and read first with ``resume``). Returns (models, metrics, training info) per part."""
     torch.manual_seed(seed)
     sub = {p: specs[p] for p in parts}
     models = {p: build(specs[p], "body" if p == "body" else "hand") for p in parts}
+    done = {}
+    if resume and ckpt and os.path.isfile(ckpt):
+        c = torch.load(ckpt, weights_only=False)
+        for p in parts:
+            if p in c["models"]:
+                models[p].load_state_dict(c["models"][p])
+                done[p] = c["steps"].get(p, 0)
+        log(f"resumed {ckpt} ({', '.join(f'{p} {n} steps' for p, n in done.items())})")
+        seed = seed + 1000 * (1 + max(done.values(), default=0))  # new frames, not the same stream again
     vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
     val_np = [make_batch(layout, sub, vrng, 1024) for _ in range(2)]
     val = {p: [_t(b[p]) for b in val_np] for p in parts}
     rng = np.random.default_rng([seed, 1])
     data = make_batch(layout, sub, rng, chunk)
     for p in parts:
-        fit_stats(models[p], data[p])
+        if p not in done:  # resumed models keep their standardisation
+            fit_stats(models[p], data[p])
     opts = {p: torch.optim.AdamW(models[p].parameters(), lr=lr, weight_decay=1e-5) for p in parts}
     budget = minutes * 60.0
     t0 = last = time.time()
@@ -217,12 +228,16 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
                     f"(pos {r[1]:.3f} tw {r[2]:.4f} skel {r[3]:.3f}) val " +
                     " ".join(f"{k} {v:.3f}" for k, v in m.items()), flush=True)
                 hist[p].append([step, round(last - t0), float(r[0]), m])
+            if ckpt:
+                os.makedirs(os.path.dirname(os.path.abspath(ckpt)), exist_ok=True)
+                torch.save({"models": {p: (best[p][1] or models[p].state_dict()) for p in parts},
+                            "steps": {p: done.get(p, 0) + step for p in parts}}, ckpt)
     metrics, info = {}, {}
     for p in parts:
         if best[p][1] is not None:
             models[p].load_state_dict(best[p][1])
         metrics[p] = evaluate(models[p], val[p])
-        info[p] = {"steps": step, "minutes": round((time.time() - t0) / 60, 1), "history": hist[p]}
+        info[p] = {"steps": done.get(p, 0) + step, "steps_this_run": step, "minutes": round((time.time() - t0) / 60, 1), "history": hist[p]}
     return models, metrics, info
 
 
@@ -242,12 +257,13 @@ def export(layout, specs, models, path):
 
 
 def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=None, log=print,
-                 eval_every=60.0, parts=None):
+                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False):
     layout = load_layout(layout_name)
     specs = S.part_specs(layout)
     parts = parts or list(specs)
+    ckpt = os.path.join(ckpt_dir, f"solve_{layout.name}.pt") if ckpt_dir else None
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
-                                            eval_every=eval_every)
+                                            eval_every=eval_every, ckpt=ckpt, resume=resume)
     out_dir = out_dir or S.MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)
