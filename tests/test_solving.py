@@ -107,3 +107,16 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert e[:, :22].mean() < 3.0 and e[:, 22:].mean() < 3.0
     assert np.nanmean(marker_residuals(res, L)) < 0.02
     assert flip_frames(res) < T * 0.02
+
+
+def test_baseline_fits_markers_on_the_true_skeleton():
+    from romo_blender.baseline_solve import fit_take
+    L = load_layout("cmu41")
+    tr = generate_take("cmu41", n_frames=60, seed=4, noise="clean").truth
+    skel = truth_skeleton(tr)
+    X = tr["markers"].astype(np.float64)
+    root, Lr, mo = fit_take(X, np.ones(X.shape[:2], bool), L, skel, chunk=30)
+    _, P = forward_kinematics(Lr, skel.offsets, root)
+    e = np.linalg.norm(P - tr["joint_positions"], axis=-1)[:, :22]
+    assert e.mean() < 0.02
+    assert np.linalg.norm(mo - tr["marker_offsets"], axis=-1).mean() < 0.02

@@ -1,0 +1,200 @@
+"""``eval solve``: solving accuracy (MPJPE cm, MPJRE deg; body = the 22 body joints, hand =
+the 30 finger joints) on synthetic held-out takes, the jitter table of the paper for the
+hybrid solver, the solver without FK correction and the optimisation baseline, and on a
+real labelled C3D (no ground-truth skeleton) the marker residual, bone-length constancy
+and flip frames.
+
+Synthetic takes are labelled perfectly (each sample keeps the marker it came from), so
+the numbers measure solving alone; production noise keeps occlusion (filled before
+solving), shifts and measurement noise. The baseline solves on the same estimated
+skeleton as the hybrid solver (a classic solver's subject calibration), with the
+layout's marker placement re-calibrated per take.
+"""
+
+import os
+import time
+
+import numpy as np
+
+from ..errors import RomoError
+
+HELP = "solver accuracy: MPJPE/MPJRE on synthetic takes, jitter table, real-C3D residuals and flips"
+
+JITTER_LEVELS = ("0", "0.2", "0.5", "1.0")
+METHODS = ("hybrid", "no_fk", "baseline")
+REAL_C3D = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
+    __file__))))), "shared", "data", "c3d", "real", "cmu_85_02.c3d")
+
+
+def add_arguments(p):
+    p.add_argument("--layout", default="production", help="layout of the synthetic takes (default production)")
+    p.add_argument("--takes", type=int, default=2, help="held-out synthetic takes per setting (default 2)")
+    p.add_argument("--frames", type=int, default=480, help="frames per take (default 480)")
+    p.add_argument("--seed", type=int, default=900_000, help="first held-out seed (training never uses these)")
+    p.add_argument("--no-jitter", action="store_true", help="skip the jitter table")
+    p.add_argument("--no-baseline", action="store_true", help="skip the optimisation baseline (slow)")
+    p.add_argument("--real", default=None, metavar="LABELLED.c3d",
+                   help=f"real labelled C3D for residuals/flips (default {REAL_C3D} when present; 'none' skips)")
+    p.add_argument("--real-layout", default="cmu41", help="layout of --real (default cmu41)")
+    p.add_argument("--c3d", default=None, metavar="RAW.c3d",
+                   help="run the whole chain (label, tracklets, fill, solve) on a raw file with --real-layout")
+    p.add_argument("--models", default=None, help="model folder (default: the repository's models/)")
+
+
+# ---------------------------------------------------------------- synthetic
+
+
+def labelled_truth_markers(take):
+    """Measured markers [T, M, 3] of a synthetic take, perfectly labelled (NaN = missing)."""
+    tr = take.truth
+    T, M = tr["markers"].shape[:2]
+    X = np.full((T, M, 3), np.nan)
+    pm = tr["point_marker"].astype(np.int64)
+    t, c = np.nonzero(pm >= 0)
+    X[t, pm[t, c]] = take.capture.positions[t, c]
+    return X
+
+
+def pose_errors(local_rot, joint_pos, truth):
+    """(position error cm [T, J], rotation error deg [T, J])."""
+    from ..hybrid_ik import rotation_error_deg
+    from ..rotations import rotvec_to_matrix
+    e_pos = np.linalg.norm(joint_pos - truth["joint_positions"], axis=-1) * 100.0
+    e_rot = rotation_error_deg(local_rot, rotvec_to_matrix(truth["local_rotvecs"].astype(np.float64)))
+    return e_pos, e_rot
+
+
+def _summary(e_pos, e_rot):
+    from ..skeleton import N_BODY
+    return {"body_mpjpe_cm": float(e_pos[:, :N_BODY].mean()), "hand_mpjpe_cm": float(e_pos[:, N_BODY:].mean()),
+            "body_mpjre_deg": float(e_rot[:, :N_BODY].mean()), "hand_mpjre_deg": float(e_rot[:, N_BODY:].mean())}
+
+
+def solve_take(take, layout, model, methods=METHODS):
+    """Errors of each method on one synthetic take: {method: (e_pos, e_rot, seconds)}."""
+    from ..baseline_solve import fit_take
+    from ..gap_fill import fill_markers
+    from ..skeleton import forward_kinematics
+    from ..solving import solve_markers
+    X = labelled_truth_markers(take)
+    meas = np.isfinite(X).all(-1)
+    Xf, method, _ = fill_markers(X, layout, measured=meas)
+    vis = np.isfinite(Xf).all(-1)
+    out = {}
+    res = None
+    for m in methods:
+        t0 = time.perf_counter()
+        if m in ("hybrid", "no_fk"):
+            r = solve_markers(Xf, vis, layout, model, fk_correction=(m == "hybrid"), frame_rate=take.capture.frame_rate)
+            res = r if m == "hybrid" else res
+            out[m] = pose_errors(r.local_rot, r.joint_positions, take.truth) + (time.perf_counter() - t0,)
+        elif m == "baseline":
+            skel = res.skeleton if res is not None else solve_markers(Xf, vis, layout, model).skeleton
+            root, L, _ = fit_take(X, meas, layout, skel)
+            _, P = forward_kinematics(L, skel.offsets, root)
+            out[m] = pose_errors(L, P, take.truth) + (time.perf_counter() - t0,)
+    return out
+
+
+def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
+    from ..synth import generate_take
+    acc = {m: ([], []) for m in methods}
+    secs = {m: 0.0 for m in methods}
+    n = 0
+    for k in range(n_takes):
+        take = generate_take(layout, frames, seed=seed + k, noise=noise)
+        for m, (ep, er, s) in solve_take(take, layout, model, methods).items():
+            acc[m][0].append(ep)
+            acc[m][1].append(er)
+            secs[m] += s
+        n += frames
+    out = {m: _summary(np.concatenate(acc[m][0]), np.concatenate(acc[m][1])) for m in methods}
+    for m in methods:
+        out[m]["frames_per_s"] = n / max(secs[m], 1e-9)
+    if log:
+        log(f"  {noise}: " + "; ".join(f"{m} body {v['body_mpjpe_cm']:.3f} cm" for m, v in out.items()))
+    return out
+
+
+# ---------------------------------------------------------------- real
+
+
+def real_metrics(path, layout_name, model_dir=None):
+    from ..c3d_io import read_c3d
+    from ..solving import flip_frames, marker_residuals, solve_capture
+    cap = read_c3d(path)
+    res = solve_capture(cap, layout_name, model_dir=model_dir)
+    return _real_summary(res, layout_name)
+
+
+def _real_summary(res, layout_name):
+    from ..solving import flip_frames, marker_residuals
+    resid = marker_residuals(res, layout_name)
+    # bone-length constancy: the solve's FK lengths (constant by construction) and the
+    # network's per-frame joint estimates, which the averaged skeleton replaces
+    par = np.asarray(res.skeleton.parents)
+    kids = np.flatnonzero(par >= 0)
+    fk_len = np.linalg.norm(res.joint_positions[:, kids] - res.joint_positions[:, par[kids]], axis=-1)
+    est = res.estimated_joints
+    body = kids[kids < 22]
+    est_len = np.linalg.norm(est[:, body] - est[:, par[body]], axis=-1)
+    return {"marker_residual_cm": float(np.nanmean(resid) * 100),
+            "marker_residual_p95_cm": float(np.nanpercentile(resid, 95) * 100),
+            "flip_frames": flip_frames(res),
+            "bone_length_std_cm": float(fk_len.std(0).max() * 100),
+            "estimated_bone_length_std_cm": float(est_len.std(0).mean() * 100),
+            "real_frames": res.n_frames, "real_frames_per_s": float(res.metrics["frames_per_s"])}
+
+
+def chain_metrics(path, layout_name):
+    """Raw C3D through the project's labeller and tracklets, then fill and solve."""
+    import tempfile
+
+    from ..commands.process import label_and_solve
+    from ..tracklets import TrackletParams
+    with tempfile.TemporaryDirectory() as tmp:
+        report, (_, _, _, _, res) = label_and_solve(path, tmp, {
+            "layout": layout_name, "per_frame": False, "params": TrackletParams(), "no_solve": False,
+            "null_threshold": 0.0, "max_fill_gap": 200})
+    out = _real_summary(res, layout_name)
+    out["chain_markers_present_percent"] = report.get("markers_present_percent")
+    return out
+
+
+# ---------------------------------------------------------------- command
+
+
+def run(args) -> dict:
+    from ..layouts import load_layout
+    from ..solving import SolverModel
+    layout = load_layout(args.layout)
+    model = SolverModel(layout, args.models)
+    methods = ("hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))
+    log = None if args.json else (lambda s: print(s, flush=True))
+    out = {"layout": layout.name, "takes": args.takes, "frames": args.frames}
+    prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods, log)
+    out.update(prod["hybrid"])
+    out["solve_frames_per_s"] = prod["hybrid"]["frames_per_s"]
+    for m in methods[1:]:
+        for k, v in prod[m].items():
+            out[f"{m}_{k}"] = v
+    if not args.no_jitter:
+        for lvl in JITTER_LEVELS:
+            noise = "clean" if lvl == "0" else f"jitter-{lvl}"
+            res = synthetic(layout, model, noise, args.takes, args.frames, args.seed + 100, methods, log)
+            for m in methods:
+                out[f"jitter_{lvl}_{m}_body_mpjpe_cm"] = res[m]["body_mpjpe_cm"]
+            out[f"jitter_{lvl}_hybrid_best"] = bool(all(res["hybrid"]["body_mpjpe_cm"] < res[m]["body_mpjpe_cm"]
+                                                        for m in methods[1:]))
+    real = None if (args.real or "").lower() == "none" else (args.real or (REAL_C3D if os.path.isfile(REAL_C3D) else None))
+    out["marker_residual_cm"], out["flip_frames"] = None, None
+    if real:
+        if not os.path.isfile(real):
+            raise RomoError("file not found", real)
+        r = real_metrics(real, args.real_layout, args.models)
+        out.update({k: v for k, v in r.items()})
+        out["real_take"] = os.path.basename(real)
+    if args.c3d:
+        for k, v in chain_metrics(args.c3d, args.real_layout).items():
+            out[f"chain_{k}" if not k.startswith("chain_") else k] = v
+    return out
