@@ -34,6 +34,7 @@ from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY,
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 END_NAMES = make_skeleton().end_names  # skeleton end-site order
+WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
             "about +Z) plus 3-D translation of the visible pelvis markers onto the reference "
@@ -242,7 +243,9 @@ def assemble(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
             if name in JOINT_INDEX:
                 j = JOINT_INDEX[name]
                 if p != "body" and name.endswith("_wrist"):
-                    continue  # the body network's wrist: the chain's own estimate
+                    # the hand network sees the wrist markers in its own frame: more precise
+                    J[:, j] = (1 - WRIST_FROM_HAND) * J[:, j] + WRIST_FROM_HAND * d["points"][:, k]
+                    continue
                 J[:, j] = d["points"][:, k]
                 active[j] = True
             else:
@@ -252,11 +255,28 @@ def assemble(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
     return J, E, tw, off, active
 
 
+def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing along axis 0 (frames), edges reflected; sigma in frames (0 = off)."""
+    if sigma <= 0 or len(x) < 2:
+        return x
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    pad = np.concatenate([x[r:0:-1], x, x[-2:-r - 2:-1]]) if len(x) > r + 1 else np.pad(
+        x, [(r, r)] + [(0, 0)] * (x.ndim - 1), mode="edge")
+    out = np.zeros_like(x, dtype=np.float64)
+    for i, w in enumerate(k):
+        out += w * pad[i:i + len(x)]
+    return out
+
+
 def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
-                  offsets: Optional[np.ndarray] = None) -> SolveResult:
+                  offsets: Optional[np.ndarray] = None, smooth: float = 0.0) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
-    use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject)."""
+    use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
+    ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
+    per-frame network estimates over time before IK (0 = per-frame, as the paper)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     model = model or SolverModel(layout, model_dir)
     t0 = time.perf_counter()
@@ -264,6 +284,10 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     pred = model.predict(markers, visible)
     t_net = time.perf_counter() - t0
     Jest, E, tw, off_t, active = assemble(pred, model.specs, T)
+    if smooth > 0:  # per-frame estimates are independent: their noise averages out over time
+        sig = smooth * frame_rate / 120.0
+        Jest, E = smooth_time(Jest, sig), smooth_time(E, sig)
+        tw = np.arctan2(smooth_time(np.sin(tw), sig), smooth_time(np.cos(tw), sig))
     skel = skeleton_from_offsets(off_t if offsets is None else offsets)
     missing_end = ~np.isfinite(E).all(-1).all(0)
     E = np.where(np.isfinite(E), E, 0.0)
@@ -277,7 +301,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
 
 
 def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
-                  max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None) -> SolveResult:
+                  max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
+                  smooth: float = 0.0) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
     stay flagged in ``SolveResult.filled``."""
@@ -289,7 +314,7 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
         X, method, report = fill_markers(X, layout, measured=measured, max_gap=max_gap)
         F = F | (method > 0)
     vis = np.isfinite(X).all(-1)
-    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate)
+    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth)
     res.markers, res.filled, res.measured = X, F, measured
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
     return res

@@ -254,6 +254,32 @@ def export(layout, specs, models, path):
         dyn[nm] = {0: "frames"}
     torch.onnx.export(comb, tuple(args), path, dynamo=False, input_names=in_names, output_names=out_names,
                       dynamic_axes=dyn, opset_version=17)
+    weights_to_fp16(path)
+
+
+def weights_to_fp16(path, min_size=1024):
+    """Store large weight matrices as float16 with a Cast back to float32 in the graph: half
+    the file (the models ship under 10 MB), computation stays float32."""
+    import onnx
+    from onnx import helper, numpy_helper
+    m = onnx.load(path)
+    g = m.graph
+    keep, casts = [], []
+    for init in g.initializer:
+        a = numpy_helper.to_array(init)
+        if a.dtype == np.float32 and a.size >= min_size:
+            h = numpy_helper.from_array(a.astype(np.float16), init.name + "_fp16")
+            keep.append(h)
+            casts.append(helper.make_node("Cast", [h.name], [init.name], to=onnx.TensorProto.FLOAT))
+        else:
+            keep.append(init)
+    del g.initializer[:]
+    g.initializer.extend(keep)
+    nodes = casts + list(g.node)
+    del g.node[:]
+    g.node.extend(nodes)
+    onnx.checker.check_model(m)
+    onnx.save(m, path)
 
 
 def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=None, log=print,
