@@ -26,7 +26,7 @@ Conventions are skeleton.py's: rest frames equal the world frame (Z up, subject 
 """
 
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -71,7 +71,8 @@ def children_of(parents=PARENTS) -> List[List[int]]:
 
 def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = None,
              end_positions: Optional[np.ndarray] = None, fk_correction: bool = True,
-             active: Optional[np.ndarray] = None, active_ends: Optional[np.ndarray] = None) -> IKResult:
+             active: Optional[np.ndarray] = None, active_ends: Optional[np.ndarray] = None,
+             rebase: Sequence[int] = ()) -> IKResult:
     """Hybrid IK (see the module docstring).
 
     joints [T, J, 3] estimated global joint positions; skel: the take's skeleton (its
@@ -80,8 +81,11 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
     estimated end sites in ``skel.end_names`` order (None: leaves keep only their twist).
     active [J] / active_ends [E] bool: which estimates exist (default all); a joint whose
     children have no estimate keeps only its twist (e.g. fingers without hand markers).
+    rebase: joints (e.g. the wrists) whose subtree's estimates are moved by the joint's FK
+    discrepancy J' - J once it is solved: the FK correction then works within the subtree
+    (a hand estimated in its own frame) without the chain's offset bending short bones.
     """
-    P = np.asarray(joints, dtype=np.float64)
+    P = np.array(joints, dtype=np.float64)  # a copy: rebasing moves estimates
     if P.ndim != 3 or P.shape[1:] != (skel.n_joints, 3):
         raise RomoError(f"joints must be [T, {skel.n_joints}, 3], got {P.shape}")
     T, J = P.shape[:2]
@@ -93,8 +97,9 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
     # targets per joint: (template vector in the joint's rest frame, estimated world point)
     act = np.ones(J, bool) if active is None else np.asarray(active, bool)
     ends = {}
+    E = None
     if end_positions is not None:
-        E = np.asarray(end_positions, dtype=np.float64)
+        E = np.array(end_positions, dtype=np.float64)
         act_e = np.ones(E.shape[1], bool) if active_ends is None else np.asarray(active_ends, bool)
         for e, j in enumerate(skel.end_parents):
             if act_e[e]:
@@ -111,6 +116,12 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
         else:
             Gp = G[:, p]
             Pf[:, j] = Pf[:, p] + np.einsum("tik,k->ti", Gp, off[j])
+        if j in rebase and p >= 0:
+            below = _descendants(parents, j)
+            delta = (Pf[:, j] - P[:, j])[:, None]
+            P[:, below] += delta  # the ends' arrays are views into E, moved below
+            if E is not None:
+                E[:, np.isin(skel.end_parents, below)] += delta
         base = Pf[:, j] if fk_correction else P[:, j]
         # estimated child vectors in the parent's frame (the joint's rest frame at R = I)
         d = [np.einsum("tki,tk->ti", Gp, pt - base) for _, pt in targets]
@@ -124,6 +135,15 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
                 L[:, j] = R_tw
         G[:, j] = L[:, j] if p < 0 else Gp @ L[:, j]
     return IKResult(root_pos=P[:, 0].copy(), local_rot=L, global_rot=G, joint_pos=Pf)
+
+
+def _descendants(parents, j) -> np.ndarray:
+    out, stack = [], [j]
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        stack += [c for c, p in enumerate(parents) if p == k]
+    return np.array(out)
 
 
 def skeleton_from_offsets(offsets: np.ndarray, height: Optional[float] = None) -> Skeleton:

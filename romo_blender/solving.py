@@ -272,7 +272,8 @@ def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
 
 def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
-                  offsets: Optional[np.ndarray] = None, smooth: float = 0.0) -> SolveResult:
+                  offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
+                  rebase_hands: bool = True) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -292,7 +293,10 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     missing_end = ~np.isfinite(E).all(-1).all(0)
     E = np.where(np.isfinite(E), E, 0.0)
     with single_thread_blas():
-        ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end)
+        # hands are estimated in their wrist frames: FK-correct within the hand only
+        rebase = [JOINT_INDEX[f"{p.split('_')[0]}_wrist"] for p in pred if p.endswith("_hand")] if rebase_hands else []
+        ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end,
+                      rebase=rebase)
     q = continuous_quaternions(matrix_to_quaternion(ik.local_rot))
     metrics = {"frames": T, "network_s": t_net, "total_s": time.perf_counter() - t0,
                "frames_per_s": T / max(time.perf_counter() - t0, 1e-9)}
