@@ -34,6 +34,7 @@ from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY,
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 END_NAMES = make_skeleton().end_names  # skeleton end-site order
+MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest solvable neighbour
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
@@ -255,6 +256,15 @@ def assemble(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
     return J, E, tw, off, active
 
 
+def nearest_true(ok: np.ndarray) -> np.ndarray:
+    """For each index of a 1-D bool array, the nearest index where it is True (ties: earlier)."""
+    good = np.flatnonzero(ok)
+    t = np.arange(len(ok))
+    k = np.clip(np.searchsorted(good, t), 1, max(len(good) - 1, 1))
+    left, right = good[np.minimum(k - 1, len(good) - 1)], good[np.minimum(k, len(good) - 1)]
+    return np.where(np.abs(t - left) <= np.abs(right - t), left, right)
+
+
 def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
     """Gaussian smoothing along axis 0 (frames), edges reflected; sigma in frames (0 = off)."""
     if sigma <= 0 or len(x) < 2:
@@ -285,6 +295,12 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     pred = model.predict(markers, visible)
     t_net = time.perf_counter() - t0
     Jest, E, tw, off_t, active = assemble(pred, model.specs, T)
+    # frames with almost no body markers hold the nearest solvable frame's estimates
+    ok = np.asarray(visible, bool)[:, model.specs["body"].markers].sum(1) >= MIN_BODY_MARKERS
+    if ok.any() and not ok.all():
+        near = nearest_true(ok)
+        Jest, E, tw = Jest[near], E[near], tw[near]
+        off_t = off_t[ok]  # only solvable frames vote for the skeleton
     if smooth > 0:  # per-frame estimates are independent: their noise averages out over time
         sig = smooth * frame_rate / 120.0
         Jest, E = smooth_time(Jest, sig), smooth_time(E, sig)
@@ -298,7 +314,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end,
                       rebase=rebase)
     q = continuous_quaternions(matrix_to_quaternion(ik.local_rot))
-    metrics = {"frames": T, "network_s": t_net, "total_s": time.perf_counter() - t0,
+    metrics = {"frames": T, "held_frames": int((~ok).sum()), "network_s": t_net, "total_s": time.perf_counter() - t0,
                "frames_per_s": T / max(time.perf_counter() - t0, 1e-9)}
     return SolveResult(ik.root_pos, q, skel, ik.joint_pos, frame_rate, ik.local_rot, ik.global_rot, Jest,
                        metrics=metrics)

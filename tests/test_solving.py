@@ -120,3 +120,17 @@ def test_baseline_fits_markers_on_the_true_skeleton():
     e = np.linalg.norm(P - tr["joint_positions"], axis=-1)[:, :22]
     assert e.mean() < 0.02
     assert np.linalg.norm(mo - tr["marker_offsets"], axis=-1).mean() < 0.02
+
+
+@needs_model
+def test_frames_without_markers_hold_the_nearest_pose():
+    L = load_layout("production")
+    tr = generate_take("production", n_frames=60, seed=8, noise="clean").truth
+    X = tr["markers"].astype(np.float64)
+    vis = np.ones(X.shape[:2], bool)
+    vis[:10] = False
+    vis[40:45] = False
+    res = solve_markers(np.where(vis[..., None], X, np.nan), vis, L)
+    assert res.metrics["held_frames"] == 15
+    assert np.allclose(res.joint_positions[:10], res.joint_positions[10])
+    assert np.isfinite(res.rotations).all()
