@@ -12,6 +12,13 @@ from .export_c3d import export_capture
 from .take_store import stage_collection
 
 
+# The armature's own action only: with "all actions" (the exporter's default) every
+# marker action of the take is baked onto it (40 MB and minutes for 10 s).
+FBX_ARMATURE_OPTIONS = dict(use_selection=True, object_types={"ARMATURE"}, bake_anim=True,
+                            add_leaf_bones=False, bake_anim_use_all_actions=False,
+                            bake_anim_use_nla_strips=False)
+
+
 class ROMO_OT_process_file(bpy.types.Operator):
     """Import, label and solve a C3D take, then save the results next to each other"""
 
@@ -83,8 +90,7 @@ class ROMO_OT_process_file(bpy.types.Operator):
         if self.export_fbx:
             fbx = os.path.join(out, f"{name}.fbx")
             self.run_step("FBX export", lambda: bpy.ops.export_scene.fbx(
-                filepath=fbx, use_selection=True, object_types={"ARMATURE"}, bake_anim=True,
-                add_leaf_bones=False))
+                **FBX_ARMATURE_OPTIONS, filepath=fbx))
             written.append(fbx)
         return written
 

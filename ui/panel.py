@@ -16,10 +16,10 @@ def step_button(layout, idname, text, icon="NONE"):
     cls_name = f"{module.upper()}_OT_{name}"
     row = layout.row()
     if hasattr(bpy.types, cls_name):
-        row.operator(idname, text=text, icon=icon)
-    else:
-        row.enabled = False
-        row.label(text=f"{text} (not available: enable it or wait for this build)", icon=icon)
+        return row.operator(idname, text=text, icon=icon)
+    row.enabled = False
+    row.label(text=f"{text} (not available: enable it or wait for this build)", icon=icon)
+    return None
 
 
 class RomoPanel:
@@ -123,7 +123,10 @@ class ROMO_PT_export(RomoPanel, bpy.types.Panel):
     def draw(self, context):
         step_button(self.layout, "romo.export_c3d", "Labelled C3D...", "EXPORT")
         step_button(self.layout, "export_anim.bvh", "BVH...", "EXPORT")
-        step_button(self.layout, "export_scene.fbx", "FBX...", "EXPORT")
+        op = step_button(self.layout, "export_scene.fbx", "FBX (selected armature)...", "EXPORT")
+        if op is not None:  # the armature's own action, not every marker action of the take
+            op.use_selection, op.bake_anim_use_all_actions, op.bake_anim_use_nla_strips = True, False, False
+            op.add_leaf_bones = False
 
 
 CLASSES = (ROMO_UL_labels, ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)
