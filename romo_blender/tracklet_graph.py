@@ -102,7 +102,7 @@ def _cell_hash(pos: np.ndarray, inv: np.float32, mask: int) -> np.ndarray:
 
 
 def pairs_within(src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
-                 table_size: int = 1 << 16) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 table_size: int = 1 << 13) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All (i, j) with dst_frame[j] == src_frame[i] + gap and |src_pos[i] - dst_pos[j]| <= radius,
     as (i int32, j int32, distance float32); see ``FrameGrid``."""
     grid = FrameGrid(src_frame, src_pos, dst_frame, dst_pos, gap, radius, table_size)
@@ -118,13 +118,14 @@ class FrameGrid:
 
     Both inputs must be sorted by frame. A uniform grid of cells ``radius``
     wide is hashed per frame into a dense bucket table covering a chunk of
-    frames (``table_size`` buckets, sized to stay in cache), so a query is 27
-    table look-ups rather than a scan of the frame. ``pairs(c)`` answers chunk
-    c on its own, so chunks can run on several threads.
+    frames (``table_size`` buckets), so a query is 27 table look-ups rather
+    than a scan of the frame. Chunks are small (8 frames of 90 points) so
+    that the feature rows their edges read stay in cache. ``pairs(c)``
+    answers chunk c on its own, so chunks can run on several threads.
     """
 
     def __init__(self, src_frame, src_pos, dst_frame, dst_pos, gap: int, radius: float,
-                 table_size: int = 1 << 16):
+                 table_size: int = 1 << 13):
         self.n_chunks = 0
         if len(src_frame) == 0 or len(dst_frame) == 0 or radius <= 0:
             return
@@ -199,8 +200,6 @@ class FeatureCosine:
 
     def __init__(self, features: np.ndarray):
         T, P, F = features.shape
-        self.shape = (T, P)
-        self.frames = features
         self.rows = features.reshape(T * P, F)
         norm = np.empty(T * P, np.float32)
         for s in range(0, T * P, 1 << 16):
@@ -208,29 +207,6 @@ class FeatureCosine:
             norm[s:s + len(blk)] = np.sqrt(np.einsum("ij,ij->i", blk, blk))
         with np.errstate(divide="ignore"):
             self.inv = np.where(norm > 0, 1.0 / norm, 0.0).astype(np.float32)
-
-    # Whole frames against whole frames by batched matrix products beat
-    # gathering two feature rows per edge (3x faster at F = 64) while a frame
-    # holds at most DENSE_MAX_POINTS slots; beyond, all-pairs costs too much.
-    # Below DENSE_MIN_DIM gathers are as fast (even at F = 16) and need no BLAS threads.
-    DENSE_MAX_POINTS = 128
-    DENSE_MIN_DIM = 32
-
-    @property
-    def dense(self) -> bool:
-        return self.shape[1] <= self.DENSE_MAX_POINTS and self.frames.shape[2] >= self.DENSE_MIN_DIM
-
-    def frame_distance(self, f0: int, f1: int, gap: int, frame, slot_a, slot_b, flat_a, flat_b):
-        """Cosine distances of edges from frames f0..f1-1 to ``gap`` frames
-        later, via one [frames, P, P] block of dot products."""
-        T, P = self.shape
-        f0, f1 = max(f0, 0), min(f1, T - gap)  # chunks may start before frame 0
-        a = self.frames[f0:f1].astype(np.float32, copy=False)
-        b = self.frames[f0 + gap:f1 + gap].astype(np.float32, copy=False)
-        dots = np.matmul(a, b.transpose(0, 2, 1)).reshape(-1)
-        at = ((frame - np.int32(f0)) * np.int32(P) + slot_a) * np.int64(P) + slot_b
-        out = 1.0 - np.take(dots, at) * np.take(self.inv, flat_a) * np.take(self.inv, flat_b)
-        return np.clip(out, 0.0, 2.0, out=out)
 
     def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
         """float32 cosine distances; callers pass cache-sized batches."""
@@ -289,8 +265,6 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
     """Edges (i, j, w) of a grid query: weights in metres at 120 Hz, edges over
     th_fet dropped. Chunks run on THREADS threads (numpy releases the GIL);
     ``src_index`` / ``dst_index`` map subset positions back to node indices."""
-    # Few edges per frame (subsets: occlusion bridges) gather rows instead.
-    dense = cosine is not None and cosine.dense and src_index is None
 
     def chunk(c):
         got = grid.pairs(c)
@@ -301,13 +275,7 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
             i, j = np.take(src_index, i), np.take(dst_index, j)
         w = d * np.float32(gap_scale)
         if cosine is not None:
-            fa, fb = np.take(nodes.flat, i), np.take(nodes.flat, j)
-            if dense:
-                f0 = int(grid.chunk_f0[c])
-                fd = cosine.frame_distance(f0, f0 + grid.chunk_frames, grid.gap, np.take(nodes.frame, i),
-                                           np.take(nodes.slot, i), np.take(nodes.slot, j), fa, fb)
-            else:
-                fd = cosine.distance(fa, fb)
+            fd = cosine.distance(np.take(nodes.flat, i), np.take(nodes.flat, j))
             keep = fd <= th_fet
             w = np.compress(keep, w + np.float32(lambda_fet) * fd)
             i, j = np.compress(keep, i), np.compress(keep, j)

@@ -313,21 +313,3 @@ def test_cli_arguments_round_trip():
     with pytest.raises(RomoError):
         tracklet_params_from_args(parser.parse_args(["--window", "0"]))
 
-
-def test_dense_and_gathered_feature_distances_agree(noisy):
-    import romo_blender.tracklet_graph as tg
-    nodes = tg.flatten_nodes(noisy.positions)
-    cos = tg.FeatureCosine(noisy.features)
-    i, j, _ = pairs_within(nodes.frame, nodes.pos, nodes.frame, nodes.pos, 1, 0.08)
-    fa, fb = nodes.flat[i], nodes.flat[j]
-    dense = cos.frame_distance(0, noisy.positions.shape[0], 1, nodes.frame[i], nodes.slot[i], nodes.slot[j], fa, fb)
-    assert np.allclose(dense, cos.distance(fa, fb), atol=1e-5)
-
-
-def test_dense_feature_path_gives_the_same_tracklets(monkeypatch):
-    import romo_blender.tracklet_graph as tg
-    take = marker_take(frames=400, markers=40, seed=9, feature_dim=32, with_confidences=False)
-    dense = build_tracklets(take.positions, take.features, take.frame_rate).ids()
-    monkeypatch.setattr(tg.FeatureCosine, "DENSE_MIN_DIM", 1000)
-    gathered = build_tracklets(take.positions, take.features, take.frame_rate).ids()
-    assert np.array_equal(dense, gathered)

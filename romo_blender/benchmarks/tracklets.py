@@ -47,14 +47,14 @@ def _sines(rng, t, count, freq, amp):
 
 
 def label_confidences(truth: np.ndarray, n_labels: int, error_rate: float,
-                      rng: np.random.Generator) -> np.ndarray:
-    """Softmax confidences float32 [T, P, N+1] for true labels ``truth`` (-1 = null).
+                      rng: np.random.Generator, dtype=np.float32) -> np.ndarray:
+    """Softmax confidences [T, P, N+1] (``dtype``) for true labels ``truth`` (-1 = null).
 
     The true label gets a strong logit; with probability ``error_rate`` a random
     label (null included) gets a stronger one, so the per-frame argmax is wrong.
     """
     L = n_labels + 1
-    out = np.empty(truth.shape + (L,), np.float32)
+    out = np.empty(truth.shape + (L,), dtype)
     for t0 in range(0, truth.shape[0], 2048):
         tr = truth[t0:t0 + 2048]
         target = np.where(tr < 0, n_labels, tr)
@@ -170,13 +170,16 @@ def _maxrss_mb() -> float:
 
 
 def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
-                    with_labels: bool = True, feature_dim: int = 16, params=None) -> dict:
+                    with_labels: bool = True, feature_dim: int = 64, params=None,
+                    conf_dtype=np.float16) -> dict:
     """Seconds and memory to cluster (and label) a synthetic take of
     ``frames`` x ``points`` (default: 10 minutes at 120 Hz, 90 markers plus ghosts).
 
-    tracklet_s: clustering (graph + greedy K-partite); label_s: the labelling
-    after it (splits, L-q scores, conflicts), on float32 confidences generated
-    after the clustering. *_cpu_s: the same in process CPU time, steadier than
+    Features have the labelling networks' width (64). tracklet_s: clustering
+    (graph + greedy K-partite); label_s: the labelling after it (splits, L-q
+    scores, conflicts) on confidences generated after the clustering, stored
+    as ``conf_dtype``: float16 by default, since float32 confidences of a
+    10-minute take are 2.4 GB on their own. *_cpu_s: the same in process CPU time, steadier than
     wall time on a busy machine. cluster_peak_mb / peak_mb: the process's peak
     resident memory (ru_maxrss) after clustering / at the end, inputs and their
     generation included, so upper bounds. Timed without tracemalloc, which
@@ -194,7 +197,7 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
            "tracklet_cpu_s": round(c1 - c0, 3), "cluster_peak_mb": _maxrss_mb()}
     inputs = take.positions.nbytes + take.features.nbytes
     if with_labels:
-        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed))
+        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
         inputs += conf.nbytes
         t1, c1 = time.perf_counter(), time.process_time()
         labels, _, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate,
