@@ -157,37 +157,42 @@ class FrameGrid:
         if s0 == s1 or d0 == d1:
             return None
         nb = self.n_buckets
+        # Array methods (a.take, a.compress), not np.take or [] indexing: in
+        # chunks this small the call overhead and [] indexing cost several-fold.
         # Bucket table of the destination nodes, indexed by source frame - f0.
         dkey = (self.dst_frame[d0:d1] - np.int32(self.gap + f0)) * np.int32(nb) + self.dst_hash[d0:d1]
-        order = np.argsort(dkey, kind="stable").astype(np.int32)
-        ds = np.take(dkey, order)
-        first_of = np.flatnonzero(np.r_[True, ds[1:] != ds[:-1]])
-        occupied = np.take(ds, first_of)
+        order = dkey.argsort(kind="stable").astype(np.int32)
+        ds = dkey.take(order)
+        new = np.empty(len(ds) + 1, bool)
+        new[0] = new[-1] = True
+        np.not_equal(ds[1:], ds[:-1], out=new[1:-1])
+        bounds = new.nonzero()[0].astype(np.int32)  # run starts, then len(ds)
+        first_of = bounds[:-1]
+        occupied = ds.take(first_of)
         # Only occupied buckets are ever read from ``starts``.
         counts = np.zeros(self.chunk_frames * nb, np.int32)
-        counts[occupied] = np.diff(np.r_[first_of, len(ds)])
+        counts[occupied] = bounds[1:] - first_of
         starts = np.empty(self.chunk_frames * nb, np.int32)
         starts[occupied] = first_of
         sbase = (self.src_frame[s0:s1] - np.int32(f0)) * np.int32(nb)
         # One row of bucket keys per neighbour offset: [27, sources].
         key = (((self.src_hash[None, s0:s1] + self.off_hash) & np.int32(nb - 1)) + sbase).ravel()
-        # np.take / np.compress: several times faster than [] indexing here.
-        cnt = np.take(counts, key)
-        hit = np.flatnonzero(cnt)
+        cnt = counts.take(key)
+        hit = cnt.nonzero()[0]
         if hit.size == 0:
             return None
-        n = np.take(cnt, hit)
-        st = np.take(starts, np.take(key, hit))
-        first = np.cumsum(n) - n
-        i = np.repeat((hit % (s1 - s0)).astype(np.int32) + np.int32(s0), n)
-        j = np.take(order, np.arange(first[-1] + n[-1], dtype=np.int32) + np.repeat(st - first, n))
+        n = cnt.take(hit)
+        st = starts.take(key.take(hit))
+        first = n.cumsum() - n
+        i = ((hit % (s1 - s0)).astype(np.int32) + np.int32(s0)).repeat(n)
+        j = order.take(np.arange(first[-1] + n[-1], dtype=np.int32) + (st - first).repeat(n))
         j += np.int32(d0)
         (sx, sy, sz), (dx, dy, dz) = self.src_xyz, self.dst_xyz
-        d2 = (np.take(sx, i) - np.take(dx, j)) ** 2
-        d2 += (np.take(sy, i) - np.take(dy, j)) ** 2
-        d2 += (np.take(sz, i) - np.take(dz, j)) ** 2
+        d2 = (sx.take(i) - dx.take(j)) ** 2
+        d2 += (sy.take(i) - dy.take(j)) ** 2
+        d2 += (sz.take(i) - dz.take(j)) ** 2
         near = d2 <= self.r2
-        return np.compress(near, i), np.compress(near, j), np.sqrt(np.compress(near, d2))
+        return i.compress(near), j.compress(near), np.sqrt(d2.compress(near))
 
 
 class FeatureCosine:
@@ -210,10 +215,10 @@ class FeatureCosine:
 
     def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
         """float32 cosine distances; callers pass cache-sized batches."""
-        fa = np.take(self.rows, flat_a, axis=0).astype(np.float32, copy=False)
-        fb = np.take(self.rows, flat_b, axis=0).astype(np.float32, copy=False)
+        fa = self.rows.take(flat_a, axis=0).astype(np.float32, copy=False)
+        fb = self.rows.take(flat_b, axis=0).astype(np.float32, copy=False)
         cos = np.einsum("ij,ij->i", fa, fb)
-        out = 1.0 - cos * np.take(self.inv, flat_a) * np.take(self.inv, flat_b)
+        out = 1.0 - cos * self.inv.take(flat_a) * self.inv.take(flat_b)
         return np.clip(out, 0.0, 2.0, out=out)
 
 
@@ -272,13 +277,13 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
             return None
         i, j, d = got
         if src_index is not None:
-            i, j = np.take(src_index, i), np.take(dst_index, j)
+            i, j = src_index.take(i), dst_index.take(j)
         w = d * np.float32(gap_scale)
         if cosine is not None:
-            fd = cosine.distance(np.take(nodes.flat, i), np.take(nodes.flat, j))
+            fd = cosine.distance(nodes.flat.take(i), nodes.flat.take(j))
             keep = fd <= th_fet
-            w = np.compress(keep, w + np.float32(lambda_fet) * fd)
-            i, j = np.compress(keep, i), np.compress(keep, j)
+            w = (w + np.float32(lambda_fet) * fd).compress(keep)
+            i, j = i.compress(keep), j.compress(keep)
         return i, j, w
 
     if THREADS > 1 and grid.n_chunks > 1:
