@@ -24,7 +24,6 @@ Distances are in metres. Thresholds are specified per frame step of a 120 Hz
 capture and scale with elapsed time (see ``pos_radius``).
 """
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -32,7 +31,9 @@ from typing import Optional, Tuple
 import numpy as np
 
 REFERENCE_RATE = 120.0  # Hz at which th_pos and window are specified
-THREADS = min(2, os.cpu_count() or 1)  # edge building; 1 = all on the calling thread
+# Threads for edge building. 1: on this 2-core machine a second thread made
+# the 10-minute take 35% slower under load (cache and memory bandwidth shared).
+THREADS = 1
 
 # The 27 cells around (and including) a cell: with cells as wide as the search
 # radius, every point within the radius lies in one of them.
