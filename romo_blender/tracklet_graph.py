@@ -13,10 +13,13 @@ The greedy takes edges lightest first and accepts one when the merged cluster
 still holds at most one node per frame. With edges between adjacent frames
 every cluster is a run of consecutive frames, so that check reduces to "the
 earlier node has no successor yet and the later node no predecessor": greedy
-clustering is exactly greedy matching of each frame to the next. Bridging a
-short occlusion then links the tails of those chains to heads up to ``window``
-frames later, again by greedy matching; links only go forward in time, so the
-result is always a set of time-ordered chains, i.e. valid K-partite clusters.
+clustering is exactly greedy matching of each frame to the next. A second
+greedy matching then links chain tails to chain heads 1..``window`` frames
+later against the tail's constant-velocity prediction (short occlusions, and
+fast points that outran th_pos); links only go forward in time, so the result
+is always a set of time-ordered chains, i.e. valid K-partite clusters. This
+two-stage order (adjacent frames first) is where it departs from one global
+lowest-weight-first pass over all gaps.
 Greedy matching itself is vectorised as rounds of locally dominant edges, which
 give the same result as the sequential lowest-weight-first loop.
 
