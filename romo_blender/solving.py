@@ -40,6 +40,7 @@ NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
             "about +Z) plus 3-D translation of the visible pelvis markers onto the reference "
             "subject's rest pose (other body markers weigh 1e-3 as a fallback); missing markers 0",
+    "body_rigid": "as hand, with the pelvis markers (body_frame rigid)",
     "hand": "markers in the wrist frame: (R, t) Kabsch of the visible markers on the wrist joint "
             "onto the reference rest pose (other hand markers weigh 1e-3); x' = R^T (x - t)",
 }
@@ -62,6 +63,7 @@ class PartSpec:
     twist_joints: np.ndarray  # joint indices with a predicted twist
     offset_joints: np.ndarray  # joint indices with predicted bone offsets
     rest: np.ndarray  # [len(markers), 3] rest positions on the reference subject
+    frame: str = "rigid"  # "yaw" (heading only, about +Z) or "rigid" (full Kabsch rotation)
 
     @property
     def n_in(self):
@@ -74,7 +76,14 @@ def _rest_markers(layout: Layout) -> np.ndarray:
     return sub.skeleton.rest_positions()[layout.joints] + sub.marker_offsets
 
 
-def part_specs(layout) -> Dict[str, PartSpec]:
+BODY_FRAMES = ("yaw", "rigid")
+
+
+def part_specs(layout, body_frame: str = "yaw") -> Dict[str, PartSpec]:
+    """The parts a layout's solver has. ``body_frame``: "yaw" turns the body by its heading
+    only; "rigid" into the pelvis markers' full frame (invariant to lying, flips, handstands)."""
+    if body_frame not in BODY_FRAMES:
+        raise RomoError(f"unknown body frame {body_frame!r} (one of {', '.join(BODY_FRAMES)})")
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     rest = _rest_markers(layout)
     joints = np.asarray(layout.joints)
@@ -84,7 +93,7 @@ def part_specs(layout) -> Dict[str, PartSpec]:
         "body", body, pelvis,
         BODY_JOINTS + ["left_middle1", "right_middle1", "left_toe_tip", "right_toe_tip", "head_top"],
         # no twist for the root (its heading is normalised away) nor spine3 (Kabsch of 3 children)
-        np.array([j for j in range(N_BODY) if j not in (0, 9)]), np.arange(N_JOINTS), rest[body])}
+        np.array([j for j in range(N_BODY) if j not in (0, 9)]), np.arange(N_JOINTS), rest[body], body_frame)}
     for side, hand in (("left", LEFT_HAND), ("right", RIGHT_HAND)):
         own = layout.part_markers(f"{side}_hand")
         if len(own) == 0:
@@ -128,14 +137,15 @@ def body_frame(x: np.ndarray, vis: np.ndarray, spec: PartSpec):
 
 
 def hand_frame(x: np.ndarray, vis: np.ndarray, spec: PartSpec):
-    """(R [N, 3, 3], t [N, 3]) rigid Kabsch of the wrist markers onto the rest pose."""
+    """(R [N, 3, 3], t [N, 3]) rigid Kabsch of the frame markers (a hand's wrist markers, or
+    the pelvis markers of a "rigid" body frame) onto the rest pose."""
     w, xs, cx, cr = _centroids(x, vis, spec)
     R = kabsch(spec.rest[None] - cr[:, None], xs - cx[:, None], w)
     return R, cx - np.einsum("nij,nj->ni", R, cr)
 
 
 def part_frame(x, vis, spec):
-    return body_frame(x, vis, spec) if spec.name == "body" else hand_frame(x, vis, spec)
+    return body_frame(x, vis, spec) if spec.frame == "yaw" else hand_frame(x, vis, spec)
 
 
 def normalise(markers: np.ndarray, visible: np.ndarray, spec: PartSpec):
@@ -202,7 +212,7 @@ class SolverModel:
         so.inter_op_num_threads = 1
         self.session = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
         self.card = json.load(open(card_path)) if os.path.isfile(card_path) else {}
-        self.specs = part_specs(self.layout)
+        self.specs = part_specs(self.layout, self.card.get("body_frame", "yaw"))
         names = {i.name for i in self.session.get_inputs()}
         self.parts = [p for p in self.specs if f"{p}_x" in names]
 

@@ -28,16 +28,17 @@ def take():
     return tr, skel, R, G, P
 
 
-def test_frames_recover_yaw_and_wrist_rotation():
+@pytest.mark.parametrize("body", ["yaw", "rigid"])
+def test_frames_recover_yaw_and_wrist_rotation(body):
     L = load_layout("production")
-    specs = part_specs(L)
+    specs = part_specs(L, body)
     for name, spec in specs.items():
         yaw = np.linspace(-3, 3, 7)
-        Rt = yaw_matrix(yaw) if name == "body" else rotvec_to_matrix(np.random.default_rng(0).normal(0, 1, (7, 3)))
+        Rt = yaw_matrix(yaw) if spec.frame == "yaw" else rotvec_to_matrix(np.random.default_rng(0).normal(0, 1, (7, 3)))
         x = np.einsum("nij,kj->nki", Rt, spec.rest) + np.array([0.3, -1.0, 0.2])
         vis = np.ones(x.shape[:2], bool)
         vis[:, -1] = False
-        R, t = (body_frame if name == "body" else hand_frame)(x, vis, spec)
+        R, t = (body_frame if spec.frame == "yaw" else hand_frame)(x, vis, spec)
         assert np.abs(R - Rt).max() < 1e-9
         assert np.abs(t - np.array([0.3, -1.0, 0.2])).max() < 1e-9
 

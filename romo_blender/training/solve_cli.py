@@ -17,6 +17,9 @@ def add_parser(sub):
     t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
     t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
     t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default checkpoints/)")
+    t.add_argument("--body-frame", default="yaw", choices=["yaw", "rigid"],
+                   help="body normalisation: heading only (yaw) or the pelvis markers' full frame (rigid: "
+                        "lying, flips)")
     t.add_argument("--resume", action="store_true", help="continue from the checkpoint (e.g. with a lower --lr)")
     return t
 
@@ -32,13 +35,14 @@ def run(args) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     layout = load_layout(args.layout)
-    have = list(part_specs(layout))
+    have = list(part_specs(layout, args.body_frame))
     parts = have if args.parts == "all" else [p.strip() for p in args.parts.split(",")]
     bad = [p for p in parts if p not in have]
     if bad:
         raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
     train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
-                 eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume)
+                 eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume,
+                 body_frame=args.body_frame)
     return 0
 
 

@@ -283,9 +283,9 @@ def weights_to_fp16(path, min_size=1024):
 
 
 def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=None, log=print,
-                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False):
+                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False, body_frame="yaw"):
     layout = load_layout(layout_name)
-    specs = S.part_specs(layout)
+    specs = S.part_specs(layout, body_frame)
     parts = parts or list(specs)
     ckpt = os.path.join(ckpt_dir, f"solve_{layout.name}.pt") if ckpt_dir else None
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
@@ -296,6 +296,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
     export(layout, specs, models, onnx_path)
     card = {
         "layout": layout.name, "markers": list(layout.names), "joint_order": list(JOINT_NAMES),
+        "body_frame": body_frame,
         "parts": {p: {"input_markers": [layout.names[i] for i in specs[p].markers],
                       "frame_markers": [layout.names[specs[p].markers[i]] for i in specs[p].frame_markers],
                       "points": specs[p].points,
