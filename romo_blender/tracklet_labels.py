@@ -6,8 +6,6 @@ tracklet k is the nodes order[starts[k]:starts[k+1]] in time order. Label
 index N (the last confidence column) is null; outputs use -1 for null.
 """
 
-from typing import Optional
-
 import numpy as np
 
 from .tracklet_graph import greedy_matching
@@ -175,6 +173,7 @@ def resolve_conflicts(frame: np.ndarray, trk: np.ndarray, scores: np.ndarray,
     bad_frames[np.flatnonzero(clash) // null] = True
     sub = np.flatnonzero(bad_frames[frame])
     # Candidate labels per tracklet: best ones first, only those beating null.
+    candidates = min(candidates, L)
     top = np.argsort(-scores, axis=1, kind="stable")[:, :candidates]
     top_s = np.take_along_axis(scores, top, axis=1)
     ok = (top != null) & (top_s > scores[:, null:null + 1])

@@ -313,3 +313,11 @@ def test_cli_arguments_round_trip():
     with pytest.raises(RomoError):
         tracklet_params_from_args(parser.parse_args(["--window", "0"]))
 
+
+
+def test_more_candidates_than_labels():
+    pos = np.zeros((10, 2, 3), np.float32)
+    pos[:, 1, 1] = 0.5
+    conf = np.tile(np.array([0.8, 0.12, 0.08], np.float32), (10, 2, 1))
+    labels, _, _ = label_tracklets(pos, None, conf, 120.0, TrackletParams(candidates=9))
+    assert sorted(labels[0].tolist()) == [0, 1]
