@@ -2,6 +2,7 @@
 parameter dataclasses, and the add-on preferences holding their defaults."""
 
 import bpy
+from bl_operators.presets import AddPresetBase
 from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..romo_blender.errors import RomoError
@@ -28,12 +29,9 @@ class RomoLabelItem(bpy.types.PropertyGroup):
     problems: IntProperty(name="Problems", description="Stretches with a gap or low confidence")
 
 
-class RomoSettings(bpy.types.PropertyGroup):
-    label_items: bpy.props.CollectionProperty(type=RomoLabelItem)
-    label_index: IntProperty(name="Label", default=0, min=0)
-    quick_label_index: IntProperty(
-        name="Quick Label", default=0, min=0,
-        description="Quick-label mode: the label the next click assigns (advances after each)")
+class StepSettings:
+    """The settings artists tune, shared by the scene (per take) and the preferences (defaults)."""
+
     layout: EnumProperty(name="Layout", items=_layout_items,
                          description="Marker layout (and its trained models) of this capture")
     layout_file: StringProperty(name="Layout File", subtype="FILE_PATH",
@@ -63,6 +61,18 @@ class RomoSettings(bpy.types.PropertyGroup):
         name="Max Fill Gap", default=60, min=0, soft_max=600,
         description="Gaps longer than this many frames are left open instead of filled before solving")
 
+
+# Names copied from the preferences into a scene by "Reset to Defaults".
+STEP_SETTINGS = ("layout", "layout_file", "lambda_fet", "th_pos", "th_fet", "q", "window",
+                 "null_threshold", "max_fill_gap")
+
+
+class RomoSettings(StepSettings, bpy.types.PropertyGroup):
+    label_items: bpy.props.CollectionProperty(type=RomoLabelItem)
+    label_index: IntProperty(name="Label", default=0, min=0)
+    quick_label_index: IntProperty(
+        name="Quick Label", default=0, min=0,
+        description="Quick-label mode: the label the next click assigns (advances after each)")
     def tracklet_params(self) -> TrackletParams:
         params = TrackletParams(lambda_fet=self.lambda_fet, th_pos=self.th_pos, th_fet=self.th_fet,
                                 q=self.q, window=self.window)
@@ -77,7 +87,54 @@ class RomoSettings(bpy.types.PropertyGroup):
         return self.layout
 
 
-CLASSES = (RomoLabelItem, RomoSettings)
+def addon_package() -> str:
+    return __package__.rpartition(".")[0]  # bl_ext.<repo>.romo
+
+
+class RomoPreferences(StepSettings, bpy.types.AddonPreferences):
+    bl_idname = addon_package()
+
+    def draw(self, context):
+        col = self.layout.column()
+        col.label(text="Defaults for new scenes (the sidebar's Reset to Defaults applies them):")
+        for name in STEP_SETTINGS:
+            col.prop(self, name)
+
+
+def preferences(context):
+    addon = context.preferences.addons.get(addon_package())
+    return addon.preferences if addon else None
+
+
+class ROMO_OT_reset_settings(bpy.types.Operator):
+    """Set this scene's RoMo settings to the defaults from the add-on preferences"""
+
+    bl_idname = "romo.reset_settings"
+    bl_label = "Reset to Defaults"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        prefs = preferences(context)
+        if prefs is None:
+            self.report({"ERROR"}, "RoMo add-on preferences are not available")
+            return {"CANCELLED"}
+        for name in STEP_SETTINGS:
+            setattr(context.scene.romo, name, getattr(prefs, name))
+        return {"FINISHED"}
+
+
+class ROMO_OT_settings_preset_add(AddPresetBase, bpy.types.Operator):
+    """Save or remove a preset of the RoMo step settings"""
+
+    bl_idname = "romo.settings_preset_add"
+    bl_label = "Add RoMo Settings Preset"
+    preset_menu = "ROMO_MT_settings_presets"
+    preset_defines = ["settings = bpy.context.scene.romo"]
+    preset_values = [f"settings.{name}" for name in STEP_SETTINGS]
+    preset_subdir = "romo/settings"
+
+
+CLASSES = (RomoLabelItem, RomoSettings, RomoPreferences, ROMO_OT_reset_settings, ROMO_OT_settings_preset_add)
 
 
 def register_props():

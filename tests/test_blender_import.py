@@ -161,3 +161,16 @@ def test_cmu_take_imports_with_its_frames_rate_and_labels(scene, shared_data):
     assert (scene.frame_start, scene.frame_end, scene.render.fps) == (1, 810, 120)
     scene.frame_set(100)
     assert 1.3 < raw.objects["LFHD"].matrix_world.translation.z < 2.0  # metres, Z up
+
+
+def test_preferences_reset_and_presets(scene, tmp_path):
+    import bpy
+    settings = scene.romo
+    settings.th_pos = 0.3
+    assert bpy.ops.romo.reset_settings() == {"FINISHED"}
+    prefs = bpy.context.preferences.addons["bl_ext.user_default.romo"].preferences
+    assert settings.th_pos == pytest.approx(prefs.th_pos)
+    settings.window = 9
+    assert bpy.ops.romo.settings_preset_add(name="wide gaps") == {"FINISHED"}
+    presets = bpy.utils.preset_paths("romo/settings")
+    assert any(os.path.isfile(os.path.join(p, "wide_gaps.py")) for p in presets)

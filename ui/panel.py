@@ -28,12 +28,26 @@ class RomoPanel:
     bl_category = "RoMo"
 
 
+class ROMO_MT_settings_presets(bpy.types.Menu):
+    bl_label = "RoMo Presets"
+    preset_subdir = "romo/settings"
+    preset_operator = "script.execute_preset"
+    draw = bpy.types.Menu.draw_preset
+
+
 class ROMO_PT_main(RomoPanel, bpy.types.Panel):
     bl_label = "RoMo"
     bl_idname = "ROMO_PT_main"
 
+    def draw_header_preset(self, context):
+        row = self.layout.row(align=True)
+        row.menu("ROMO_MT_settings_presets", text=ROMO_MT_settings_presets.bl_label)
+        row.operator("romo.settings_preset_add", text="", icon="ADD")
+        row.operator("romo.settings_preset_add", text="", icon="REMOVE").remove_active = True
+
     def draw(self, context):
         settings = context.scene.romo
+        self.layout.operator("romo.reset_settings", icon="LOOP_BACK")
         col = self.layout.column()
         col.prop(settings, "layout")
         if settings.layout == "CUSTOM":
@@ -129,4 +143,4 @@ class ROMO_PT_export(RomoPanel, bpy.types.Panel):
             op.add_leaf_bones = False
 
 
-CLASSES = (ROMO_UL_labels, ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)
+CLASSES = (ROMO_MT_settings_presets, ROMO_UL_labels, ROMO_PT_main, ROMO_PT_import, ROMO_PT_label, ROMO_PT_review, ROMO_PT_solve, ROMO_PT_export)
