@@ -68,8 +68,9 @@ class LabelState:
         for role in ("labelled", "unlabelled"):
             clear_stage(self.take, role)
         parts = [self.layout.parts[i] for i in range(self.layout.n_markers)]
+        unsure = np.nan_to_num(labelled.confidence, nan=1.0) < LOW_CONFIDENCE
         markers = create_markers(labelled.markers, stage_collection(self.take, "labelled"),
-                                 self.frames(), scale, parts=parts)
+                                 self.frames(), scale, parts=parts, unsure=unsure)
         rest = labelled.unlabelled
         loose = create_markers(rest, stage_collection(self.take, "unlabelled"), self.frames(), scale,
                                parts=["unlabelled"] * rest.n_points)

@@ -6,6 +6,7 @@ right hand / unlabelled apart without touching the user's shading settings.
 """
 
 import bpy
+import numpy as np
 
 from ..romo_blender.keyframes import point_keys
 from .fcurves import new_action_channels, write_fcurve
@@ -17,6 +18,7 @@ PART_COLOURS = {
     "right_hand": (0.15, 0.8, 0.3, 1.0),
     "unlabelled": (0.5, 0.5, 0.5, 1.0),
 }
+UNSURE_COLOUR = (0.9, 0.1, 0.1, 1.0)
 
 
 def ensure_collection(name: str, parent=None):
@@ -66,12 +68,28 @@ def animate_marker(obj, keys, action_name: str, group: str):
         write_fcurve(fcurves, "location", axis, keys.frames, keys.location[:, axis], group)
     for path in ("hide_viewport", "hide_render"):
         write_fcurve(fcurves, path, 0, keys.hide_frames, keys.hide_values, group, "CONSTANT")
+    return fcurves
 
 
-def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=None):
+def animate_unsure(obj, fcurves, frames, unsure, part, group):
+    """Object colour keyed part colour / UNSURE_COLOUR where the label is unsure, stepped:
+    visible in Solid mode with Viewport Shading > Color: Object."""
+    base = np.array(PART_COLOURS.get(part, PART_COLOURS["unlabelled"]), dtype=np.float32)
+    obj.color = base
+    changes = np.flatnonzero(np.diff(unsure.astype(np.int8))) + 1
+    idx = np.concatenate([[0], changes]) if len(unsure) else np.zeros(0, np.int64)
+    if not unsure.any():
+        return
+    colours = np.where(unsure[idx, None], np.array(UNSURE_COLOUR, np.float32), base)
+    for k in range(4):
+        write_fcurve(fcurves, "color", k, frames[idx], colours[:, k], group, "CONSTANT")
+
+
+def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=None, unsure=None):
     """One animated object per capture column, in column order.
 
     parts: None for raw empties, else the body part of each column (labelled spheres).
+    unsure: optional bool [frames, columns], frames whose label is unsure (coloured).
     """
     objects = []
     visible = capture.visible
@@ -84,7 +102,9 @@ def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=
             obj["romo_subject"] = capture.subjects[col]
         collection.objects.link(obj)
         keys = point_keys(capture, col, frames, scale, visible)
-        animate_marker(obj, keys, f"{collection.name}|{label}", label)
+        fcurves = animate_marker(obj, keys, f"{collection.name}|{label}", label)
+        if unsure is not None and parts is not None:
+            animate_unsure(obj, fcurves, frames, unsure[:, col], parts[col], label)
         objects.append(obj)
         if progress is not None:
             progress(col + 1)

@@ -83,3 +83,20 @@ def test_bad_review_actions_say_why(labelled_take):
     with pytest.raises(RuntimeError, match="not a label"):
         bpy.ops.romo.assign_label(label="NOPE")
     assert bpy.ops.romo.next_problem() in ({"FINISHED"}, {"CANCELLED"})
+
+
+def test_unsure_spans_are_coloured(labelled_take):
+    import bpy
+    coll, truth, LabelState = labelled_take
+    state = LabelState.load(coll)
+    m = state.layout.names.index("LKNE")
+    conf = state.confidence.copy()
+    conf[50:60][state.labels[50:60] == m] = 0.1
+    state.confidence = conf
+    state.rebuild(bpy.context)
+    obj = bpy.data.collections["truth labelled"].objects["LKNE"]
+    scene = bpy.context.scene
+    scene.frame_set(int(state.frames()[55]))
+    assert obj.color[0] > 0.8 and obj.color[1] < 0.2  # unsure: red
+    scene.frame_set(int(state.frames()[100]))
+    assert tuple(round(c, 2) for c in obj.color) == (0.95, 0.55, 0.1, 1.0)  # body orange
