@@ -59,7 +59,7 @@ class TrackletParams:
     candidates: labels per tracklet tried in a per-frame conflict.
     motion: link adjacent frames a second time with constant-velocity
         predictions (position term = prediction residual): fewer swaps of
-        fast markers passing close ones, about 1.5x the clustering time.
+        fast markers passing close ones, about twice the clustering time.
     """
 
     lambda_fet: float = 0.2
