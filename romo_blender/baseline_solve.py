@@ -19,7 +19,7 @@ from .blas import single_thread_blas
 from .hybrid_ik import kabsch
 from .layouts import Layout, load_layout
 from .rotations import rotvec_to_matrix, skew
-from .skeleton import Skeleton, attach, forward_kinematics
+from .skeleton import N_BODY, Skeleton, attach, forward_kinematics
 
 
 def _ancestors(parents, joints):
@@ -49,41 +49,97 @@ def _initial_root(X, vis, layout, skel, mo):
     return np.eye(3), rest[0]
 
 
-def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2):
+def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
+              joint_weight=0.0, free=None, fix_root=False):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
-    root [T, 3], L [T, J, 3, 3] initial pose. Returns (root, L, rms residual)."""
+    root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
+    ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
+    put them). ``free`` [J] bool: the joints that may turn (default all); ``fix_root``
+    keeps the root translation. Returns (root, L, rms marker residual)."""
     T, M = X.shape[:2]
     J = skel.n_joints
-    A = _ancestors(np.asarray(skel.parents), joints)
-    used = A.any(0)  # joints that move at least one marker
+    parents = np.asarray(skel.parents)
+    A = _ancestors(parents, joints)
+    if joint_targets is not None:  # a joint's position moves with its strict ancestors
+        Aj = _ancestors(parents, np.arange(J))
+        Aj[np.arange(J), np.arange(J)] = False
+        A = np.concatenate([A, Aj])
+        known = np.isfinite(joint_targets).all(-1)  # NaN: no estimate for that joint
+        X = np.concatenate([X, np.where(known[..., None], joint_targets, 0.0)], 1)
+        W = np.concatenate([W, known * joint_weight], 1)
+    rows = (W > 0).any(0)  # residuals that count somewhere in the chunk
+    A, X, W = A[rows], X[:, rows], W[:, rows]
+    sel = np.flatnonzero(rows)
+    n_mark = int((sel < len(joints)).sum())
+    joints, mo = joints[sel[:n_mark]], np.asarray(mo)[sel[:n_mark]]
+    jsel = sel[n_mark:] - len(rows) + J if joint_targets is not None else None
+    used = A.any(0) & (True if free is None else np.asarray(free, bool))  # joints that move a residual
     ju = np.flatnonzero(used)
-    n = 3 + 3 * len(ju)
+    r0 = 0 if fix_root else 3
+    n = r0 + 3 * len(ju)
+    M = X.shape[1]
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
+        if joint_targets is not None:
+            x = np.concatenate([x, P[:, jsel]], 1)
         r = (x - X) * W[..., None]
         # Jacobian [T, M, 3, n]: root translation, then each used joint's local rotation
-        Jac = np.zeros((T, M, 3, n))
-        Jac[:, :, :, :3] = np.eye(3) * W[..., None, None]
+        Jac = np.zeros((T, M, 3, n), dtype=np.float32)  # float32 halves the normal-equation cost
+        if not fix_root:
+            Jac[:, :, :, :3] = np.eye(3) * W[..., None, None]
         for k, j in enumerate(ju):
             ms = np.flatnonzero(A[:, j])
             d = x[:, ms] - P[:, j][:, None]  # [T, m, 3]
             blk = -skew(d) @ G[:, j][:, None]  # [T, m, 3, 3]
-            Jac[:, ms, :, 3 + 3 * k:6 + 3 * k] = blk * W[:, ms, None, None]
+            Jac[:, ms, :, r0 + 3 * k:r0 + 3 + 3 * k] = blk * W[:, ms, None, None]
         Jf = Jac.reshape(T, M * 3, n)
         H = np.swapaxes(Jf, 1, 2) @ Jf
-        g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1))[..., 0]
+        g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1).astype(np.float32))[..., 0]
         H[:, np.arange(n), np.arange(n)] += lam * (1.0 + H[:, np.arange(n), np.arange(n)])
-        delta = -np.linalg.solve(H, g[..., None])[..., 0]
-        root = root + delta[:, :3]
-        dR = rotvec_to_matrix(delta[:, 3:].reshape(T, len(ju), 3))
+        delta = -np.linalg.solve(H.astype(np.float64), g[..., None].astype(np.float64))[..., 0]
+        if not fix_root:
+            root = root + delta[:, :3]
+        dR = rotvec_to_matrix(delta[:, r0:].reshape(T, len(ju), 3))
         L = L.copy()
         L[:, ju] = L[:, ju] @ dR
     G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
     x = attach(G, P, joints, mo)
-    res = np.linalg.norm(x - X, axis=-1)
-    rms = float(np.sqrt((res ** 2 * (W > 0)).sum() / max((W > 0).sum(), 1)))
+    m0 = x.shape[1]
+    res = np.linalg.norm(x - X[:, :m0], axis=-1)
+    w = W[:, :m0] > 0
+    rms = float(np.sqrt((res ** 2 * w).sum() / max(w.sum(), 1)))
     return root, L, rms
+
+
+def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
+           joint_weight=0.3, iters=4, chunk=256):
+    """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
+    markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    meas = np.asarray(measured, bool)
+    X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
+    W = meas.astype(np.float64)
+    joints = np.asarray(layout.joints)
+    root, L = np.array(root, dtype=np.float64), np.array(local_rot, dtype=np.float64)
+    # body first (hand markers and finger priors left out), then the fingers with the body
+    # fixed: two small block problems instead of one large one (5x less work with hands)
+    fingers = np.zeros(skel.n_joints, bool)
+    fingers[N_BODY:] = True
+    hand_m = np.array([p != "body" for p in layout.parts])
+    passes = [(~fingers, ~hand_m, False)] + ([(fingers, hand_m, True)] if hand_m.any() else [])
+    with single_thread_blas():
+        for free, mk, fix in passes:
+            Wp = W * mk
+            jt = None
+            if joint_targets is not None:
+                jt = np.where(free[None, :, None], joint_targets, np.nan)
+            for a in range(0, len(X), chunk):
+                b = min(len(X), a + chunk)
+                root[a:b], L[a:b], _ = fit_chunk(
+                    X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], iters,
+                    joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight, free=free, fix_root=fix)
+    return root, L
 
 
 def fit_take(markers: np.ndarray, visible: np.ndarray, layout, skel: Skeleton,

@@ -30,11 +30,13 @@ from .gap_fill import FillReport, capture_markers, fill_markers
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, skeleton_from_offsets, solve_ik)
 from .layouts import Layout, load_layout
 from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, PARENTS, RIGHT_HAND,
-                       Skeleton, make_skeleton)
+                       Skeleton, forward_kinematics, make_skeleton)
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 END_NAMES = make_skeleton().end_names  # skeleton end-site order
 MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest solvable neighbour
+REFINE_ITERS = 4  # marker refinement after the hybrid IK (0: the paper's solve alone)
+REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
@@ -182,7 +184,7 @@ class SolveResult:
     frame_rate: float
     local_rot: np.ndarray = None  # [T, J, 3, 3] the same rotations as matrices
     global_rot: np.ndarray = None  # [T, J, 3, 3]
-    estimated_joints: np.ndarray = None  # [T, J, 3] network joint estimates (world)
+    estimated_joints: np.ndarray = None  # [T, J, 3] network joint estimates (world), NaN: none
     markers: np.ndarray = None  # [T, M, 3] filled input markers (layout order)
     filled: np.ndarray = None  # [T, M] bool
     measured: np.ndarray = None  # [T, M] bool
@@ -293,11 +295,15 @@ def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
 def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
-                  rebase_hands: bool = True) -> SolveResult:
+                  rebase_hands: bool = True, refine_iters: int = REFINE_ITERS,
+                  measured: Optional[np.ndarray] = None) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
-    per-frame network estimates over time before IK (0 = per-frame, as the paper)."""
+    per-frame network estimates over time before IK (0 = per-frame, as the paper).
+    ``refine_iters``: Gauss-Newton iterations after the hybrid IK on the ``measured``
+    markers (default ``visible``) at per-take calibrated offsets, with the network joints
+    as a prior (0 = the paper's hybrid solve alone)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     model = model or SolverModel(layout, model_dir)
     t0 = time.perf_counter()
@@ -323,16 +329,27 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         rebase = [JOINT_INDEX[f"{p.split('_')[0]}_wrist"] for p in pred if p.endswith("_hand")] if rebase_hands else []
         ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end,
                       rebase=rebase)
-    q = continuous_quaternions(matrix_to_quaternion(ik.local_rot))
-    metrics = {"frames": T, "held_frames": int((~ok).sum()), "network_s": t_net, "total_s": time.perf_counter() - t0,
-               "frames_per_s": T / max(time.perf_counter() - t0, 1e-9)}
-    return SolveResult(ik.root_pos, q, skel, ik.joint_pos, frame_rate, ik.local_rot, ik.global_rot, Jest,
-                       metrics=metrics)
+    Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
+    root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
+    t_ref = time.perf_counter()
+    if refine_iters > 0:
+        from .baseline_solve import refine
+        X = np.asarray(markers, dtype=np.float64)
+        meas = np.asarray(visible if measured is None else measured, bool) & np.isfinite(X).all(-1)
+        draft = SolveResult(root, None, skel, Pj, frame_rate, L, G)
+        mo = calibrate_marker_offsets(draft, layout, X, meas)
+        root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters)
+        G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
+    q = continuous_quaternions(matrix_to_quaternion(L))
+    now = time.perf_counter()
+    metrics = {"frames": T, "held_frames": int((~ok).sum()), "network_s": t_net, "refine_s": now - t_ref,
+               "total_s": now - t0, "frames_per_s": T / max(now - t0, 1e-9)}
+    return SolveResult(root, q, skel, Pj, frame_rate, L, G, Jest, metrics=metrics)
 
 
 def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
-                  smooth: float = 0.0) -> SolveResult:
+                  smooth: float = 0.0, refine_iters: int = REFINE_ITERS) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
     stay flagged in ``SolveResult.filled``."""
@@ -344,7 +361,8 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
         X, method, report = fill_markers(X, layout, measured=measured, max_gap=max_gap)
         F = F | (method > 0)
     vis = np.isfinite(X).all(-1)
-    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth)
+    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth,
+                        refine_iters=refine_iters, measured=measured)
     res.markers, res.filled, res.measured = X, F, measured
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
     return res

@@ -131,7 +131,9 @@ def test_frames_without_markers_hold_the_nearest_pose():
     vis = np.ones(X.shape[:2], bool)
     vis[:10] = False
     vis[40:45] = False
-    res = solve_markers(np.where(vis[..., None], X, np.nan), vis, L)
+    res = solve_markers(np.where(vis[..., None], X, np.nan), vis, L, refine_iters=0)
     assert res.metrics["held_frames"] == 15
     assert np.allclose(res.joint_positions[:10], res.joint_positions[10])
-    assert np.isfinite(res.rotations).all()
+    refined = solve_markers(np.where(vis[..., None], X, np.nan), vis, L)
+    assert np.isfinite(refined.rotations).all()
+    assert np.abs(refined.joint_positions[:10] - res.joint_positions[:10]).max() < 0.01  # the prior holds them
