@@ -1,6 +1,7 @@
 """``eval solve``: solving accuracy (MPJPE cm, MPJRE deg; body = the 22 body joints, hand =
 the 30 finger joints) on synthetic held-out takes, the jitter table of the paper for the
-hybrid solver, the solver without FK correction and the optimisation baseline, and on a
+default solve (hybrid IK + marker refinement), the paper's hybrid solver alone, the solver
+without FK correction and the optimisation baseline, and on a
 real labelled C3D (no ground-truth skeleton) the marker residual, bone-length constancy
 and flip frames.
 
@@ -21,7 +22,9 @@ from ..errors import RomoError
 HELP = "solver accuracy: MPJPE/MPJRE on synthetic takes, jitter table, real-C3D residuals and flips"
 
 JITTER_LEVELS = ("0", "0.2", "0.5", "1.0")
-METHODS = ("hybrid", "no_fk", "baseline")
+# solve: the default output (hybrid IK + marker refinement); hybrid: the paper's solve alone;
+# no_fk: hybrid without FK correction; baseline: optimisation only
+METHODS = ("solve", "hybrid", "no_fk", "baseline")
 REAL_C3D = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
     __file__))))), "shared", "data", "c3d", "real", "cmu_85_02.c3d")
 
@@ -75,7 +78,7 @@ def solve_take(take, layout, model, methods=METHODS):
     from ..baseline_solve import fit_take
     from ..gap_fill import fill_markers
     from ..skeleton import forward_kinematics
-    from ..solving import solve_markers
+    from ..solving import REFINE_ITERS, solve_markers
     X = labelled_truth_markers(take)
     meas = np.isfinite(X).all(-1)
     Xf, method, _ = fill_markers(X, layout, measured=meas)
@@ -84,8 +87,9 @@ def solve_take(take, layout, model, methods=METHODS):
     res = None
     for m in methods:
         t0 = time.perf_counter()
-        if m in ("hybrid", "no_fk"):
-            r = solve_markers(Xf, vis, layout, model, fk_correction=(m == "hybrid"), frame_rate=take.capture.frame_rate)
+        if m in ("solve", "hybrid", "no_fk"):
+            r = solve_markers(Xf, vis, layout, model, fk_correction=(m != "no_fk"), frame_rate=take.capture.frame_rate,
+                              refine_iters=REFINE_ITERS if m == "solve" else 0, measured=meas)
             res = r if m == "hybrid" else res
             out[m] = pose_errors(r.local_rot, r.joint_positions, take.truth) + (time.perf_counter() - t0,)
         elif m == "baseline":
@@ -169,12 +173,13 @@ def run(args) -> dict:
     from ..solving import SolverModel
     layout = load_layout(args.layout)
     model = SolverModel(layout, args.models)
-    methods = ("hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))
+    methods = ("solve", "hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))
     log = None if args.json else (lambda s: print(s, flush=True))
-    out = {"layout": layout.name, "takes": args.takes, "frames": args.frames}
+    out = {"layout": layout.name, "takes": args.takes, "frames": args.frames,
+           "hands_solved": any(p != "body" for p in layout.parts)}  # else the fingers stay at rest
     prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods, log)
-    out.update(prod["hybrid"])
-    out["solve_frames_per_s"] = prod["hybrid"]["frames_per_s"]
+    out.update(prod["solve"])
+    out["solve_frames_per_s"] = prod["solve"]["frames_per_s"]
     for m in methods[1:]:
         for k, v in prod[m].items():
             out[f"{m}_{k}"] = v
@@ -184,8 +189,8 @@ def run(args) -> dict:
             res = synthetic(layout, model, noise, args.takes, args.frames, args.seed + 100, methods, log)
             for m in methods:
                 out[f"jitter_{lvl}_{m}_body_mpjpe_cm"] = res[m]["body_mpjpe_cm"]
-            out[f"jitter_{lvl}_hybrid_best"] = bool(all(res["hybrid"]["body_mpjpe_cm"] < res[m]["body_mpjpe_cm"]
-                                                        for m in methods[1:]))
+            out[f"jitter_{lvl}_hybrid_beats_no_fk_and_baseline"] = bool(all(
+                res["hybrid"]["body_mpjpe_cm"] < res[m]["body_mpjpe_cm"] for m in methods[2:]))
     real = None if (args.real or "").lower() == "none" else (args.real or (REAL_C3D if os.path.isfile(REAL_C3D) else None))
     out["marker_residual_cm"], out["flip_frames"] = None, None
     if real:
