@@ -1,0 +1,71 @@
+"""Label, swap fix and re-label through the operators, with the shipped networks."""
+
+import os
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, addon_module
+
+pytestmark = pytest.mark.blender
+NEEDED = ["production_align", "production_seg", "production_body", "production_hand"]
+
+
+@pytest.fixture
+def label_models():
+    missing = [n for n in NEEDED if not os.path.isfile(os.path.join(ROOT, "models", n + ".onnx"))]
+    if missing:
+        pytest.skip(f"labelling models not built: {', '.join(missing)}")
+
+
+@pytest.fixture
+def synthetic_take(scene, tmp_path):
+    import bpy
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.synth import generate_take
+    take = generate_take("production", n_frames=360, seed=1003, noise="production")
+    path = tmp_path / "synthetic.c3d"
+    write_c3d(take.capture, path)
+    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
+    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
+    return bpy.data.collections["synthetic"], truth
+
+
+def accuracy(labels, truth, visible):
+    real = visible & (truth >= 0)
+    return float((labels[real] == truth[real]).mean())
+
+
+def test_label_swap_and_relabel(synthetic_take, label_models):
+    import bpy
+    coll, truth = synthetic_take
+    scene = bpy.context.scene
+    scene.romo.layout = "production"
+    raw_before = {o.name: o.animation_data.action.name for o in bpy.data.collections["synthetic raw"].objects}
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert len(bpy.data.collections["synthetic labelled"].objects) == 77
+    LabelState = addon_module("label_state").LabelState
+    state = LabelState.load(coll)
+    vis = state.raw.visible
+    acc = accuracy(state.labels, truth, vis)
+    # the raw points are untouched
+    assert {o.name: o.animation_data.action.name for o in bpy.data.collections["synthetic raw"].objects} == raw_before
+    # inject a swap of two labels from frame 200, as a tracker's mistake
+    a, b = state.layout.names.index("LKNE"), state.layout.names.index("RKNE")
+    wrong = state.labels.copy()
+    wrong[200:][state.labels[200:] == a] = b
+    wrong[200:][state.labels[200:] == b] = a
+    state.labels = wrong
+    state.rebuild(bpy.context)
+    scene.frame_set(int(state.frames()[200]))
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o.get("romo_label") in ("LKNE", "RKNE") and o.name in
+                     bpy.data.collections["synthetic labelled"].objects)
+    bpy.context.view_layer.objects.active = bpy.data.collections["synthetic labelled"].objects["LKNE"]
+    assert bpy.ops.romo.swap_labels() == {"FINISHED"}
+    assert bpy.ops.romo.relabel() == {"FINISHED"}
+    fixed = LabelState.load(coll)
+    for m in (a, b):  # the two swapped markers now match the truth wherever they are labelled
+        sel = vis & (fixed.labels == m)
+        assert (truth[sel] == m).mean() > 0.99
+    assert accuracy(fixed.labels, truth, vis) >= acc - 0.01
