@@ -36,7 +36,7 @@ def accuracy(labels, truth, visible):
     return float((labels[real] == truth[real]).mean())
 
 
-def test_label_swap_and_relabel(synthetic_take, label_models):
+def test_label_swap_and_relabel(label_models, synthetic_take):
     import bpy
     coll, truth = synthetic_take
     scene = bpy.context.scene
