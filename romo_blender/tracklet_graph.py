@@ -37,6 +37,7 @@ REFERENCE_RATE = 120.0  # Hz at which th_pos and window are specified
 # Threads for edge building. 1: on this 2-core machine a second thread made
 # the 10-minute take 35% slower under load (cache and memory bandwidth shared).
 THREADS = 1
+_FEATURE_BATCH = 1 << 13  # edges per feature-distance batch
 
 # The 27 cells around (and including) a cell: with cells as wide as the search
 # radius, every point within the radius lies in one of them.
@@ -139,7 +140,7 @@ class FrameGrid:
         # Hashes reduced mod n_buckets up front: int32 keeps the look-ups light.
         self.src_hash = _cell_hash(src_pos, inv, mask)
         self.dst_hash = self.src_hash if dst_pos is src_pos else _cell_hash(dst_pos, inv, mask)
-        self.off_hash = ((_OFFSETS @ _HASH) & mask).astype(np.int32)[:, None]
+        self.off_hash = ((_OFFSETS @ _HASH) & mask).astype(np.int32)[None, :]
         # Coordinates as separate arrays: 1-D gathers are much faster than row gathers.
         self.src_xyz = [np.ascontiguousarray(src_pos[:, k]) for k in range(3)]
         self.dst_xyz = [np.ascontiguousarray(dst_pos[:, k]) for k in range(3)]
@@ -179,8 +180,9 @@ class FrameGrid:
         starts = np.empty(self.chunk_frames * nb, np.int32)
         starts[occupied] = first_of
         sbase = (self.src_frame[s0:s1] - np.int32(f0)) * np.int32(nb)
-        # One row of bucket keys per neighbour offset: [27, sources].
-        key = (((self.src_hash[None, s0:s1] + self.off_hash) & np.int32(nb - 1)) + sbase).ravel()
+        # Bucket keys [sources, 27]: pairs come out ordered by source, so
+        # consecutive edges read nearby feature rows.
+        key = (((self.src_hash[s0:s1, None] + self.off_hash) & np.int32(nb - 1)) + sbase[:, None]).ravel()
         cnt = counts.take(key)
         hit = cnt.nonzero()[0]
         if hit.size == 0:
@@ -188,7 +190,7 @@ class FrameGrid:
         n = cnt.take(hit)
         st = starts.take(key.take(hit))
         first = n.cumsum() - n
-        i = ((hit % (s1 - s0)).astype(np.int32) + np.int32(s0)).repeat(n)
+        i = ((hit // len(_OFFSETS)).astype(np.int32) + np.int32(s0)).repeat(n)
         j = order.take(np.arange(first[-1] + n[-1], dtype=np.int32) + (st - first).repeat(n))
         j += np.int32(d0)
         (sx, sy, sz), (dx, dy, dz) = self.src_xyz, self.dst_xyz
@@ -284,7 +286,11 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
             i, j = src_index.take(i), dst_index.take(j)
         w = d * np.float32(gap_scale)
         if cosine is not None:
-            fd = cosine.distance(nodes.flat.take(i), nodes.flat.take(j))
+            fa, fb = nodes.flat.take(i), nodes.flat.take(j)
+            # Batches of edges (ordered by source) whose feature rows fit in cache.
+            fd = np.concatenate([cosine.distance(fa[b:b + _FEATURE_BATCH], fb[b:b + _FEATURE_BATCH])
+                                 for b in range(0, len(fa), _FEATURE_BATCH)]) if len(fa) else \
+                np.zeros(0, np.float32)
             keep = fd <= th_fet
             w = (w + np.float32(lambda_fet) * fd).compress(keep)
             i, j = i.compress(keep), j.compress(keep)
