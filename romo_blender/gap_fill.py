@@ -155,9 +155,11 @@ def fill_markers(markers: np.ndarray, layout, measured: Optional[np.ndarray] = N
                     # any marker of the same part measured over the gap, nearest first
                     cand = cand or [d for d in part[m] if meas[a:b, d].all()]
                     r = a - 1 if a > 0 and meas[a - 1, m] else b
+                    if 0 <= r < T and meas[r, m]:
+                        cand = [d for d in cand if meas[r, d]]  # the donor must be seen at r too
                     if cand and 0 <= r < T and meas[r, m]:
                         dist = np.linalg.norm(X[r, cand] - X[r, m], axis=-1)
-                        est, how = _pattern(X, cand[int(np.nanargmin(dist))], a, b, m, meas), PATTERN
+                        est, how = _pattern(X, cand[int(np.argmin(dist))], a, b, m, meas), PATTERN
             if est is None:
                 est, how = _hermite(X, a, b, m, meas), SPLINE
             if est is None or not np.isfinite(est).all():

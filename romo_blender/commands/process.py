@@ -126,6 +126,8 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
     label_state = importlib.import_module(f"{package}.operators.label_state")
     solve_op = importlib.import_module(f"{package}.operators.solve")
     take_store = importlib.import_module(f"{package}.operators.take_store")
+    # The add-on has its own copy of the core: hand it names and arrays, not our objects.
+    layout = importlib.import_module(f"{package}.romo_blender.layouts").load_layout(options["layout"])
     empty_scene()
     if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path)) != {"FINISHED"}:
         raise RomoError("Blender import did not finish", path)
@@ -170,6 +172,12 @@ def process_one(path, outdir, options) -> dict:
         if exc.path is None:
             exc.path = path
         return {"error": str(exc)}
+    except Exception as exc:  # a bug must not stop the batch: one line here, details in a file
+        import traceback
+        log = os.path.join(outdir, f"{take_name(path)}.error.txt")
+        with open(log, "w") as fh:
+            fh.write(traceback.format_exc())
+        return {"error": f"{path}: internal error ({type(exc).__name__}: {exc}); details in {log}"}
 
 
 def run(args) -> int:
