@@ -167,6 +167,9 @@ def process_one(path, outdir, options) -> dict:
             report.update(build_blend(path, outdir, options, *results))
         with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
             json.dump(report, fh, indent=2)
+        stale = os.path.join(outdir, f"{take_name(path)}.error.txt")
+        if os.path.exists(stale):  # from an earlier failed run of this take
+            os.remove(stale)
         return report
     except RomoError as exc:
         if exc.path is None:
