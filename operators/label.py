@@ -21,7 +21,7 @@ from .take_store import capture_for_collection, take_collection
 
 def summary(state, labelled, what="Labelled"):
     found = np.isfinite(labelled.markers.positions[..., 0]).mean()
-    return (f"{what} {state.raw.n_frames} frames with '{state.layout.name}': markers present "
+    return (f"{what} '{state.take.name}', {state.raw.n_frames} frames, layout '{state.layout.name}': markers present "
             f"{100 * found:.1f}% of samples, {labelled.unlabelled.n_points} unlabelled trajectories")
 
 
