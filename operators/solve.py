@@ -16,7 +16,7 @@ from ..romo_blender.solving import marker_residuals, solve_capture
 from .armature import bake_pose, build_armature, rebuild_bones
 from .export_c3d import stage_capture, take_frames
 from .jobs import JobOperator, threaded
-from .take_store import capture_for_collection, stage_collection, take_collection
+from .take_store import capture_for_collection, stage_collection, store_array, take_collection
 
 
 def _solve(capture, layout, max_gap, progress):
@@ -39,6 +39,8 @@ def write_solve(take, layout, result):
         obj = rebuild_bones(existing, bones, scale)
     bake_pose(obj, bones, frames, loc, quats, scale, action_name=f"{take.name}|solve")
     obj["romo_layout"] = layout.name
+    if result.filled is not None:
+        store_array(take, "filled", result.filled)  # for the quality report
     residual = marker_residuals(result, layout)
     mean_mm = 1000 * float(np.nanmean(residual)) if np.isfinite(residual).any() else float("nan")
     return (f"Solved {result.n_frames} frames: armature '{obj.name}', mean marker residual "

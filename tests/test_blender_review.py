@@ -100,3 +100,13 @@ def test_unsure_spans_are_coloured(labelled_take):
     assert obj.color[0] > 0.8 and obj.color[1] < 0.2  # unsure: red
     scene.frame_set(int(state.frames()[100]))
     assert tuple(round(c, 2) for c in obj.color) == (0.95, 0.55, 0.1, 1.0)  # body orange
+
+
+def test_quality_report_from_the_panel(labelled_take):
+    import os
+
+    import bpy
+    assert bpy.ops.romo.show_report() == {"FINISHED"}
+    image = bpy.data.images["RoMo quality truth"]
+    assert image.size[0] > 0 and image.size[1] == 77 * 6
+    assert os.path.isfile(bpy.path.abspath(image.filepath)[:-4] + ".json")

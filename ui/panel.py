@@ -118,6 +118,7 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
         row.operator("romo.quick_label", icon="EYEDROPPER")
         row.prop(settings, "quick_label_index", text="")
         step_button(layout, "romo.relabel", "Re-label with my fixes", "FILE_REFRESH")
+        layout.operator("romo.show_report", icon="IMAGE_DATA")
 
 
 class ROMO_PT_solve(RomoPanel, bpy.types.Panel):
