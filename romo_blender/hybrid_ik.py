@@ -32,7 +32,8 @@ import numpy as np
 
 from .errors import RomoError
 from .rotations import rotation_between
-from .skeleton import PARENTS, Skeleton, bone_axes, forward_kinematics, make_skeleton, twist_matrix
+from .skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
+                       twist_matrix)
 
 
 @dataclass
@@ -72,7 +73,7 @@ def children_of(parents=PARENTS) -> List[List[int]]:
 def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = None,
              end_positions: Optional[np.ndarray] = None, fk_correction: bool = True,
              active: Optional[np.ndarray] = None, active_ends: Optional[np.ndarray] = None,
-             rebase: Sequence[int] = ()) -> IKResult:
+             rebase: Sequence[int] = (), limits: bool = False) -> IKResult:
     """Hybrid IK (see the module docstring).
 
     joints [T, J, 3] estimated global joint positions; skel: the take's skeleton (its
@@ -84,6 +85,8 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
     rebase: joints (e.g. the wrists) whose subtree's estimates are moved by the joint's FK
     discrepancy J' - J once it is solved: the FK correction then works within the subtree
     (a hand estimated in its own frame) without the chain's offset bending short bones.
+    limits: clamp each joint into the skeleton's limit boxes as it is solved, so its
+    children are FK-corrected against the clamped pose (stops flips on bad estimates).
     """
     P = np.array(joints, dtype=np.float64)  # a copy: rebasing moves estimates
     if P.ndim != 3 or P.shape[1:] != (skel.n_joints, 3):
@@ -133,6 +136,8 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
                 L[:, j] = rotation_between(np.broadcast_to(axes[j], d[0].shape), d[0]) @ R_tw
             else:
                 L[:, j] = R_tw
+        if limits and p >= 0:
+            L[:, j] = clamp_rotations(L[:, j], skel.limit_lo[j], skel.limit_hi[j])
         G[:, j] = L[:, j] if p < 0 else Gp @ L[:, j]
     return IKResult(root_pos=P[:, 0].copy(), local_rot=L, global_rot=G, joint_pos=Pf)
 

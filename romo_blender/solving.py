@@ -295,7 +295,7 @@ def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
 def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
-                  rebase_hands: bool = True, refine_iters: int = REFINE_ITERS,
+                  rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
                   measured: Optional[np.ndarray] = None) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
@@ -328,7 +328,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         # hands are estimated in their wrist frames: FK-correct within the hand only
         rebase = [JOINT_INDEX[f"{p.split('_')[0]}_wrist"] for p in pred if p.endswith("_hand")] if rebase_hands else []
         ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end,
-                      rebase=rebase)
+                      rebase=rebase, limits=limits)
     Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
     root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
     t_ref = time.perf_counter()
