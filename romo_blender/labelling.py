@@ -33,6 +33,7 @@ from .layouts import PARTS, Layout, load_layout
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call
+HEADINGS = 4  # heading candidates tried per frame (see label_frames)
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "
                  "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
@@ -216,8 +217,24 @@ def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(lab < N, lab, -1).astype(np.int32)
 
 
-def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None):
+def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats):
+    """Run one part network and scatter its probabilities / features into the frame arrays."""
+    q, qm, idx = gather_part(pts, mask, sel, mirror)
+    z, f = _run(sess, q, qm)
+    prob = np.exp(z[:, :-1])  # drop the dustbin row
+    r, c = np.nonzero(qm)
+    dst = idx[r, c]
+    scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
+    feats[r, dst] = f[r, c]
+
+
+def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
+                 headings: int = HEADINGS):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
+
+    ``headings`` > 1 tries the aligned heading turned by multiples of 360/headings degrees
+    and keeps, per frame, the one the body network fits best (highest mean matched
+    probability): a cheap guard against the alignment's front/back flips.
     Returns (scores [B, P, N+1], features [B, P, F], parts int8 [B, P], heading [B, 3, 3])."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     st = stages(layout)
@@ -226,43 +243,44 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if P < MIN_POINTS:
         points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
         mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
+    Pw = mask.shape[1]
     pts, _ = centre(points.astype(np.float32), mask)
     sess, _ = load_model(layout, "align", model_dir)
-    R = project_so3(_run(sess, pts, mask)[0])
-    pts = rotate_into(pts, mask, R)
+    R0 = project_so3(_run(sess, pts, mask)[0])
+    K = max(1, int(headings))
+    turns = yaw_matrices(2 * np.pi * np.arange(K) / K)
+    R = np.einsum("bij,kjl->kbil", R0, turns).reshape(K * B, 3, 3)
+    mk = np.tile(mask, (K, 1))
+    pk = rotate_into(np.tile(pts, (K, 1, 1)), mk, R)
     if "seg" in st:
         sess, _ = load_model(layout, "seg", model_dir)
-        parts = _run(sess, pts, mask)[0].argmax(2)
+        parts = _run(sess, pk, mk)[0].argmax(2)
     else:
-        parts = np.zeros(mask.shape, dtype=np.int64)
-    Pw = mask.shape[1]
-    scores = np.zeros((B, Pw, N + 1), np.float32)
-    feats = None
-    jobs = [("body", 0, False, layout.part_markers("body"))]
+        parts = np.zeros(mk.shape, dtype=np.int64)
+    sess, card = load_model(layout, "body", model_dir)
+    F = int(card.get("architecture", {}).get("c", 64))
+    scores = np.zeros((K * B, Pw, N + 1), np.float32)
+    feats = np.zeros((K * B, Pw, F), np.float32)
+    _part(sess, pk, mk, parts == 0, False, layout.part_markers("body"), N, scores, feats)
+    # fit of each heading: matched (non-null) probability of the body points
+    body = (parts == 0) & mk
+    fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
+    best = fit.reshape(K, B).argmax(0)
+    pick = best * B + np.arange(B)
+    scores, feats, parts, R, pk = scores[pick], feats[pick], parts[pick], R[pick], pk[pick]
     if "hand" in st:
-        right = layout.part_markers("right_hand")
+        sess, _ = load_model(layout, "hand", model_dir)
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
-        jobs += [("hand", 1, True, left), ("hand", 2, False, right)]
-    rows = np.arange(B)[:, None]
-    for stage, part, mirror, cols in jobs:
-        sess, _ = load_model(layout, stage, model_dir)
-        q, qm, idx = gather_part(pts, mask, parts == part, mirror)
-        z, f = _run(sess, q, qm)
-        prob = np.exp(z[:, :-1])  # drop the dustbin row
-        if feats is None:
-            feats = np.zeros((B, Pw, f.shape[2]), np.float32)
-        r, c = np.nonzero(qm)
-        dst = idx[r, c]
-        scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
-        feats[r, dst] = f[r, c]
-    del rows
+        _part(sess, pk, mask, parts == 1, True, left, N, scores, feats)
+        _part(sess, pk, mask, parts == 2, False, layout.part_markers("right_hand"), N, scores, feats)
     scores[~mask] = 0
     parts = np.where(mask, parts, -1).astype(np.int8)
     return scores[:, :P], feats[:, :P], parts[:, :P], R
 
 
 def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
-                  tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None) -> LabelResult:
+                  tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
+                  headings: int = HEADINGS) -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -290,7 +308,7 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         rows = np.arange(b - a)[:, None]
         cm = m[rows, order]
         cp = np.where(cm[..., None], pos[a:b][rows, order], 0)
-        s, f, pt, R = label_frames(cp, cm, layout, model_dir)
+        s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings)
         lab = one_to_one(s, cm)
         if feats is None:
             feats = np.zeros((T, P, f.shape[2]), np.float32)

@@ -23,6 +23,10 @@ def add_arguments(p):
     t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (resumed from; default checkpoints/)")
     t.add_argument("--fresh", action="store_true", help="ignore existing checkpoints")
     t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
+    t.add_argument("--align", choices=("heading", "root"), default="heading",
+                   help="canonical frame: heading (about +Z) or the root's full rotation (default heading)")
+    t.add_argument("--tilt-prob", type=float, default=0.0,
+                   help="share of frames turned about a horizontal axis (flips, lying; default 0)")
     t.set_defaults(_train=run_label)
     try:  # training/ is left out of the extension zip
         from ..training import solve_cli
@@ -53,5 +57,5 @@ def run_label(args) -> int:
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
-                    eval_every=args.eval_every)
+                    eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob)
     return 0

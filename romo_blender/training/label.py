@@ -27,7 +27,8 @@ CONFIGS = {
     "hand": dict(c=64, layers=4, heads=4, k=6, iters=10),
 }
 NOISE_MIX = ("production", "grab")
-YAW_NOISE_DEG = 5.0  # heading error fed to the later stages (alignment's measured error is ~1-3 deg)
+YAW_NOISE_DEG = (5.0, 20.0, 0.3)  # heading error fed to later stages: sd 5 deg, 30% of frames sd 20 deg
+# (the alignment networks err ~10 deg on average after short training)
 CHECKPOINTS = "checkpoints"
 
 
@@ -53,16 +54,41 @@ def _ghost_parts(pts, mask, lab, part_index):
     return np.where(mask, part, -1)
 
 
-def make_batch(layout, stage, rng, n, noise=None):
-    """Numpy batch for one stage: dict with pts, mask and the stage's target."""
+def axis_angle(axis, angle):
+    """Rotation matrices [n, 3, 3] (Rodrigues) about unit axes [n, 3] by angles [n]."""
+    x, y, z = axis.T
+    K = np.zeros((len(angle), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 0], K[:, 1, 2], K[:, 2, 0], K[:, 2, 1] = -z, y, z, -x, -y, x
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return (np.eye(3)[None] + s * K + (1 - c) * K @ K).astype(np.float32)
+
+
+def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0):
+    """Numpy batch for one stage: dict with pts, mask and the stage's target.
+
+    ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
+    root joint's full global rotation). ``tilt_prob``: share of frames turned as a whole
+    about a random horizontal axis by up to 180 degrees (flips, cartwheels, lying down:
+    poses the procedural motion doesn't make)."""
     cfg = noise_config(noise or NOISE_MIX[rng.integers(len(NOISE_MIX))])
     fb = sample_frames(layout, n, rng, noise=cfg, frames_per_subject=8)
     mask, lab = fb.mask, fb.labels.astype(np.int64)
     pts, _ = L.centre(fb.points, mask)
-    R = L.heading_matrix(fb.local_rot[:, 0])
+    root = fb.local_rot[:, 0]
+    if tilt_prob > 0:
+        phi = rng.uniform(0, 2 * np.pi, n)
+        ang = np.where(rng.random(n) < tilt_prob, rng.uniform(0, np.pi, n), 0.0)
+        Q = axis_angle(np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], 1), ang)
+        pts = np.where(mask[..., None], np.einsum("bij,bpj->bpi", Q, pts), 0).astype(np.float32)
+        root = Q @ root
+    R = L.heading_matrix(root) if align == "heading" else root.astype(np.float32)
     if stage == "align":
         return dict(pts=pts, mask=mask, target=R)
-    Rn = R @ L.yaw_matrices(np.radians(rng.standard_normal(n) * YAW_NOISE_DEG))
+    sd = np.where(rng.random(n) < YAW_NOISE_DEG[2], YAW_NOISE_DEG[1], YAW_NOISE_DEG[0])
+    Rn = R @ L.yaw_matrices(np.radians(rng.standard_normal(n) * sd))
+    if align == "root":  # the root-frame alignment also errs in tilt
+        ax = rng.standard_normal((n, 3))
+        Rn = Rn @ axis_angle(ax / np.linalg.norm(ax, axis=1, keepdims=True), np.radians(rng.standard_normal(n) * 5))
     pts = L.rotate_into(pts, mask, Rn)
     part = _ghost_parts(pts, mask, lab, layout.part_index)
     if stage == "seg":
@@ -171,7 +197,8 @@ def export_onnx(stage, model, path):
 
 
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
-                out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0):
+                out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
+                align="heading", tilt_prob=0.0):
     layout = load_layout(layout_name)
     torch.manual_seed(seed)
     model, cfg = build(stage, layout)
@@ -186,7 +213,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
     vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
-    val = [make_batch(layout, stage, vrng, 128, noise) for noise in NOISE_MIX for _ in range(val_frames // 256)]
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob) for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     budget = minutes * 60.0
     t0 = time.time()
@@ -201,7 +228,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         frac = el / budget
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
-        b = make_batch(layout, stage, rng, batch)
+        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -241,6 +268,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
             stage, {"log_assign": "float32 [B, P+1, N+1] log Sinkhorn probabilities, last row/col dustbin",
                     "features": "float32 [B, P, F] per-point features"}),
         "normalisation": L.NORMALISATION,
+        "align_target": align,
         "mirror": "left hand mirrored (x -> -x) onto the right-hand label order" if stage == "hand" else None,
         "architecture": {"type": type(model).__name__, **cfg,
                          "blocks": "alternating self-attention / local aggregation (kNN in feature space)"},
@@ -248,8 +276,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         "training": {"steps": state["step"], "minutes": round(state["seconds"] / 60, 1), "batch_frames": batch,
                      "lr": lr, "optimizer": "Adam wd 5e-5, cosine per run", "seed": seed,
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
-                     "yaw_noise_deg": YAW_NOISE_DEG if stage != "align" else None,
-                     "ghost_parts": "nearest marker's part", "data": "romo_blender.synth.sample_frames",
+                     "yaw_noise_deg": list(YAW_NOISE_DEG) if stage != "align" else None,
+                     "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob, "data": "romo_blender.synth.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},
