@@ -25,16 +25,10 @@ def summary(state, labelled, what="Labelled"):
             f"{100 * found:.1f}% of samples, {labelled.unlabelled.n_points} unlabelled trajectories")
 
 
-class ROMO_OT_label(JobOperator, bpy.types.Operator):
-    """Label the active take's raw points with the RoMo networks and tracklets"""
+class LabelJob(JobOperator):
+    """Shared by Label and Re-label (registered operator classes must not subclass each other)."""
 
-    bl_idname = "romo.label"
-    bl_label = "Label"
     bl_options = {"REGISTER", "UNDO"}
-
-    per_frame: bpy.props.BoolProperty(
-        name="Per Frame Only", default=False,
-        description="Skip tracklets: label each frame on its own (for comparison)")
 
     def fixes(self):
         return None
@@ -61,18 +55,29 @@ class ROMO_OT_label(JobOperator, bpy.types.Operator):
         return summary(state, state.rebuild(context), self.bl_label)
 
 
-class ROMO_OT_relabel(ROMO_OT_label):
+class ROMO_OT_label(LabelJob, bpy.types.Operator):
+    """Label the active take's raw points with the RoMo networks and tracklets"""
+
+    bl_idname = "romo.label"
+    bl_label = "Label"
+
+    per_frame: bpy.props.BoolProperty(
+        name="Per Frame Only", default=False,
+        description="Skip tracklets: label each frame on its own (for comparison)")
+
+
+class ROMO_OT_relabel(LabelJob, bpy.types.Operator):
     """Label the take again through tracklets, keeping every correction you made as a hard constraint"""
 
     bl_idname = "romo.relabel"
     bl_label = "Re-label with my fixes"
+    per_frame = False  # fixes spread through tracklets only
 
     def fixes(self):
         state = LabelState.load(self._take)
         if state.layout.name != self._layout.name:
             raise RomoError(f"the fixes were made with layout '{state.layout.name}', "
                             f"not '{self._layout.name}'")
-        self.per_frame = False
         return state.fixes
 
 
