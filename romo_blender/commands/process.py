@@ -107,8 +107,31 @@ def label_and_solve(path, outdir, options):
     report["quality"] = take_report(layout.names, shown, filled, take.confidence, frame_rate=raw.frame_rate)
     report["quality_png"] = write_report_png(os.path.join(outdir, f"{name}.quality.png"),
                                              shown, filled, take.confidence)
+    truth_path = os.path.splitext(path)[0] + ".truth.npz"
+    if os.path.isfile(truth_path):  # a synthetic take: score against its ground truth
+        report["truth_metrics"] = truth_metrics(truth_path, raw, labels, layout, res)
     report["timings"] = {k: round(v, 3) for k, v in timings.items()}
     return report, (layout, labels, result.confidence, result.tracklet_ids, res)
+
+
+def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
+    """Labelling F1/accuracy and, when solved, MPJPE/MPJRE against a synthetic take's truth."""
+    import numpy as np
+
+    from ..evaluation.label import metrics
+    with np.load(truth_path) as data:
+        truth = {k: data[k] for k in data.files}
+    true = truth["point_marker"].astype(np.int64)
+    if true.shape != labels.shape:
+        raise RomoError(f"truth has shape {true.shape}, the take {labels.shape}", truth_path)
+    vis = raw.visible
+    out = {k: (round(v, 3) if isinstance(v, float) else v)
+           for k, v in metrics(np.where(true >= 0, true, -1)[vis], labels[vis], layout).items()}
+    if solved is not None:
+        from ..evaluation.solve import _summary, pose_errors
+        e_pos, e_rot = pose_errors(solved.local_rot, solved.joint_positions, truth)
+        out.update({k: round(v, 3) for k, v in _summary(e_pos, e_rot).items()})
+    return out
 
 
 def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids, solved) -> dict:
