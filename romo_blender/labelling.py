@@ -245,7 +245,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
     Pw = mask.shape[1]
     pts, _ = centre(points.astype(np.float32), mask)
-    sess, _ = load_model(layout, "align", model_dir)
+    sess, acard = load_model(layout, "align", model_dir)
     R0 = project_so3(_run(sess, pts, mask)[0])
     K = max(1, int(headings))
     turns = yaw_matrices(2 * np.pi * np.arange(K) / K)
@@ -258,6 +258,9 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     else:
         parts = np.zeros(mk.shape, dtype=np.int64)
     sess, card = load_model(layout, "body", model_dir)
+    if acard.get("align_target", "heading") != card.get("align_target", "heading"):
+        raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
+                        "frames (align_target in their cards); retrain or restore them together")
     F = int(card.get("architecture", {}).get("c", 64))
     scores = np.zeros((K * B, Pw, N + 1), np.float32)
     feats = np.zeros((K * B, Pw, F), np.float32)

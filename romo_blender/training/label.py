@@ -212,6 +212,9 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
+        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob]:
+            state["best"] = -1e9  # scores under another canonical frame / data don't compare
+    state["mode"] = [align, tilt_prob]
     vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
     val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob) for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
