@@ -36,7 +36,12 @@ def _new_fcurve(fcurves, data_path, index, group):
 
 def write_fcurve(fcurves, data_path: str, index: int, frames: np.ndarray, values: np.ndarray,
                  group: str = "", interpolation: str = "LINEAR"):
-    """One fcurve from arrays: keyframe_points.add + foreach_set, never keyframe_insert."""
+    """One fcurve from arrays: keyframe_points.add + foreach_set, never keyframe_insert.
+
+    Keys come sorted and LINEAR or CONSTANT, which evaluate without handles, so
+    fcurve.update() (a re-sort and handle pass costing a third of an import) is
+    skipped; the Graph Editor recalculates handles of keys an artist edits.
+    """
     fc = _new_fcurve(fcurves, data_path, index, group)
     n = len(frames)
     if n == 0:
@@ -45,5 +50,4 @@ def write_fcurve(fcurves, data_path: str, index: int, frames: np.ndarray, values
     points.add(n)
     points.foreach_set("co", interleave(frames, values))
     points.foreach_set("interpolation", np.full(n, INTERPOLATION[interpolation], dtype=np.int32))
-    fc.update()
     return fc

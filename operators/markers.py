@@ -8,7 +8,7 @@ right hand / unlabelled apart without touching the user's shading settings.
 import bpy
 import numpy as np
 
-from ..romo_blender.keyframes import point_keys
+from ..romo_blender.keyframes import point_keys, positions_by_point
 from .fcurves import new_action_channels, write_fcurve
 
 MARKER_SIZE = 0.0125  # metres: a 25 mm marker, visible without hiding the body
@@ -92,7 +92,8 @@ def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=
     unsure: optional bool [frames, columns], frames whose label is unsure (coloured).
     """
     objects = []
-    visible = capture.visible
+    visible = np.ascontiguousarray(capture.visible.T)
+    by_point = positions_by_point(capture)
     for col in range(capture.n_points):
         label = capture.labels[col] or f"*{col}"
         obj = new_marker_object(label, None if parts is None else parts[col], scale)
@@ -101,7 +102,7 @@ def create_markers(capture, collection, frames, scale=1.0, progress=None, parts=
         if capture.subjects[col]:
             obj["romo_subject"] = capture.subjects[col]
         collection.objects.link(obj)
-        keys = point_keys(capture, col, frames, scale, visible)
+        keys = point_keys(capture, col, frames, scale, visible, by_point)
         fcurves = animate_marker(obj, keys, f"{collection.name}|{label}", label)
         if unsure is not None and parts is not None:
             animate_unsure(obj, fcurves, frames, unsure[:, col], parts[col], label)
