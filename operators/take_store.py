@@ -26,13 +26,31 @@ def cache_dir(blend_path=None) -> str:
     return os.path.join(tempfile.gettempdir(), "romo_cache")
 
 
-def store_capture(collection, capture, source_path, up_axis):
-    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", collection.name)
-    path = os.path.join(cache_dir(), f"{safe}_{collection.session_uid}.npz")
+_PENDING = {}  # cache path -> the thread still writing it
+
+
+def _write_cache(capture, path):
     try:
         save_capture(capture, path)
     except OSError:
-        path = ""  # cache is an optimisation; the source file is the fallback
+        pass  # the cache is an optimisation; the source file is the fallback
+
+
+def wait_for_cache(path):
+    """Block until a background cache write of ``path`` (if any) is done."""
+    thread = _PENDING.pop(path, None)
+    if thread is not None:
+        thread.join()
+
+
+def store_capture(collection, capture, source_path, up_axis):
+    """Cache the parsed take; written in a worker thread so the import returns sooner."""
+    import threading
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", collection.name)
+    path = os.path.join(cache_dir(), f"{safe}_{uuid.uuid4().hex[:12]}.npz")
+    thread = threading.Thread(target=_write_cache, args=(capture, path), daemon=False)
+    _PENDING[path] = thread
+    thread.start()
     collection["romo_cache"] = path
     collection["romo_source"] = os.path.abspath(source_path)
     collection["romo_up_axis"] = up_axis
@@ -67,6 +85,7 @@ def capture_for_collection(collection):
     if "romo_source" not in collection:
         raise RomoError(f"collection '{collection.name}' is not a RoMo take (import a C3D first)")
     cache = collection.get("romo_cache", "")
+    wait_for_cache(cache)
     if cache and os.path.isfile(cache):
         return load_capture(cache)
     return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"))
@@ -116,6 +135,7 @@ def move_caches_beside_blend(*args):
         # Every cached array the take points at (the capture .npz, stage results .npy).
         for key in [k for k in coll.keys() if isinstance(coll[k], str) and coll[k].endswith((".npz", ".npy"))]:
             src = coll[key]
+            wait_for_cache(src)
             if not src or not os.path.isfile(src) or os.path.dirname(src) == target:
                 continue
             try:
