@@ -50,7 +50,7 @@ def run(report: dict, args) -> None:
     bake(report, solved)
 
 
-def bake(report, solved, naive_bones: int = 3):
+def bake(report, solved, naive_bones: int = 3, frames_total: int = 36000):
     from ..blender_session import empty_scene, enable_source_tree, import_bpy
     from ..rig import pose_channels, rig_from_skeleton
 
@@ -65,22 +65,28 @@ def bake(report, solved, naive_bones: int = 3):
     empty_scene()
     bones = rig_from_skeleton(solved.skeleton)
     loc, quats = pose_channels(bones, solved.root_translation, solved.local_rot)
-    frames = np.arange(1, solved.n_frames + 1, dtype=np.float32)
+    # A 5-minute take: the solved motion repeated (bake cost depends on the key count only).
+    reps = int(np.ceil(frames_total / len(loc)))
+    loc, quats = np.tile(loc, (reps, 1))[:frames_total], np.tile(quats, (reps, 1, 1))[:frames_total]
+    frames = np.arange(1, frames_total + 1, dtype=np.float32)
     coll = markers.ensure_collection("bench")
     obj = armature.build_armature("bench", bones, coll)
     t = time.perf_counter()
     armature.bake_pose(obj, bones, frames, loc, quats)
     report["bake_s"] = time.perf_counter() - t
+    report["bake_take"] = f"{frames_total} frames x {len(bones)} bones"
     report["bake_keys"] = int(len(frames) * (3 + 4 * len(bones)))
-    # Baseline: keyframe_insert per bone and frame, on a few bones, scaled to all.
+    # Baseline: keyframe_insert per bone and frame, on a few bones and the first
+    # 2400 frames (its cost grows faster than linearly), scaled linearly: a lower bound.
     naive = armature.build_armature("naive", bones, coll)
+    n = min(len(frames), 2400)
     t = time.perf_counter()
     for j in range(naive_bones):
         pb = naive.pose.bones[bones[j].name]
-        for i, f in enumerate(frames):
+        for i, f in enumerate(frames[:n]):
             pb.rotation_quaternion = quats[i, j]
             pb.keyframe_insert("rotation_quaternion", frame=float(f))
-    naive_s = (time.perf_counter() - t) * len(bones) / naive_bones
+    naive_s = (time.perf_counter() - t) * len(bones) / naive_bones * len(frames) / n
     report["bake_naive_s"] = naive_s
     report["bake_naive_ratio"] = naive_s / report["bake_s"]
     empty_scene()
