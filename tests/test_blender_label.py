@@ -69,3 +69,21 @@ def test_label_swap_and_relabel(label_models, synthetic_take):
         sel = vis & (fixed.labels == m)
         assert (truth[sel] == m).mean() > 0.99
     assert accuracy(fixed.labels, truth, vis) >= acc - 0.01
+
+
+def test_process_file_operator_writes_everything(label_models, scene, tmp_path):
+    import bpy
+    from romo_blender.c3d_io import read_c3d, write_c3d
+    from romo_blender.synth import generate_take
+    src = tmp_path / "take.c3d"
+    write_c3d(generate_take("production", n_frames=120, seed=7).capture, src)
+    out = tmp_path / "out"
+    scene.romo.layout = "production"
+    assert bpy.ops.romo.process_file(filepath=str(src), output_dir=str(out), export_fbx=True) == {"FINISHED"}
+    for name in ("take.labelled.c3d", "take.bvh", "take.fbx", "take.blend"):
+        assert (out / name).is_file(), name
+    labelled = read_c3d(out / "take.labelled.c3d")
+    assert labelled.labels[:3] == ["ARIEL", "LFHD", "LBHD"]
+    assert b"HIERARCHY" in (out / "take.bvh").read_bytes()[:20]
+    with pytest.raises(RuntimeError, match="missing.c3d"):
+        bpy.ops.romo.process_file(filepath=str(tmp_path / "missing.c3d"), output_dir=str(out))
