@@ -5,6 +5,8 @@ import json
 import resource
 import sys
 
+from ..errors import stdout_to_stderr
+
 HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
 
 # Each name is a module in romo_blender.benchmarks with run(report, args).
@@ -28,11 +30,11 @@ def peak_mb() -> float:
 
 def run(args) -> int:
     report = {}
-    for name in args.only or STAGES:
-        mod = importlib.import_module(f"..benchmarks.{name}", __package__)
-        if not args.json:
+    with stdout_to_stderr():  # Blender's report lines must not mix with the table / JSON
+        for name in args.only or STAGES:
+            mod = importlib.import_module(f"..benchmarks.{name}", __package__)
             print(f"running {name} ...", file=sys.stderr)
-        mod.run(report, args)
+            mod.run(report, args)
     report["peak_mb"] = peak_mb()
     if args.json:
         print(json.dumps(report))

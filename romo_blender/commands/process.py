@@ -13,7 +13,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from ..errors import RomoError
+from ..errors import RomoError, stdout_to_stderr
 from ..labelled_take import DEFAULT_NULL_THRESHOLD
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
@@ -187,7 +187,8 @@ def process_one(path, outdir, options) -> dict:
             raise RomoError("this is an output of process; pick the original take", path)
         report, results = label_and_solve(path, outdir, options)
         if options["blend"]:
-            report.update(build_blend(path, outdir, options, *results))
+            with stdout_to_stderr():  # Blender's report lines stay off the JSON output
+                report.update(build_blend(path, outdir, options, *results))
         with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
             json.dump(report, fh, indent=2)
         stale = os.path.join(outdir, f"{take_name(path)}.error.txt")
