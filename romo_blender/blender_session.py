@@ -56,3 +56,15 @@ def _raise(exc):
 
 def empty_scene():
     import_bpy().ops.wm.read_homefile(use_empty=True)
+
+
+def addon_module(name: str):
+    """A module of the enabled extension (e.g. "operators.solve"), enabling the source
+    tree first when no RoMo extension is enabled in this bpy session."""
+    import importlib
+
+    bpy = import_bpy()
+    if not hasattr(bpy.types, "ROMO_OT_import_c3d"):
+        enable_source_tree()
+    package = next(m for m in sys.modules if m.startswith("bl_ext.") and m.endswith("." + EXTENSION_ID))
+    return importlib.import_module(f"{package}.{name}")

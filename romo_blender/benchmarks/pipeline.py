@@ -51,17 +51,11 @@ def run(report: dict, args) -> None:
 
 
 def bake(report, solved, naive_bones: int = 3, frames_total: int = 36000):
-    from ..blender_session import empty_scene, enable_source_tree, import_bpy
+    from ..blender_session import addon_module, empty_scene
     from ..rig import pose_channels, rig_from_skeleton
 
-    bpy = import_bpy()
-    if not hasattr(bpy.types, "ROMO_OT_import_c3d"):
-        enable_source_tree()
-    import importlib
-    import sys
-    package = next(m for m in sys.modules if m.startswith("bl_ext.") and m.endswith(".romo"))
-    armature = importlib.import_module(f"{package}.operators.armature")
-    markers = importlib.import_module(f"{package}.operators.markers")
+    armature = addon_module("operators.armature")
+    markers = addon_module("operators.markers")
     empty_scene()
     bones = rig_from_skeleton(solved.skeleton)
     loc, quats = pose_channels(bones, solved.root_translation, solved.local_rot)

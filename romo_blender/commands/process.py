@@ -137,20 +137,14 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
 def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids, solved) -> dict:
     """The take in Blender from the results already computed (no second labelling):
     the add-on's import operator, then its own label and solve writers."""
-    import importlib
-    import sys
-
-    from ..blender_session import empty_scene, enable_source_tree, import_bpy
+    from ..blender_session import addon_module, empty_scene, import_bpy
 
     bpy = import_bpy()
-    if not hasattr(bpy.types, "ROMO_OT_import_c3d"):
-        enable_source_tree()
-    package = next(m for m in sys.modules if m.startswith("bl_ext.") and m.endswith(".romo"))
-    label_state = importlib.import_module(f"{package}.operators.label_state")
-    solve_op = importlib.import_module(f"{package}.operators.solve")
-    take_store = importlib.import_module(f"{package}.operators.take_store")
+    label_state = addon_module("operators.label_state")
+    solve_op = addon_module("operators.solve")
+    take_store = addon_module("operators.take_store")
     # The add-on has its own copy of the core: hand it names and arrays, not our objects.
-    layout = importlib.import_module(f"{package}.romo_blender.layouts").load_layout(options["layout"])
+    layout = addon_module("romo_blender.layouts").load_layout(options["layout"])
     empty_scene()
     if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path)) != {"FINISHED"}:
         raise RomoError("Blender import did not finish", path)
