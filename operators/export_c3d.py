@@ -3,7 +3,6 @@
 import os
 
 import bpy
-import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
@@ -11,13 +10,7 @@ from ..romo_blender.c3d_io import write_c3d
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import with_unlabelled
 from .read_back import capture_from_objects
-from .take_store import capture_for_collection, stage_collection, take_collection
-
-
-def take_frames(take, n_frames):
-    start = take.get("romo_first_frame", 1.0)
-    step = take.get("romo_frame_step", 1.0)
-    return start + np.arange(n_frames, dtype=np.float32) * step
+from .take_store import capture_for_collection, stage_collection, take_collection, take_frames
 
 
 def stage_capture(take, role, template):

@@ -16,7 +16,7 @@ from ..romo_blender.label_edits import label_stats, new_fixes
 from ..romo_blender.labelled_take import assemble
 from ..romo_blender.layouts import LAYOUT_DIR, load_layout
 from .markers import create_markers
-from .take_store import capture_for_collection, load_array, stage_collection, store_array
+from .take_store import capture_for_collection, load_array, stage_collection, store_array, take_frames
 
 LOW_CONFIDENCE = 0.5
 
@@ -37,8 +37,7 @@ class LabelState:
                    load_array(take, "confidence"), load_array(take, "fixes"), ids)
 
     def frames(self):
-        t = self.take
-        return t["romo_first_frame"] + np.arange(self.raw.n_frames, dtype=np.float32) * t["romo_frame_step"]
+        return take_frames(self.take, self.raw.n_frames)
 
     def frame_index(self, scene_frame) -> int:
         t = self.take

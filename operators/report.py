@@ -5,7 +5,6 @@ import json
 import os
 
 import bpy
-import numpy as np
 
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import assemble

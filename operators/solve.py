@@ -14,9 +14,9 @@ from ..romo_blender.layouts import load_layout
 from ..romo_blender.rig import pose_channels, rig_from_skeleton
 from ..romo_blender.solving import marker_residuals, solve_capture
 from .armature import bake_pose, build_armature, rebuild_bones
-from .export_c3d import stage_capture, take_frames
+from .export_c3d import stage_capture
 from .jobs import JobOperator, threaded
-from .take_store import capture_for_collection, stage_collection, store_array, take_collection
+from .take_store import capture_for_collection, stage_collection, store_array, take_collection, take_frames
 
 
 def _solve(capture, layout, max_gap, progress):

@@ -91,6 +91,14 @@ def capture_for_collection(collection):
     return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"))
 
 
+def take_frames(take, n_frames):
+    """Scene frame of each capture row, as the import placed them."""
+    import numpy as np
+    start = take.get("romo_first_frame", 1.0)
+    step = take.get("romo_frame_step", 1.0)
+    return start + np.arange(n_frames, dtype=np.float32) * step
+
+
 def stage_collection(take, role: str, create: bool = True):
     """The take's child collection for one stage (raw, labelled, unlabelled, solved)."""
     for child in take.children:

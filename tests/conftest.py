@@ -88,21 +88,27 @@ def addon_module(name):
     return importlib.import_module(f"bl_ext.user_default.romo.operators.{name}")
 
 
+def import_synthetic_take(tmp_path, name, frames, seed):
+    """A generated production take written as C3D and imported; returns (take collection,
+    true labels [T, P]: marker index, -1 for ghosts and empty slots)."""
+    import bpy
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.synth import generate_take
+    take = generate_take("production", n_frames=frames, seed=seed, noise="production")
+    path = tmp_path / f"{name}.c3d"
+    write_c3d(take.capture, path)
+    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
+    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
+    return bpy.data.collections[name], truth
+
+
 @pytest.fixture
 def labelled_take(scene, tmp_path):
     """A take imported from C3D whose labels are the generator's truth (no network needed)."""
     import bpy
-    from romo_blender.c3d_io import write_c3d
     from romo_blender.layouts import load_layout
-    from romo_blender.synth import generate_take
-    take = generate_take("production", n_frames=240, seed=11, noise="production")
-    path = tmp_path / "truth.c3d"
-    write_c3d(take.capture, path)
-    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
-    coll = bpy.data.collections["truth"]
-    store = addon_module("take_store")
-    raw = store.capture_for_collection(coll)
-    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
+    coll, truth = import_synthetic_take(tmp_path, "truth", 240, 11)
+    raw = addon_module("take_store").capture_for_collection(coll)
     truth[~raw.visible] = -1
     LabelState = addon_module("label_state").LabelState
     state = LabelState(coll, load_layout("production"), raw, truth, np.where(raw.visible, 0.9, np.nan))

@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import ROOT, addon_module
+from conftest import ROOT, addon_module, import_synthetic_take
 
 pytestmark = pytest.mark.blender
 NEEDED = ["production_align", "production_seg", "production_body", "production_hand"]
@@ -20,15 +20,7 @@ def label_models():
 
 @pytest.fixture
 def synthetic_take(scene, tmp_path):
-    import bpy
-    from romo_blender.c3d_io import write_c3d
-    from romo_blender.synth import generate_take
-    take = generate_take("production", n_frames=360, seed=1003, noise="production")
-    path = tmp_path / "synthetic.c3d"
-    write_c3d(take.capture, path)
-    assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}
-    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1).astype(np.int32)
-    return bpy.data.collections["synthetic"], truth
+    return import_synthetic_take(tmp_path, "synthetic", 360, 1003)
 
 
 def accuracy(labels, truth, visible):
