@@ -34,6 +34,7 @@ MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file_
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call
 HEADINGS = 4  # heading candidates tried per frame (see label_frames)
+RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "
                  "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
@@ -228,13 +229,38 @@ def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats):
     feats[r, dst] = f[r, c]
 
 
+def _body_pass(layout, st, pts, mask, R, model_dir):
+    """Segmentation and body labelling of frames rotated by R [B, 3, 3]; also the fit of
+    each frame's heading: the mean matched (non-null) probability of its body points."""
+    N = layout.n_markers
+    pk = rotate_into(pts, mask, R)
+    if "seg" in st:
+        sess, _ = load_model(layout, "seg", model_dir)
+        parts = _run(sess, pk, mask)[0].argmax(2)
+    else:
+        parts = np.zeros(mask.shape, dtype=np.int64)
+    sess, card = load_model(layout, "body", model_dir)
+    F = int(card.get("architecture", {}).get("c", 64))
+    scores = np.zeros(mask.shape + (N + 1,), np.float32)
+    feats = np.zeros(mask.shape + (F,), np.float32)
+    _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats)
+    body = (parts == 0) & mask
+    fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
+    return dict(scores=scores, feats=feats, parts=parts, R=R, pk=pk, fit=fit)
+
+
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
-                 headings: int = HEADINGS):
+                 headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
 
-    ``headings`` > 1 tries the aligned heading turned by multiples of 360/headings degrees
-    and keeps, per frame, the one the body network fits best (highest mean matched
-    probability): a cheap guard against the alignment's front/back flips.
+    ``headings`` > 1 is a guard against the alignment's front/back flips: frames whose
+    body fit (mean matched probability of the body points) is more than ``retry_margin``
+    below the batch's 90th-percentile fit (a well-aligned frame's, unless nearly the whole
+    batch is misaligned) are labelled again with the aligned heading turned by
+    multiples of 360/headings degrees, and each keeps the turn that fits best. The fit of
+    a well-aligned frame depends on the model (~0.88-0.90 for the shipped ones), hence
+    the relative test; frames that fit well run once, so the guard costs little on clean
+    takes (a negative margin tries every turn on every frame).
     Returns (scores [B, P, N+1], features [B, P, F], parts int8 [B, P], heading [B, 3, 3])."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     st = stages(layout)
@@ -243,34 +269,30 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if P < MIN_POINTS:
         points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
         mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
-    Pw = mask.shape[1]
     pts, _ = centre(points.astype(np.float32), mask)
     sess, acard = load_model(layout, "align", model_dir)
-    R0 = project_so3(_run(sess, pts, mask)[0])
-    K = max(1, int(headings))
-    turns = yaw_matrices(2 * np.pi * np.arange(K) / K)
-    R = np.einsum("bij,kjl->kbil", R0, turns).reshape(K * B, 3, 3)
-    mk = np.tile(mask, (K, 1))
-    pk = rotate_into(np.tile(pts, (K, 1, 1)), mk, R)
-    if "seg" in st:
-        sess, _ = load_model(layout, "seg", model_dir)
-        parts = _run(sess, pk, mk)[0].argmax(2)
-    else:
-        parts = np.zeros(mk.shape, dtype=np.int64)
-    sess, card = load_model(layout, "body", model_dir)
+    _, card = load_model(layout, "body", model_dir)
     if acard.get("align_target", "heading") != card.get("align_target", "heading"):
         raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
                         "frames (align_target in their cards); retrain or restore them together")
-    F = int(card.get("architecture", {}).get("c", 64))
-    scores = np.zeros((K * B, Pw, N + 1), np.float32)
-    feats = np.zeros((K * B, Pw, F), np.float32)
-    _part(sess, pk, mk, parts == 0, False, layout.part_markers("body"), N, scores, feats)
-    # fit of each heading: matched (non-null) probability of the body points
-    body = (parts == 0) & mk
-    fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
-    best = fit.reshape(K, B).argmax(0)
-    pick = best * B + np.arange(B)
-    scores, feats, parts, R, pk = scores[pick], feats[pick], parts[pick], R[pick], pk[pick]
+    R0 = project_so3(_run(sess, pts, mask)[0])
+    out = _body_pass(layout, st, pts, mask, R0, model_dir)
+    K = max(1, int(headings))
+    fit = out["fit"]
+    retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
+    if len(retry):
+        turns = yaw_matrices(2 * np.pi * np.arange(1, K) / K)
+        n = len(retry)
+        Rk = np.einsum("bij,kjl->kbil", R0[retry], turns).reshape((K - 1) * n, 3, 3)
+        alt = _body_pass(layout, st, np.tile(pts[retry], (K - 1, 1, 1)), np.tile(mask[retry], (K - 1, 1)),
+                         Rk, model_dir)
+        fits = np.concatenate([out["fit"][retry][None], alt["fit"].reshape(K - 1, n)])
+        best = fits.argmax(0)
+        won = np.nonzero(best > 0)[0]
+        src = (best[won] - 1) * n + won
+        for k in out:
+            out[k][retry[won]] = alt[k][src]
+    scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
     if "hand" in st:
         sess, _ = load_model(layout, "hand", model_dir)
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
@@ -283,7 +305,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
 
 def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
-                  headings: int = HEADINGS) -> LabelResult:
+                  headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN) -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -311,7 +333,7 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         rows = np.arange(b - a)[:, None]
         cm = m[rows, order]
         cp = np.where(cm[..., None], pos[a:b][rows, order], 0)
-        s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings)
+        s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings, retry_margin)
         lab = one_to_one(s, cm)
         if feats is None:
             feats = np.zeros((T, P, f.shape[2]), np.float32)

@@ -27,24 +27,11 @@ def add_arguments(p):
     p.add_argument("--no-solve", action="store_true", help="stop after labelling")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     p.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
-    from ..tracklets import TrackletParams
-    d = TrackletParams()
-    p.add_argument("--lambda-fet", type=float, default=d.lambda_fet, help="feature weight in tracklet edges (m)")
-    p.add_argument("--th-pos", type=float, default=d.th_pos, help="max step per 120 Hz frame (m)")
-    p.add_argument("--th-fet", type=float, default=d.th_fet, help="max feature cosine distance (0-2)")
-    p.add_argument("--q", type=float, default=d.q, help="L-q norm of tracklet confidences (0 vote, 1 sum)")
-    p.add_argument("--window", type=int, default=d.window, help="largest gap an edge bridges (120 Hz frames)")
+    from ..tracklets import add_tracklet_arguments
+    add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
                    help="labels less confident than this (0-1) are left unlabelled")
     p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
-
-
-def tracklet_params(args):
-    from ..tracklets import TrackletParams
-    params = TrackletParams(lambda_fet=args.lambda_fet, th_pos=args.th_pos, th_fet=args.th_fet,
-                            q=args.q, window=args.window)
-    params.check()
-    return params
 
 
 def take_name(path):
@@ -213,9 +200,10 @@ def run(args) -> int:
     if not 0.0 <= args.null_threshold <= 1.0:
         raise RomoError(f"--null-threshold must be in 0..1, got {args.null_threshold}")
     from ..layouts import load_layout
+    from ..tracklets import tracklet_params_from_args
     load_layout(args.layout)  # a bad layout is one error up front, not one per take
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
-               "blend": args.blend, "params": tracklet_params(args), "max_fill_gap": args.max_fill_gap,
+               "blend": args.blend, "params": tracklet_params_from_args(args), "max_fill_gap": args.max_fill_gap,
                "null_threshold": args.null_threshold}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0

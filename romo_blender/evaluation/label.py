@@ -26,7 +26,9 @@ import time
 import numpy as np
 
 from ..errors import RomoError
+from ..labelling import HEADINGS, RETRY_MARGIN
 from ..layouts import load_layout
+from ..tracklets import add_tracklet_arguments, tracklet_params_from_args
 
 HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D"
 
@@ -42,6 +44,11 @@ def add_arguments(p):
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
     p.add_argument("--models", default=None, help="model folder (default models/)")
     p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
+    p.add_argument("--headings", type=int, default=HEADINGS,
+                   help=f"heading candidates of the flip guard (default {HEADINGS}; 1 = alignment only)")
+    p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
+                   help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
+    add_tracklet_arguments(p)
 
 
 def parse_seeds(text):
@@ -98,6 +105,8 @@ def run(args) -> dict:
     from ..labelling import label_capture
 
     t0 = time.time()
+    opts = dict(per_frame=args.per_frame, model_dir=args.models, headings=args.headings,
+                retry_margin=args.retry_margin, tracklet_params=tracklet_params_from_args(args))
     trues, preds, frames = [], [], 0
     label_s = 0.0
     if args.synth:
@@ -106,7 +115,7 @@ def run(args) -> dict:
         for seed in parse_seeds(args.seeds):
             take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise)
             t1 = time.time()
-            res = label_capture(take.capture, layout, per_frame=args.per_frame, model_dir=args.models)
+            res = label_capture(take.capture, layout, **opts)
             label_s += time.time() - t1
             truth = take.truth["point_marker"].astype(np.int64)
             present = truth != -2
@@ -129,7 +138,7 @@ def run(args) -> dict:
         pos, truth = _shuffle(cap.positions, truth, np.random.default_rng(args.shuffle_seed))
         blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
         t1 = time.time()
-        res = label_capture(blind, layout, per_frame=args.per_frame, model_dir=args.models)
+        res = label_capture(blind, layout, **opts)
         label_s += time.time() - t1
         present = truth != -2
         trues.append(truth[present])
@@ -140,5 +149,7 @@ def run(args) -> dict:
     true, pred = np.concatenate(trues), np.concatenate(preds)
     out = {"layout": layout.name, **metrics(true, pred, layout), "frames": frames,
            "per_frame": bool(args.per_frame), **source,
+           "headings": args.headings, "retry_margin": args.retry_margin,
+           "tracklets": None if args.per_frame else vars(opts["tracklet_params"]),
            "label_fps": round(frames / max(label_s, 1e-9), 1), "seconds": round(time.time() - t0, 1)}
     return out

@@ -222,6 +222,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     t0 = time.time()
     last_eval = t0
     best_state = {k: v.clone() for k, v in model.state_dict().items()}
+    if os.path.isfile(ckpt) and not fresh and "best_model" in c:
+        best_state = c["best_model"]  # --minutes 0 re-exports the best model so far
     metrics = evaluate(stage, model, val) if state["step"] else {"score": -1e9}
     losses = []
     while True:

@@ -48,13 +48,19 @@ class LocalAggregation(nn.Module):
         d = d + (1.0 - mask)[:, None, :] * 1e6 + torch.eye(P, dtype=x.dtype)[None] * 1e5
         idx = torch.topk(-d, self.k, dim=-1).indices  # [B, P, k]
         flat = idx + (torch.arange(B)[:, None, None] * P)
-        nb = h.reshape(B * P, C)[flat.reshape(-1)].reshape(B, P, self.k, C)
-        nmask = mask.reshape(B * P)[flat.reshape(-1)].reshape(B, P, self.k, 1)
-        ctr = h[:, :, None, :].expand(B, P, self.k, C)
-        e = self.mlp(torch.cat([ctr, nb - ctr], -1))
-        e = e + (1.0 - nmask) * NEG  # padded neighbours never win the max
-        y = e.max(2).values
-        y = torch.where(y < NEG / 2, torch.zeros_like(y), y)  # a point with no real neighbour
+        nmask = mask.reshape(B * P)[flat.reshape(-1)].reshape(B, P, self.k) > 0.5
+        # a padded neighbour (fewer than k real points) is replaced by the nearest one: a
+        # repeated neighbour leaves the max unchanged, and no edge needs a mask term
+        flat = torch.where(nmask, flat, flat[..., :1]).permute(2, 0, 1)  # [k, B, P]
+        # mlp(cat[h_i, h_j - h_i]) with its first layer split: W [h_i, h_j - h_i] =
+        # (W_a - W_b) h_i + W_b h_j, so that layer runs per point, not per edge;
+        # edges laid out [k, B, P, C] so the max over neighbours reduces whole slices
+        first, act, second = self.mlp
+        w_a, w_b = first.weight[:, :C], first.weight[:, C:]
+        own = h @ (w_a - w_b).t() + first.bias
+        other = (h @ w_b.t()).reshape(B * P, C)[flat.reshape(-1)].reshape(self.k, B, P, C)
+        y = second(act(own[None] + other)).amax(0)
+        y = y * nmask[..., :1].to(y.dtype)  # a point with no real neighbour gets nothing
         return x + y
 
 
