@@ -19,12 +19,6 @@ from .jobs import JobOperator, threaded
 from .take_store import capture_for_collection, stage_collection, store_array, take_collection, take_frames
 
 
-def _solve(capture, layout, max_gap, progress):
-    result = solve_capture(capture, layout, max_gap=max_gap)
-    progress(1, 1)  # a cancel pressed meanwhile stops here, before any Blender data
-    return result
-
-
 def write_solve(take, layout, result):
     """Armature + bake for a solve result; returns a one-line summary."""
     bones = rig_from_skeleton(result.skeleton)
@@ -47,12 +41,8 @@ def write_solve(take, layout, result):
             f"{mean_mm:.1f} mm, {int(result.filled.sum()) if result.filled is not None else 0} samples gap-filled")
 
 
-class ROMO_OT_solve(JobOperator, bpy.types.Operator):
-    """Solve the take's labelled markers to a skeleton and bake its animation"""
-
-    bl_idname = "romo.solve"
-    bl_label = "Solve"
-    bl_options = {"REGISTER", "UNDO"}
+class SolveJob(JobOperator):
+    """The solve step's work (kept apart from the registered class, like LabelJob)."""
 
     def prepare(self, context):
         self._take = take_collection(context)
@@ -67,10 +57,19 @@ class ROMO_OT_solve(JobOperator, bpy.types.Operator):
         self._max_gap = context.scene.romo.max_fill_gap
 
     def job(self, context):
-        return threaded(_solve, self._markers, self._layout, self._max_gap)
+        # a cancel stops the worker at the next stage boundary, before any Blender data
+        return threaded(solve_capture, self._markers, self._layout, max_gap=self._max_gap)
 
     def apply(self, context, result):
         return write_solve(self._take, self._layout, result)
+
+
+class ROMO_OT_solve(SolveJob, bpy.types.Operator):
+    """Solve the take's labelled markers to a skeleton and bake its animation"""
+
+    bl_idname = "romo.solve"
+    bl_label = "Solve"
+    bl_options = {"REGISTER", "UNDO"}
 
 
 CLASSES = (ROMO_OT_solve,)

@@ -296,20 +296,23 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
-                  measured: Optional[np.ndarray] = None) -> SolveResult:
+                  measured: Optional[np.ndarray] = None, progress=None) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
     per-frame network estimates over time before IK (0 = per-frame, as the paper).
     ``refine_iters``: Gauss-Newton iterations after the hybrid IK on the ``measured``
     markers (default ``visible``) at per-take calibrated offsets, with the network joints
-    as a prior (0 = the paper's hybrid solve alone)."""
+    as a prior (0 = the paper's hybrid solve alone). ``progress(done, total)`` is called
+    between the stages (networks, IK, refinement), where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    progress = progress or (lambda done, total: None)
     model = model or SolverModel(layout, model_dir)
     t0 = time.perf_counter()
     T = len(markers)
     pred = model.predict(markers, visible)
     t_net = time.perf_counter() - t0
+    progress(2, 4)
     Jest, E, tw, off_t, active = assemble(pred, model.specs, T)
     # frames with almost no body markers hold the nearest solvable frame's estimates
     ok = np.asarray(visible, bool)[:, model.specs["body"].markers].sum(1) >= MIN_BODY_MARKERS
@@ -331,6 +334,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                       rebase=rebase, limits=limits)
     Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
     root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
+    progress(3, 4)
     t_ref = time.perf_counter()
     if refine_iters > 0:
         from .baseline_solve import refine
@@ -341,6 +345,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
+    progress(4, 4)
     now = time.perf_counter()
     metrics = {"frames": T, "held_frames": int((~ok).sum()), "network_s": t_net, "refine_s": now - t_ref,
                "total_s": now - t0, "frames_per_s": T / max(now - t0, 1e-9)}
@@ -349,10 +354,10 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
 
 def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
-                  smooth: float = 0.0, refine_iters: int = REFINE_ITERS) -> SolveResult:
+                  smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
-    stay flagged in ``SolveResult.filled``."""
+    stay flagged in ``SolveResult.filled``. ``progress(done, total)``: see solve_markers."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     X, F = capture_markers(capture, layout)
     measured = np.isfinite(X).all(-1) & ~F
@@ -360,9 +365,11 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
     if fill:
         X, method, report = fill_markers(X, layout, measured=measured, max_gap=max_gap)
         F = F | (method > 0)
+    if progress is not None:
+        progress(1, 4)
     vis = np.isfinite(X).all(-1)
     res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth,
-                        refine_iters=refine_iters, measured=measured)
+                        refine_iters=refine_iters, measured=measured, progress=progress)
     res.markers, res.filled, res.measured = X, F, measured
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
     return res

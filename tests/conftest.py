@@ -102,6 +102,17 @@ def import_synthetic_take(tmp_path, name, frames, seed):
     return bpy.data.collections[name], truth
 
 
+LABEL_MODELS = ["production_align", "production_seg", "production_body", "production_hand"]
+
+
+@pytest.fixture
+def label_models():
+    """Skips where the shipped production labelling networks are absent."""
+    missing = [n for n in LABEL_MODELS if not os.path.isfile(os.path.join(ROOT, "models", n + ".onnx"))]
+    if missing:
+        pytest.skip(f"labelling models not built: {', '.join(missing)}")
+
+
 @pytest.fixture
 def labelled_take(scene, tmp_path):
     """A take imported from C3D whose labels are the generator's truth (no network needed)."""

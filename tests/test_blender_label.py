@@ -1,21 +1,11 @@
 """Label, swap fix and re-label through the operators, with the shipped networks."""
 
-import os
-
 import numpy as np
 import pytest
 
-from conftest import ROOT, addon_module, import_synthetic_take
+from conftest import addon_module, import_synthetic_take
 
 pytestmark = pytest.mark.blender
-NEEDED = ["production_align", "production_seg", "production_body", "production_hand"]
-
-
-@pytest.fixture
-def label_models():
-    missing = [n for n in NEEDED if not os.path.isfile(os.path.join(ROOT, "models", n + ".onnx"))]
-    if missing:
-        pytest.skip(f"labelling models not built: {', '.join(missing)}")
 
 
 @pytest.fixture
@@ -57,10 +47,10 @@ def test_label_swap_and_relabel(label_models, synthetic_take):
     assert bpy.ops.romo.swap_labels() == {"FINISHED"}
     assert bpy.ops.romo.relabel() == {"FINISHED"}
     fixed = LabelState.load(coll)
-    for m in (a, b):  # the two swapped markers now match the truth wherever they are labelled
-        sel = vis & (fixed.labels == m)
-        assert (truth[sel] == m).mean() > 0.99
-    assert accuracy(fixed.labels, truth, vis) >= acc - 0.01
+    for m in (a, b):  # the two swapped markers match the truth on every frame again
+        np.testing.assert_array_equal(fixed.labels[vis] == m, truth[vis] == m)
+    # and nothing else got worse: the take is as right as before the injected swap
+    assert accuracy(fixed.labels, truth, vis) >= acc
 
 
 def test_process_file_operator_writes_everything(label_models, scene, tmp_path):
