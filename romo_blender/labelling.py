@@ -122,6 +122,10 @@ def hand_mirror_map(layout: Layout) -> np.ndarray:
     return np.array(out, dtype=np.int64)
 
 
+SINGLE = "single"  # the SOMA-style baseline: one network for every marker, no alignment or segmentation
+PIPELINES = ("romo", SINGLE)
+
+
 def stages(layout: Layout):
     """Model stages a layout needs: align, seg (only with hands), body, hand (only with hands)."""
     has_hands = len(layout.part_markers("right_hand")) > 0
@@ -134,6 +138,8 @@ def stage_labels(layout: Layout, stage: str):
         return [layout.names[i] for i in layout.part_markers("body")]
     if stage == "hand":
         return [layout.names[i] for i in layout.part_markers("right_hand")]
+    if stage == SINGLE:
+        return list(layout.names)
     return None
 
 
@@ -187,8 +193,8 @@ def _run(sess, pts, mask):
 class LabelResult:
     labels: np.ndarray  # int32 [T, P]: layout index, -1 null or absent
     confidence: np.ndarray  # float32 [T, P]: probability of the chosen label (null's if null), NaN absent
-    scores: np.ndarray  # float32 [T, P, N + 1]: Sinkhorn probabilities, last column null; 0 absent
-    features: np.ndarray  # float32 [T, P, F]: per-point network features (0 absent)
+    scores: np.ndarray  # float16 [T, P, N + 1]: Sinkhorn probabilities, last column null; 0 absent
+    features: np.ndarray  # float16 [T, P, F]: per-point network features (0 absent)
     parts: np.ndarray  # int8 [T, P]: segmentation (0 body, 1 left, 2 right), -1 absent
     heading: np.ndarray  # float32 [T, 3, 3]: the alignment rotation per frame
     per_frame: bool = True
@@ -249,6 +255,23 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     return dict(scores=scores, feats=feats, parts=parts, R=R, pk=pk, fit=fit)
 
 
+def single_network_frames(points, mask, layout, model_dir=None):
+    """The baseline: every marker labelled by one network on the centred world cloud (no
+    alignment, no segmentation), as SOMA does. Same outputs as ``label_frames``."""
+    B, P = mask.shape
+    if P < MIN_POINTS:
+        points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
+        mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
+    pts, _ = centre(points.astype(np.float32), mask)
+    sess, _ = load_model(layout, SINGLE, model_dir)
+    z, f = _run(sess, pts, mask)
+    scores = np.where(mask[..., None], np.exp(z[:, :-1]), 0).astype(np.float32)
+    lab = scores.argmax(2)
+    parts = np.where(mask & (lab < layout.n_markers), layout.part_index[np.minimum(lab, layout.n_markers - 1)], -1)
+    R = np.tile(np.eye(3, dtype=np.float32), (B, 1, 1))
+    return scores[:, :P], f[:, :P], parts[:, :P].astype(np.int8), R
+
+
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
                  headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
@@ -305,13 +328,17 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
 
 def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
-                  headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN) -> LabelResult:
+                  headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN,
+                  pipeline: str = "romo") -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
     and run ``chunk`` at a time. ``per_frame=False`` labels through tracklets using the
     per-point features and Sinkhorn scores. ``progress(done, total)`` is called per chunk.
+    ``pipeline="single"`` runs the single-network baseline instead (evaluation only).
     """
+    if pipeline not in PIPELINES:
+        raise RomoError(f"unknown labelling pipeline {pipeline!r} (use {' or '.join(PIPELINES)})")
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     pos = np.asarray(capture.positions, dtype=np.float32)
     T, P = pos.shape[:2]
@@ -319,7 +346,9 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
     vis = np.isfinite(pos).all(2)
     labels = np.full((T, P), -1, np.int32)
     conf = np.full((T, P), np.nan, np.float32)
-    scores = np.zeros((T, P, N + 1), np.float32)
+    # a take's scores and features are stored float16 (a 10-minute take's would take 3.7 GB
+    # in float32); the tracklet stage computes with them in float32, batch by batch
+    scores = np.zeros((T, P, N + 1), np.float16)
     parts = np.full((T, P), -1, np.int8)
     heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
     feats = None
@@ -333,10 +362,13 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         rows = np.arange(b - a)[:, None]
         cm = m[rows, order]
         cp = np.where(cm[..., None], pos[a:b][rows, order], 0)
-        s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings, retry_margin)
+        if pipeline == SINGLE:
+            s, f, pt, R = single_network_frames(cp, cm, layout, model_dir)
+        else:
+            s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings, retry_margin)
         lab = one_to_one(s, cm)
         if feats is None:
-            feats = np.zeros((T, P, f.shape[2]), np.float32)
+            feats = np.zeros((T, P, f.shape[2]), np.float16)
         r, c = np.nonzero(cm)
         dst = order[r, c]
         scores[a + r, dst] = s[r, c]
@@ -347,7 +379,7 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         if progress is not None:
             progress(b, T)
     if feats is None:
-        feats = np.zeros((T, P, 1), np.float32)
+        feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
     result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
     if not per_frame:
@@ -363,7 +395,7 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
 def _confidence(scores, labels, vis):
     N = scores.shape[2] - 1
     col = np.where(labels >= 0, labels, N)
-    c = np.take_along_axis(scores, col[..., None], 2)[..., 0]
+    c = np.take_along_axis(scores, col[..., None], 2)[..., 0].astype(np.float32)
     return np.where(vis, c, np.nan).astype(np.float32)
 
 

@@ -78,6 +78,40 @@ def test_onnx_export_matches_torch(tmp_path):
             assert np.mean(d < 1e-4) >= 0.5 and d.max() < 0.05
 
 
+def _edgeconv_reference(layer, x, mask):
+    """LocalAggregation as written in the paper: mlp([h_i, h_j - h_i]) on every edge,
+    padded neighbours masked out of the max, zero where a point has no real neighbour."""
+    import torch
+    from romo_blender.training.nets import NEG
+    B, P, C = x.shape
+    h = layer.norm(x)
+    sq = (h * h).sum(-1)
+    d = sq[:, :, None] + sq[:, None, :] - 2.0 * h @ h.transpose(1, 2)
+    d = d + (1.0 - mask)[:, None, :] * 1e6 + torch.eye(P)[None] * 1e5
+    idx = torch.topk(-d, layer.k, dim=-1).indices
+    nb = torch.stack([h[b][idx[b]] for b in range(B)])
+    nmask = torch.stack([mask[b][idx[b]] for b in range(B)])[..., None]
+    ctr = h[:, :, None].expand(-1, -1, layer.k, -1)
+    e = layer.mlp(torch.cat([ctr, nb - ctr], -1)) + (1.0 - nmask) * NEG
+    y = e.max(2).values
+    return x + torch.where(y < NEG / 2, torch.zeros_like(y), y)
+
+
+def test_local_aggregation_matches_the_edge_formula():
+    torch = pytest.importorskip("torch")
+    from romo_blender.training.nets import LocalAggregation
+    torch.manual_seed(2)
+    layer = LocalAggregation(16, 4).eval()
+    x = torch.randn(3, 9, 16)
+    mask = torch.ones(3, 9)
+    mask[1, 6:] = 0  # padding
+    mask[2, 3:] = 0  # fewer real points than neighbours
+    with torch.no_grad():
+        got, want = layer(x, mask), _edgeconv_reference(layer, x, mask)
+    real = mask > 0.5
+    torch.testing.assert_close(got[real], want[real], atol=1e-5, rtol=1e-5)
+
+
 # ---------------------------------------------------------------- numpy / onnxruntime side
 
 def test_one_to_one_keeps_best_point():
@@ -136,6 +170,47 @@ def test_label_capture_deterministic_and_shapes():
     truth = take.truth["point_marker"]
     present = truth >= 0
     assert np.mean(a.labels[present] == truth[present]) > 0.6  # sanity only; eval label measures
+
+
+@needs_models
+def test_heading_guard_only_reruns_poor_frames():
+    fb = _frames(n=24, noise="production")
+    fit = lambda s, parts: np.where(parts == 0, 1 - s[..., -1], 0).sum(1) / np.maximum((parts == 0).sum(1), 1)
+    s1, _, p1, R1 = L.label_frames(fb.points, fb.mask, PROD, headings=1)
+    sg, _, pg, Rg = L.label_frames(fb.points, fb.mask, PROD)  # default guard
+    sa, _, pa, Ra = L.label_frames(fb.points, fb.mask, PROD, retry_margin=-1.0)  # every turn, every frame
+    assert np.all(fit(sg, pg) >= fit(s1, p1) - 1e-6)  # a retry only ever replaces a worse fit
+    assert np.all(fit(sa, pa) >= fit(sg, pg) - 1e-6)
+    # turns are multiples of 90 degrees about +Z from the aligned heading
+    rel = np.einsum("bji,bjk->bik", R1, Ra)
+    ang = np.degrees(np.arctan2(rel[:, 1, 0], rel[:, 0, 0])) % 90
+    assert np.all(np.minimum(ang, 90 - ang) < 1e-3)
+    with pytest.raises(RomoError, match="pipeline"):
+        L.label_capture(_take_capture(), PROD, pipeline="soma")
+
+
+def _take_capture():
+    from romo_blender.synth import generate_take
+    return generate_take(PROD, n_frames=8, seed=8).capture
+
+
+@needs_models
+def test_eval_label_rows_and_sweep_from_one_network_pass():
+    import argparse
+    from romo_blender.evaluation import label as ev_label, sweep
+    p = argparse.ArgumentParser()
+    ev_label.add_arguments(p)
+    rows = ev_label.run(p.parse_args(["--synth", "--seeds", "1000", "--frames", "60", "--compare"]))["rows"]
+    assert set(rows) == {"per_frame", "positions_only", "tracklets"}
+    assert all(0 <= r["body_f1"] <= 100 and 0 <= r["hand_f1"] <= 100 for r in rows.values())
+    p = argparse.ArgumentParser()
+    sweep.add_arguments(p)
+    out = sweep.run(p.parse_args(["--seeds", "2000", "--frames", "60", "--noise", "grab", "--lambda-fet", "0,0.2",
+                                  "--th-pos", "0.08", "--th-fet", "0.5", "--q", "1", "--window", "4"]))
+    assert out["grid_points"] == 2 and out["current_defaults"] is not None
+    assert out["best"]["objective"] >= out["current_defaults"]["objective"]
+    with pytest.raises(RomoError, match="--window"):
+        sweep.run(p.parse_args(["--window", "four"]))
 
 
 @needs_models

@@ -97,7 +97,9 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     X = tr["markers"].copy()
     X[tr["occluded"]] = np.nan
     cap = Capture(positions=X, labels=list(L.names), frame_rate=120.0)
-    res = solve_capture(cap, L)
+    calls = []
+    res = solve_capture(cap, L, progress=lambda done, total: calls.append(done / total))
+    assert calls == sorted(calls) and len(calls) >= 3 and calls[-1] == 1.0  # stage by stage: Esc stops between
     T = cap.n_frames
     assert res.rotations.shape == (T, 52, 4) and res.root_translation.shape == (T, 3)
     assert res.offsets.shape == (52, 3)

@@ -6,7 +6,7 @@ import json
 HELP = "evaluate a stage against ground truth or real captures"
 
 # Each name is a module in romo_blender.evaluation.
-TARGETS = ["synth", "label", "solve"]
+TARGETS = ["synth", "label", "sweep", "solve"]
 
 
 def add_arguments(p):

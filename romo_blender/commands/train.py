@@ -13,7 +13,9 @@ def add_arguments(p):
     sub = p.add_subparsers(dest="what", metavar="WHAT", required=True)
     t = sub.add_parser("label", help="alignment, segmentation and part labelling networks")
     t.add_argument("--layout", default="production", help="layout name or .toml (default production)")
-    t.add_argument("--stages", default="all", help="comma list of align,seg,body,hand (default: all the layout needs)")
+    t.add_argument("--stages", default="all",
+                   help="comma list of align,seg,body,hand (default: all the layout needs), or single "
+                        "(the one-network baseline, for eval label --pipeline single)")
     t.add_argument("--minutes", type=float, default=10.0, help="training budget per stage in minutes (default 10)")
     t.add_argument("--batch", type=int, default=64, help="frames per step (default 64)")
     t.add_argument("--lr", type=float, default=1e-3)
@@ -44,7 +46,7 @@ def run_label(args) -> int:
         import torch  # only the training command needs it
     except ImportError:
         raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
-    from ..labelling import stages
+    from ..labelling import SINGLE, stages
     from ..layouts import load_layout
     from ..training.label import train_stage
 
@@ -52,7 +54,7 @@ def run_label(args) -> int:
     layout = load_layout(args.layout)
     wanted = stages(layout) if args.stages == "all" else [s.strip() for s in args.stages.split(",")]
     for s in wanted:
-        if s not in stages(layout):
+        if s not in stages(layout) + [SINGLE]:
             raise RomoError(f"stage {s!r} is not used by layout {layout.name!r} (it uses {', '.join(stages(layout))})")
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,

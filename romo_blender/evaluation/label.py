@@ -18,15 +18,17 @@ Metrics (percent), over every present point sample:
   labelled null.
 
 Hand keys are null for a layout without hands. Default: through tracklets;
-``--per-frame``: the per-frame network labels only.
+``--per-frame``: the per-frame network labels only; ``--compare``: the three rows of the
+labelling table (per frame, tracklets on positions only, full tracklets) under ``rows``.
 """
 
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import RomoError
-from ..labelling import HEADINGS, RETRY_MARGIN
+from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN
 from ..layouts import load_layout
 from ..tracklets import add_tracklet_arguments, tracklet_params_from_args
 
@@ -42,12 +44,17 @@ def add_arguments(p):
     p.add_argument("--seeds", default="1000-1019", help="seed range A-B or comma list (default 1000-1019)")
     p.add_argument("--frames", type=int, default=1200, help="frames per synthetic take (default 1200)")
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
+    p.add_argument("--compare", action="store_true",
+                   help="rows per_frame, positions_only (lambda_fet 0) and tracklets from one network pass")
     p.add_argument("--models", default=None, help="model folder (default models/)")
     p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
     p.add_argument("--headings", type=int, default=HEADINGS,
                    help=f"heading candidates of the flip guard (default {HEADINGS}; 1 = alignment only)")
     p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
                    help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
+    p.add_argument("--pipeline", choices=PIPELINES, default="romo",
+                   help="romo (alignment, segmentation, part networks) or single (the one-network "
+                        "baseline in the style of SOMA; train label --stages single)")
     add_tracklet_arguments(p)
 
 
@@ -100,56 +107,85 @@ def _shuffle(positions, truth, rng):
     return positions[rows, perm], truth[rows, perm]
 
 
-def run(args) -> dict:
-    from ..capture import Capture
-    from ..labelling import label_capture
+@dataclass
+class Case:
+    """One take to label blind and its truth (int64 [T, P]: marker, -1 null, -2 absent)."""
 
-    t0 = time.time()
-    opts = dict(per_frame=args.per_frame, model_dir=args.models, headings=args.headings,
-                retry_margin=args.retry_margin, tracklet_params=tracklet_params_from_args(args))
-    trues, preds, frames = [], [], 0
-    label_s = 0.0
+    capture: object
+    truth: np.ndarray
+
+
+def load_cases(args):
+    """(layout, [Case], description of the source) for ``--synth`` or ``--c3d`` arguments."""
+    from ..capture import Capture
     if args.synth:
         from ..synth import generate_take
         layout = load_layout(args.layout or "production")
+        cases = []
         for seed in parse_seeds(args.seeds):
             take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise)
-            t1 = time.time()
-            res = label_capture(take.capture, layout, **opts)
-            label_s += time.time() - t1
-            truth = take.truth["point_marker"].astype(np.int64)
-            present = truth != -2
-            trues.append(truth[present])
-            preds.append(res.labels[present])
-            frames += take.capture.n_frames
-        source = {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(parse_seeds(args.seeds))}
+            cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
+        return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases)}
+    from ..c3d_io import read_c3d
+    layout = load_layout(args.layout or "cmu41")
+    cap = read_c3d(args.c3d)
+    idx = {n: i for i, n in enumerate(layout.names)}
+    truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
+    missing = [n for n in layout.names if n not in cap.labels]
+    if len(missing) == layout.n_markers:
+        raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
+    vis = np.isfinite(cap.positions).all(2)
+    truth = np.where(vis, truth_col[None], -2)
+    pos, truth = _shuffle(cap.positions, truth, np.random.default_rng(args.shuffle_seed))
+    blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
+    return layout, [Case(blind, truth)], {"source": args.c3d,
+                                          "unlabelled_or_unknown_points": sum(1 for l in cap.labels if l not in idx),
+                                          "layout_markers_absent": missing}
+
+
+def label_cases(cases, layout, **opts):
+    """Per-frame LabelResults of every case and the seconds the networks took."""
+    from ..labelling import label_capture
+    t = time.time()
+    results = [label_capture(c.capture, layout, per_frame=True, **opts) for c in cases]
+    return results, time.time() - t
+
+
+def through_tracklets(case, result, params):
+    """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does)."""
+    from ..tracklets import label_tracklets
+    pos = np.asarray(case.capture.positions, np.float32)
+    labels, _, _ = label_tracklets(pos, result.features, result.scores, case.capture.frame_rate, params)
+    return labels
+
+
+def score(cases, labels, layout) -> dict:
+    present = [c.truth != -2 for c in cases]
+    true = np.concatenate([c.truth[m] for c, m in zip(cases, present)])
+    pred = np.concatenate([np.asarray(l)[m] for l, m in zip(labels, present)])
+    return metrics(true, pred, layout)
+
+
+def run(args) -> dict:
+    t0 = time.time()
+    params = tracklet_params_from_args(args)
+    layout, cases, source = load_cases(args)
+    results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
+                                   retry_margin=args.retry_margin, pipeline=args.pipeline)
+    frames = sum(c.capture.n_frames for c in cases)
+    common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": args.headings,
+              "retry_margin": args.retry_margin, "label_fps": round(frames / max(label_s, 1e-9), 1)}
+    per_frame = score(cases, [r.labels for r in results], layout)
+    if args.compare:  # the labelling table's rows from one network pass
+        rows = {"per_frame": per_frame}
+        for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params)):
+            rows[name] = score(cases, [through_tracklets(c, r, p) for c, r in zip(cases, results)], layout)
+        return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
+    if args.per_frame:
+        out = {**per_frame, "per_frame": True, "tracklets": None}
     else:
-        from ..c3d_io import read_c3d
-        layout = load_layout(args.layout or "cmu41")
-        cap = read_c3d(args.c3d)
-        idx = {n: i for i, n in enumerate(layout.names)}
-        truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
-        n_star = sum(1 for l in cap.labels if l not in idx)
-        missing = [n for n in layout.names if n not in cap.labels]
-        if len(missing) == layout.n_markers:
-            raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
-        vis = np.isfinite(cap.positions).all(2)
-        truth = np.where(vis, truth_col[None], -2)
-        pos, truth = _shuffle(cap.positions, truth, np.random.default_rng(args.shuffle_seed))
-        blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
-        t1 = time.time()
-        res = label_capture(blind, layout, **opts)
-        label_s += time.time() - t1
-        present = truth != -2
-        trues.append(truth[present])
-        preds.append(res.labels[present])
-        frames = cap.n_frames
-        source = {"source": args.c3d, "unlabelled_or_unknown_points": n_star,
-                  "layout_markers_absent": missing}
-    true, pred = np.concatenate(trues), np.concatenate(preds)
-    out = {"layout": layout.name, **metrics(true, pred, layout), "frames": frames,
-           "per_frame": bool(args.per_frame), **source,
-           "headings": args.headings, "retry_margin": args.retry_margin,
-           "tracklets": None if args.per_frame else vars(opts["tracklet_params"]),
-           "label_fps": round(frames / max(label_s, 1e-9), 1), "seconds": round(time.time() - t0, 1)}
-    return out
+        t = time.time()
+        labels = [through_tracklets(c, r, params) for c, r in zip(cases, results)]
+        common["label_fps"] = round(frames / max(label_s + time.time() - t, 1e-9), 1)
+        out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params)}
+    return {"layout": layout.name, **out, **common, "seconds": round(time.time() - t0, 1)}

@@ -1,7 +1,8 @@
 """Training of the labelling stages on on-the-fly synthetic frames.
 
 Stages: ``align`` (heading rotation), ``seg`` (body / left / right hand), ``body`` and
-``hand`` (part labellers; the left hand is mirrored onto the right-hand network).
+``hand`` (part labellers; the left hand is mirrored onto the right-hand network), and
+``single``: the SOMA-style baseline, one labeller for every marker of the world cloud.
 Each stage trains on ground-truth inputs of the earlier stages, perturbed the way the
 earlier stage errs (heading off by a few degrees; ghosts go to the part of their nearest
 marker, as the segmentation does with them).
@@ -25,6 +26,7 @@ CONFIGS = {
     "seg": dict(c=48, layers=4, heads=4, k=8),
     "body": dict(c=64, layers=4, heads=4, k=8, iters=10),
     "hand": dict(c=64, layers=4, heads=4, k=6, iters=10),
+    L.SINGLE: dict(c=64, layers=4, heads=4, k=8, iters=10),  # the baseline: the body labeller's size
 }
 NOISE_MIX = ("production", "grab")
 YAW_NOISE_DEG = (5.0, 20.0, 0.3)  # heading error fed to later stages: sd 5 deg, 30% of frames sd 20 deg
@@ -81,6 +83,8 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
         Q = axis_angle(np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], 1), ang)
         pts = np.where(mask[..., None], np.einsum("bij,bpj->bpi", Q, pts), 0).astype(np.float32)
         root = Q @ root
+    if stage == L.SINGLE:  # the baseline sees the centred world cloud: no alignment, no parts
+        return dict(pts=pts, mask=mask, target=np.where(mask, lab, -2))
     R = L.heading_matrix(root) if align == "heading" else root.astype(np.float32)
     if stage == "align":
         return dict(pts=pts, mask=mask, target=R)
