@@ -3,7 +3,7 @@ parameter dataclasses, and the add-on preferences holding their defaults."""
 
 import bpy
 from bl_operators.presets import AddPresetBase
-from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import DEFAULT_NULL_THRESHOLD
@@ -60,11 +60,15 @@ class StepSettings:
     max_fill_gap: IntProperty(
         name="Max Fill Gap", default=60, min=0, soft_max=600,
         description="Gaps longer than this many frames are left open instead of filled before solving")
+    repair_flips: BoolProperty(
+        name="Repair Flips", default=True,
+        description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
+                    "2400 deg/s and back within 0.35 s) by interpolating their neighbours, then fit to the markers")
 
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
 STEP_SETTINGS = ("layout", "layout_file", "lambda_fet", "th_pos", "th_fet", "q", "window",
-                 "null_threshold", "max_fill_gap")
+                 "null_threshold", "max_fill_gap", "repair_flips")
 
 
 class RomoSettings(StepSettings, bpy.types.PropertyGroup):

@@ -55,10 +55,12 @@ class SolveJob(JobOperator):
         if self._markers is None or self._markers.n_points == 0:
             raise RomoError(f"take '{self._take.name}' has no labelled markers")
         self._max_gap = context.scene.romo.max_fill_gap
+        self._repair_flips = context.scene.romo.repair_flips
 
     def job(self, context):
         # a cancel stops the worker at the next stage boundary, before any Blender data
-        return threaded(solve_capture, self._markers, self._layout, max_gap=self._max_gap)
+        return threaded(solve_capture, self._markers, self._layout, max_gap=self._max_gap,
+                        repair_flips=self._repair_flips)
 
     def apply(self, context, result):
         return write_solve(self._take, self._layout, result)

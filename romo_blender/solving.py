@@ -27,7 +27,9 @@ from .blas import single_thread_blas
 from .capture import Capture
 from .errors import RomoError
 from .gap_fill import FillReport, capture_markers, fill_markers
-from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, skeleton_from_offsets, solve_ik)
+from .flip_repair import find_spikes, repair_spikes
+from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
+                        skeleton_from_offsets, solve_ik)
 from .layouts import Layout, load_layout
 from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, PARENTS, RIGHT_HAND,
                        Skeleton, forward_kinematics, make_skeleton)
@@ -296,14 +298,18 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
-                  measured: Optional[np.ndarray] = None, progress=None) -> SolveResult:
+                  measured: Optional[np.ndarray] = None, progress=None,
+                  repair_flips: bool = True) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
     per-frame network estimates over time before IK (0 = per-frame, as the paper).
     ``refine_iters``: Gauss-Newton iterations after the hybrid IK on the ``measured``
     markers (default ``visible``) at per-take calibrated offsets, with the network joints
-    as a prior (0 = the paper's hybrid solve alone). ``progress(done, total)`` is called
+    as a prior (0 = the paper's hybrid solve alone). ``repair_flips``: short rotation
+    spikes of the per-frame solve are replaced by slerps of their sound neighbours before
+    the refinement (flip_repair; the count is ``metrics["repaired_frames"]``).
+    ``progress(done, total)`` is called
     between the stages (networks, IK, refinement), where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
@@ -334,6 +340,10 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                       rebase=rebase, limits=limits)
     Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
     root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
+    spikes = find_spikes(matrix_to_quaternion(L), frame_rate) if repair_flips else np.zeros((T, 1), bool)
+    if spikes.any():
+        L = quaternion_to_matrix(repair_spikes(matrix_to_quaternion(L), spikes))
+        G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     progress(3, 4)
     t_ref = time.perf_counter()
     if refine_iters > 0:
@@ -347,14 +357,15 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     q = continuous_quaternions(matrix_to_quaternion(L))
     progress(4, 4)
     now = time.perf_counter()
-    metrics = {"frames": T, "held_frames": int((~ok).sum()), "network_s": t_net, "refine_s": now - t_ref,
+    metrics = {"frames": T, "held_frames": int((~ok).sum()), "repaired_frames": int(spikes.any(1).sum()), "network_s": t_net, "refine_s": now - t_ref,
                "total_s": now - t0, "frames_per_s": T / max(now - t0, 1e-9)}
     return SolveResult(root, q, skel, Pj, frame_rate, L, G, Jest, metrics=metrics)
 
 
 def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
-                  smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None) -> SolveResult:
+                  smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
+                  repair_flips: bool = True) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
     stay flagged in ``SolveResult.filled``. ``progress(done, total)``: see solve_markers."""
@@ -369,7 +380,8 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
         progress(1, 4)
     vis = np.isfinite(X).all(-1)
     res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth,
-                        refine_iters=refine_iters, measured=measured, progress=progress)
+                        refine_iters=refine_iters, measured=measured, progress=progress,
+                        repair_flips=repair_flips)
     res.markers, res.filled, res.measured = X, F, measured
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
     return res

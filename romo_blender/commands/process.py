@@ -32,6 +32,7 @@ def add_arguments(p):
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
                    help="labels less confident than this (0-1) are left unlabelled")
     p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
+    p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
 
 
 def take_name(path):
@@ -77,7 +78,8 @@ def label_and_solve(path, outdir, options):
         from ..bvh_write import write_bvh
         from ..solving import flip_frames, marker_residuals, solve_capture
         t = time.perf_counter()
-        res = solve_capture(markers, layout, max_gap=options["max_fill_gap"])
+        res = solve_capture(markers, layout, max_gap=options["max_fill_gap"],
+                            repair_flips=options.get("repair_flips", True))
         timings["solve_s"] = time.perf_counter() - t
         out_bvh = os.path.join(outdir, f"{name}.bvh")
         write_bvh(out_bvh, res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
@@ -146,6 +148,7 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
     settings.lambda_fet, settings.th_pos, settings.th_fet, settings.q, settings.window = (
         p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
     settings.null_threshold, settings.max_fill_gap = options["null_threshold"], options["max_fill_gap"]
+    settings.repair_flips = options.get("repair_flips", True)
     state = label_state.LabelState(take, layout, raw, labels, confidence, None, tracklet_ids)
     state.rebuild(bpy.context)
     if solved is not None:
@@ -204,7 +207,7 @@ def run(args) -> int:
     load_layout(args.layout)  # a bad layout is one error up front, not one per take
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": tracklet_params_from_args(args), "max_fill_gap": args.max_fill_gap,
-               "null_threshold": args.null_threshold}
+               "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

@@ -17,6 +17,8 @@ def add_arguments(p):
     p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
     p.add_argument("--no-fk-correction", action="store_true",
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
+    p.add_argument("--no-flip-repair", action="store_true",
+                   help="keep short rotation flips of the per-frame solve (default: repaired, see flip_repair)")
     p.add_argument("--units", default="cm", choices=["m", "cm", "mm"], help="BVH units (default cm)")
     p.add_argument("--z-up", action="store_true", help="keep Blender's Z-up axes in the BVH (default Y up)")
     p.add_argument("--npz", metavar="FILE.npz", help="also save the solve (root, quaternions w,x,y,z, offsets, "
@@ -46,7 +48,8 @@ def run(args) -> int:
     layout = load_layout(args.layout)
     cap = read_c3d(args.input)
     res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
-                        fk_correction=not args.no_fk_correction, model_dir=args.models)
+                        fk_correction=not args.no_fk_correction, model_dir=args.models,
+                        repair_flips=not args.no_flip_repair)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:
         save_npz(args.npz, res)

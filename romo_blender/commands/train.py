@@ -29,6 +29,9 @@ def add_arguments(p):
                    help="canonical frame: heading (about +Z) or the root's full rotation (default heading)")
     t.add_argument("--tilt-prob", type=float, default=0.0,
                    help="share of frames turned about a horizontal axis (flips, lying; default 0)")
+    t.add_argument("--no-local", action="store_true",
+                   help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
+                        "folders of its own)")
     t.set_defaults(_train=run_label)
     try:  # training/ is left out of the extension zip
         from ..training import solve_cli
@@ -56,8 +59,11 @@ def run_label(args) -> int:
     for s in wanted:
         if s not in stages(layout) + [SINGLE]:
             raise RomoError(f"stage {s!r} is not used by layout {layout.name!r} (it uses {', '.join(stages(layout))})")
+    if args.no_local and set(wanted) & {"align", "seg"}:
+        raise RomoError("--no-local ablates the labellers' local aggregation: use it with --stages body, hand or single")
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
-                    eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob)
+                    eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
+                    local=not args.no_local)
     return 0

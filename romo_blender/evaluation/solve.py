@@ -145,6 +145,7 @@ def _real_summary(res, layout_name):
     return {"marker_residual_cm": float(np.nanmean(resid) * 100),
             "marker_residual_p95_cm": float(np.nanpercentile(resid, 95) * 100),
             "flip_frames": flip_frames(res),
+            "flip_repaired_frames": int(res.metrics.get("repaired_frames", 0)),
             "bone_length_std_cm": float(fk_len.std(0).max() * 100),
             "estimated_bone_length_std_cm": float(est_len.std(0).mean() * 100),
             "real_frames": res.n_frames, "real_frames_per_s": float(res.metrics["frames_per_s"])}

@@ -34,8 +34,10 @@ YAW_NOISE_DEG = (5.0, 20.0, 0.3)  # heading error fed to later stages: sd 5 deg,
 CHECKPOINTS = "checkpoints"
 
 
-def build(stage, layout):
+def build(stage, layout, local=True):
     cfg = dict(CONFIGS[stage])
+    if not local:  # the ablation of Table 2: attention layers only
+        cfg["local"] = False
     if stage == "align":
         return AlignNet(**cfg), cfg
     if stage == "seg":
@@ -202,10 +204,10 @@ def export_onnx(stage, model, path):
 
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
-                align="heading", tilt_prob=0.0):
+                align="heading", tilt_prob=0.0, local=True):
     layout = load_layout(layout_name)
     torch.manual_seed(seed)
-    model, cfg = build(stage, layout)
+    model, cfg = build(stage, layout, local)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=5e-5)
     os.makedirs(ckpt_dir, exist_ok=True)
     ckpt = os.path.join(ckpt_dir, f"{layout.name}_{stage}.pt")
@@ -280,7 +282,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         "align_target": align,
         "mirror": "left hand mirrored (x -> -x) onto the right-hand label order" if stage == "hand" else None,
         "architecture": {"type": type(model).__name__, **cfg,
-                         "blocks": "alternating self-attention / local aggregation (kNN in feature space)"},
+                         "blocks": "alternating self-attention / local aggregation (kNN in feature space)"
+                         if cfg.get("local", True) else "self-attention only (local aggregation ablated)"},
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "training": {"steps": state["step"], "minutes": round(state["seconds"] / 60, 1), "batch_frames": batch,
                      "lr": lr, "optimizer": "Adam wd 5e-5, cosine per run", "seed": seed,

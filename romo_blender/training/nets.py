@@ -145,9 +145,9 @@ class LabelNet(nn.Module):
     """Part labeller: per-point features [B, P, C] and Sinkhorn log-probabilities
     [B, P + 1, N + 1] (last row / column: unmatched labels / null)."""
 
-    def __init__(self, n_labels, c=96, layers=6, heads=4, k=8, iters=10):
+    def __init__(self, n_labels, c=96, layers=6, heads=4, k=8, iters=10, local=True):
         super().__init__()
-        self.backbone = Backbone(c, layers, heads, k)
+        self.backbone = Backbone(c, layers, heads, k, local)
         self.head = nn.Linear(c, n_labels)
         self.null = nn.Parameter(torch.tensor(1.0))
         self.iters = iters

@@ -1,0 +1,106 @@
+"""Repair of short rotation flips in a solved take.
+
+The solver networks estimate every frame on its own. On poses far from their
+training data (a somersault's tuck, a handstand) a joint's twist or a child's
+estimate can jump for a few frames: the local rotation turns by 100-180 degrees
+and back, which no real joint does at 120 Hz. Such a spike is found per joint as
+a frame whose rotation is far from the temporal median of its neighbourhood (a
+median keeps genuine fast ramps intact and removes spikes shorter than half its
+window), and is replaced by the slerp between the nearest sound frames on each
+side. A deviation alone is not enough (a quick wave of the hand is one too): the
+run of deviating frames must also hold a turn faster than any joint turns, the
+jump into or out of a flip. The marker refinement that follows the IK then fits the
+repaired pose to the markers. Classic solvers offer the same "flip filter".
+"""
+
+import numpy as np
+
+WINDOW_S = 0.35  # median window: spikes up to ~20 frames at 120 Hz are found
+MAX_DEVIATION_DEG = 30.0  # a frame this far from its window's median may be a spike...
+MAX_TURN_DEG_S = 2400.0  # ...if its run holds a turn faster than joints turn (20 deg per 120 Hz frame)
+CHUNK = 2048  # frames per median block (memory: CHUNK x joints x 4 x window)
+
+
+def _unit(q):
+    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+
+
+def _aligned(q):
+    """Signs flipped along time so consecutive quaternions lie in one hemisphere."""
+    q = np.array(q, dtype=np.float64, copy=True)
+    if len(q) > 1:
+        sign = np.cumprod(np.where(np.sum(q[1:] * q[:-1], -1) < 0, -1.0, 1.0), axis=0)
+        q[1:] *= sign[..., None]
+    return q
+
+
+def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
+    """Component-wise running median (odd ``window``, edges repeated) of sign-aligned
+    quaternions [T, J, 4], renormalised: a robust reference pose per frame."""
+    q = _aligned(q)
+    r = window // 2
+    pad = np.concatenate([np.repeat(q[:1], r, 0), q, np.repeat(q[-1:], r, 0)])
+    out = np.empty_like(q)
+    for a in range(0, len(q), CHUNK):
+        b = min(len(q), a + CHUNK)
+        win = np.lib.stride_tricks.sliding_window_view(pad[a:b + 2 * r], window, axis=0)
+        out[a:b] = np.median(win, axis=-1)
+    return _unit(out)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of unit quaternions [..., 4] by fractions t [...]."""
+    d = np.sum(q0 * q1, -1)
+    q1 = np.where(d[..., None] < 0, -q1, q1)
+    d = np.abs(d).clip(-1, 1)
+    th = np.arccos(d)
+    s = np.sin(th)
+    small = s < 1e-6
+    w0 = np.where(small, 1 - t, np.sin((1 - t) * th) / np.where(small, 1, s))
+    w1 = np.where(small, t, np.sin(t * th) / np.where(small, 1, s))
+    return _unit(w0[..., None] * q0 + w1[..., None] * q1)
+
+
+def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX_DEVIATION_DEG,
+                window_s: float = WINDOW_S, max_turn_deg_s: float = MAX_TURN_DEG_S) -> np.ndarray:
+    """bool [T, J]: frames whose joint rotation is a spike (see module docstring)."""
+    T = len(q)
+    window = max(3, int(round(window_s * frame_rate)) | 1)
+    if T < window:
+        return np.zeros(q.shape[:2], bool)
+    q = _aligned(_unit(np.asarray(q, dtype=np.float64)))
+    med = median_rotations(q, window)
+    far = np.degrees(2 * np.arccos(np.abs(np.sum(q * med, -1)).clip(0, 1))) > max_deviation_deg
+    turn = np.zeros(far.shape)
+    turn[1:] = np.degrees(2 * np.arccos(np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1))) * frame_rate
+    # a frame's speed test covers the step into it and the step out of it
+    fast = (turn > max_turn_deg_s) | (np.concatenate([turn[1:], np.zeros((1,) + turn.shape[1:])]) > max_turn_deg_s)
+    # keep the runs of deviating frames (per joint) that hold a fast step
+    run = np.cumsum(np.concatenate([far[:1], far[1:] & ~far[:-1]]), axis=0) * far  # run ids, 0 = not far
+    J = far.shape[1]
+    ids = run + np.arange(J) * (T + 1)
+    hit = np.zeros(J * (T + 1), bool)
+    hit[ids[far & fast]] = True
+    return far & hit[ids]
+
+
+def repair_spikes(q: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Quaternions [T, J, 4] with each joint's ``bad`` frames replaced by the slerp between
+    its nearest sound frames before and after (held at the take's ends)."""
+    q = _unit(np.asarray(q, dtype=np.float64))
+    T, J = bad.shape
+    out = q.copy()
+    t = np.arange(T)
+    for j in np.flatnonzero(bad.any(0)):
+        good = np.flatnonzero(~bad[:, j])
+        if len(good) == 0:
+            continue
+        k = np.searchsorted(good, t)
+        lo = good[np.clip(k - 1, 0, len(good) - 1)]
+        hi = good[np.clip(k, 0, len(good) - 1)]
+        lo = np.where(t < good[0], hi, lo)
+        hi = np.where(t > good[-1], lo, hi)
+        frac = np.where(hi > lo, (t - lo) / np.maximum(hi - lo, 1), 0.0)
+        sel = bad[:, j]
+        out[sel, j] = slerp(q[lo[sel], j], q[hi[sel], j], frac[sel])
+    return out
