@@ -112,6 +112,19 @@ def test_local_aggregation_matches_the_edge_formula():
     torch.testing.assert_close(got[real], want[real], atol=1e-5, rtol=1e-5)
 
 
+def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
+    pytest.importorskip("torch")
+    from romo_blender.cli import main
+    from romo_blender.synth import MotionPool
+    from romo_blender.training.label import make_batch
+    batch = lambda: make_batch(PROD, "hand", np.random.default_rng(4), 16, "grab",
+                               pool=MotionPool(np.random.default_rng(5), size=256))
+    a, b = batch(), batch()  # how every run of a stage gets the same validation frames
+    np.testing.assert_array_equal(a["pts"], b["pts"])
+    np.testing.assert_array_equal(a["target"], b["target"])
+    assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
+
+
 # ---------------------------------------------------------------- numpy / onnxruntime side
 
 def test_one_to_one_keeps_best_point():

@@ -18,7 +18,7 @@ import torch
 
 from .. import labelling as L
 from ..layouts import load_layout
-from ..synth import noise_config, sample_frames
+from ..synth import MotionPool, noise_config, sample_frames
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
 CONFIGS = {
@@ -67,7 +67,7 @@ def axis_angle(axis, angle):
     return (np.eye(3)[None] + s * K + (1 - c) * K @ K).astype(np.float32)
 
 
-def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0):
+def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
@@ -75,7 +75,7 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
     about a random horizontal axis by up to 180 degrees (flips, cartwheels, lying down:
     poses the procedural motion doesn't make)."""
     cfg = noise_config(noise or NOISE_MIX[rng.integers(len(NOISE_MIX))])
-    fb = sample_frames(layout, n, rng, noise=cfg, frames_per_subject=8)
+    fb = sample_frames(layout, n, rng, noise=cfg, frames_per_subject=8, pool=pool)
     mask, lab = fb.mask, fb.labels.astype(np.int64)
     pts, _ = L.centre(fb.points, mask)
     root = fb.local_rot[:, 0]
@@ -221,8 +221,12 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         if state.get("mode", ["heading", 0.0]) != [align, tilt_prob]:
             state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = [align, tilt_prob]
-    vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
-    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob) for noise in NOISE_MIX for _ in range(val_frames // 256)]
+    # validation frames: their own random stream and pose pool, so every run of a stage
+    # validates on the same frames (and never trains on them)
+    vrng = np.random.default_rng(10_000 + seed)
+    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool)
+           for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     budget = minutes * 60.0
     t0 = time.time()

@@ -20,7 +20,7 @@ from torch import nn
 from .. import solving as S
 from ..layouts import load_layout
 from ..skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
-from ..synth import noise_config, sample_frames
+from ..synth import MotionPool, noise_config, sample_frames
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}
 LAMBDA = {"pos": 1.0, "tw": 10.0, "skel": 1.0}
@@ -103,8 +103,8 @@ def observed_markers(fb, n_markers):
     return X, fb.visible.copy()
 
 
-def make_batch(layout, specs, rng, n, noise="production"):
-    fb = sample_frames(layout, n, rng, noise=noise_config(noise), frames_per_subject=16, with_twist=True)
+def make_batch(layout, specs, rng, n, noise="production", pool=None):
+    fb = sample_frames(layout, n, rng, noise=noise_config(noise), frames_per_subject=16, with_twist=True, pool=pool)
     X, vis = observed_markers(fb, layout.n_markers)
     jit = rng.random(n) < JITTER_FRACTION
     X[jit] += rng.uniform(0, 1, (jit.sum(), 1, 1)) * JITTER_MAX * rng.uniform(-1, 1, (jit.sum(),) + X.shape[1:])
@@ -186,8 +186,10 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
                 done[p] = c["steps"].get(p, 0)
         log(f"resumed {ckpt} ({', '.join(f'{p} {n} steps' for p, n in done.items())})")
         seed = seed + 1000 * (1 + max(done.values(), default=0))  # new frames, not the same stream again
-    vrng = np.random.default_rng(10_000 + seed)  # validation frames: own stream, never trained on
-    val_np = [make_batch(layout, sub, vrng, 1024) for _ in range(2)]
+    # validation frames: own random stream and pose pool (the same frames every run, never trained on)
+    vrng = np.random.default_rng(10_000 + seed)
+    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
+    val_np = [make_batch(layout, sub, vrng, 1024, pool=vpool) for _ in range(2)]
     val = {p: [_t(b[p]) for b in val_np] for p in parts}
     rng = np.random.default_rng([seed, 1])
     data = make_batch(layout, sub, rng, chunk)
