@@ -59,6 +59,35 @@ class Subject:
         return self.skeleton.height
 
 
+_LIMB_CHILD = {"shoulder": "elbow", "elbow": "wrist", "hip": "knee", "knee": "ankle"}
+
+
+def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Marker offsets [M, 3] moved the way another lab would place the same marker set
+    (layout.placement): a limb marker in the middle of its bone (upper arm, forearm, thigh,
+    shank; not the joint markers) slides anywhere in ``segment_span`` of the bone's length
+    (HDM05 puts UPA and THI 10 cm higher than CMU), and the pelvis markers spread sideways
+    by a factor drawn from ``pelvis_width`` (HDM05's front waist markers are 1.4x CMU's)."""
+    pl = layout.placement
+    out = out.copy()
+    if "segment_span" in pl:
+        lo, hi = pl["segment_span"]
+        axes = bone_axes(skel)
+        for i, j in enumerate(layout.joints):
+            name = JOINT_NAMES[j]
+            child = _LIMB_CHILD.get(name.replace("left_", "").replace("right_", ""))
+            if child is None:
+                continue
+            length = float(np.linalg.norm(skel.offsets[JOINT_NAMES.index(name.replace(name.split("_")[-1], child))]))
+            along = float(out[i] @ axes[j]) / max(length, 1e-6)
+            if 0.15 < along < 0.85:  # a mid-bone marker, not one on a joint
+                out[i] += (rng.uniform(lo, hi) - along) * length * axes[j]
+    if "pelvis_width" in pl:
+        pelvis = np.asarray(layout.joints) == JOINT_NAMES.index("pelvis")
+        out[pelvis, 0] *= rng.uniform(*pl["pelvis_width"])
+    return out
+
+
 def place_markers(layout: Layout, skel: Skeleton, rng: Optional[np.random.Generator] = None,
                   tangential_sd: float = 0.0, skin_sd: float = 0.0, hand_factor: float = 0.25,
                   extra_sticks: Optional[np.ndarray] = None) -> np.ndarray:
@@ -80,6 +109,8 @@ def place_markers(layout: Layout, skel: Skeleton, rng: Optional[np.random.Genera
     normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
     sticks = layout.sticks + (0.0 if extra_sticks is None else extra_sticks)
     out = out + normal * sticks[:, None]
+    if rng is not None and layout.placement and rng.random() < layout.placement["probability"]:
+        out = lab_placement(layout, skel, out, rng)
     if rng is not None:
         spread = np.where(np.array([p != "body" for p in layout.parts]), hand_factor, 1.0)[:, None]
         tang = rng.normal(0.0, tangential_sd, off.shape) * spread

@@ -66,6 +66,10 @@ BAD = [
     ('[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\nstick = -1\n', "must not be negative"),
     ('[[marker]]\nname = "*3"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n', "name must be"),
     ('[[marker]\nname = "A"\n', "not valid TOML"),
+    ('[placement]\nsegment_span = [0.9, 0.2]\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
+     'part = "body"\n', "segment_span must satisfy"),
+    ('[placement]\nwidth = 1\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n',
+     "placement: unknown key"),
 ]
 
 
@@ -105,3 +109,15 @@ def test_cmu41_matches_real_take_labels_and_distances():
                 d = np.median(np.linalg.norm(real[:, a] - real[:, b], axis=1))
                 errs.append(abs(np.linalg.norm(gen[0, a] - gen[0, b]) / d - 1))
     assert np.median(errs) < 0.02 and max(errs) < 0.05
+
+
+def test_lab_placement_moves_mid_bone_markers_only():
+    from romo_blender.skeleton import make_skeleton
+    from romo_blender.synth import lab_placement
+    cmu = load_layout("cmu41")
+    assert cmu.placement["probability"] == 0.5 and load_layout("production").placement == {}
+    skel = make_skeleton(1.75)
+    moved = np.linalg.norm(lab_placement(cmu, skel, cmu.offsets, np.random.default_rng(1)) - cmu.offsets, axis=1)
+    names = {cmu.names[i] for i in np.flatnonzero(moved > 1e-9)}
+    assert {"LUPA", "RTHI", "LSHN", "RFRM", "LFWT", "RBWT"} <= names  # mid-bone limb and pelvis markers
+    assert not names & {"LKNE", "LANK", "LELB", "RWRA", "LFHD", "C7", "LSHO"}  # joint and trunk markers stay

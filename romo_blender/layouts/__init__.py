@@ -17,7 +17,8 @@ from ..skeleton import JOINT_INDEX, JOINT_NAMES
 
 PARTS = ("body", "left_hand", "right_hand")
 LAYOUT_DIR = os.path.dirname(os.path.abspath(__file__))
-_TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker"}
+_TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker", "placement"}
+_PLACEMENT_KEYS = {"probability", "segment_span", "pelvis_width"}
 _MARKER_KEYS = {"name", "joint", "offset", "part", "stick", "radius"}
 
 
@@ -32,6 +33,9 @@ class Layout:
     radii: np.ndarray  # float [M], marker radius
     reference_height: float = 1.75
     path: str = ""
+    # how other labs place this marker set (the generator's subjects vary with it):
+    # {"probability": p, "segment_span": [lo, hi], "pelvis_width": [lo, hi]}, empty = fixed
+    placement: dict = field(default_factory=dict)
     part_index: np.ndarray = field(init=False)  # int [M]: index into PARTS
 
     def __post_init__(self):
@@ -123,7 +127,30 @@ def parse_layout(data: dict, path: str = "<layout>") -> Layout:
         radii.append(_number(m.get("radius", radius), f"{where}: radius", path, True))
     return Layout(name=name, names=names, joints=np.array(joints, dtype=np.int64),
                   offsets=np.array(offsets, dtype=np.float64), parts=parts,
-                  sticks=np.array(sticks), radii=np.array(radii), reference_height=ref_h, path=path)
+                  sticks=np.array(sticks), radii=np.array(radii), reference_height=ref_h, path=path,
+                  placement=_placement(data.get("placement", {}), path))
+
+
+def _placement(table, path) -> dict:
+    """The optional [placement] table (see README.md beside this file), checked."""
+    if not isinstance(table, dict):
+        raise RomoError("placement must be a table", path)
+    bad = set(table) - _PLACEMENT_KEYS
+    if bad:
+        raise RomoError(f"placement: unknown key(s) {sorted(bad)} (expected {sorted(_PLACEMENT_KEYS)})", path)
+    out = {"probability": _number(table.get("probability", 0.5), "placement.probability", path, True)}
+    if out["probability"] > 1:
+        raise RomoError(f"placement.probability must be 0..1, got {out['probability']}", path)
+    for key, lo_min, hi_max in (("segment_span", 0.0, 1.0), ("pelvis_width", 0.5, 2.0)):
+        if key in table:
+            v = table[key]
+            if not isinstance(v, list) or len(v) != 2:
+                raise RomoError(f"placement.{key} must be [low, high]", path)
+            lo, hi = (_number(x, f"placement.{key}", path) for x in v)
+            if not lo_min <= lo <= hi <= hi_max:
+                raise RomoError(f"placement.{key} must satisfy {lo_min} <= low <= high <= {hi_max}, got {v}", path)
+            out[key] = [lo, hi]
+    return out if len(out) > 1 else {}
 
 
 def load_layout(name_or_path) -> Layout:
