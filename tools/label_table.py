@@ -1,0 +1,68 @@
+"""Print the README's labelling table (markdown) from the project's own evaluation.
+
+    python tools/label_table.py [--seeds 1000-1019] [--frames 300] [--json OUT.json]
+
+Each source is one ``eval label --compare`` run (rows: per frame, tracklets on
+positions only, full tracklets), plus the single-network baseline per frame where its
+model exists. Real takes come from ../shared/data/c3d/real and are skipped when absent.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from romo_blender.evaluation import label as ev  # noqa: E402
+from romo_blender.labelling import SINGLE, model_paths  # noqa: E402
+
+REAL = os.path.join(os.path.dirname(ROOT), "shared", "data", "c3d", "real")
+ROWS = (("per_frame", "per frame"), ("positions_only", "tracklets, positions only (lambda_fet 0)"),
+        ("tracklets", "tracklets (RoMo)"))
+
+
+def run(argv):
+    parser = argparse.ArgumentParser()
+    ev.add_arguments(parser)
+    return ev.run(parser.parse_args(argv))
+
+
+def fmt(v):
+    return "-" if v is None else f"{v:.2f}"
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", default="1000-1019")
+    p.add_argument("--frames", default="300")
+    p.add_argument("--json", default=None, help="also write every result to this file")
+    a = p.parse_args()
+    synth = ["--synth", "--seeds", a.seeds, "--frames", a.frames]
+    sources = [("synthetic production", synth + ["--noise", "production"]),
+               ("synthetic grab", synth + ["--noise", "grab"])]
+    for name, label in (("cmu_85_02.c3d", "real CMU 85_02 (cmu41)"), ("hdm05_mm_01-02_03_120.c3d", "real HDM05 (cmu41)")):
+        if os.path.isfile(os.path.join(REAL, name)):
+            sources.append((label, ["--c3d", os.path.join(REAL, name), "--layout", "cmu41"]))
+    results = {}
+    print("| data | labels | body F1 | body acc | hand F1 | hand acc | null acc |")
+    print("|---|---|---|---|---|---|---|")
+    for label, argv in sources:
+        out = results[label] = run(argv + ["--compare"])
+        if out["layout"] == "production" and all(os.path.isfile(f) for f in model_paths("production", SINGLE)):
+            base = results[label + " baseline"] = run(argv + ["--per-frame", "--pipeline", SINGLE])
+            out["rows"]["single_network"] = {k: base[k] for k in ("body_f1", "body_acc", "hand_f1", "hand_acc",
+                                                                   "null_acc")}
+        for key, text in ROWS + (("single_network", "single network, per frame (SOMA-style baseline)"),):
+            r = out["rows"].get(key)
+            if r is not None:
+                print(f"| {label} | {text} | {fmt(r['body_f1'])} | {fmt(r['body_acc'])} | {fmt(r['hand_f1'])} "
+                      f"| {fmt(r['hand_acc'])} | {fmt(r['null_acc'])} |", flush=True)
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(results, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
