@@ -17,6 +17,8 @@ def register():
             handlers.append(fn)
         if hasattr(mod, "register_props"):
             mod.register_props()
+        for fn in getattr(mod, "ON_REGISTER", ()):  # housekeeping at start-up
+            fn()
 
 
 def unregister():

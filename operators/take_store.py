@@ -23,10 +23,42 @@ def cache_dir(blend_path=None) -> str:
     if blend_path:
         base, _ = os.path.splitext(blend_path)
         return base + "_romo_cache"
+    return temp_cache_dir()
+
+
+def temp_cache_dir() -> str:
+    """Where caches of takes in an unsaved file live until its first save."""
     return os.path.join(tempfile.gettempdir(), "romo_cache")
 
 
 _PENDING = {}  # cache path -> the thread still writing it
+TEMP_CACHE_DAYS = 7  # unsaved sessions' caches older than this are removed at start-up
+
+
+def prune_temp_caches(max_age_days: float = TEMP_CACHE_DAYS, now=None) -> int:
+    """Delete temp-folder caches of unsaved sessions older than ``max_age_days``; returns
+    how many files went. Saved takes keep theirs beside the .blend and are never touched;
+    a recovered auto-save whose cache is gone re-reads its source C3D."""
+    import time
+    folder = temp_cache_dir()
+    now = time.time() if now is None else now
+    removed = 0
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return 0
+    for name in names:
+        path = os.path.join(folder, name)
+        try:
+            if name.endswith((".npz", ".npy")) and now - os.path.getmtime(path) > max_age_days * 86400:
+                os.remove(path)
+                removed += 1
+        except OSError:
+            pass  # another Blender may be using or removing it
+    return removed
+
+
+ON_REGISTER = (prune_temp_caches,)
 
 
 def _write_cache(capture, path):

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import write_raw_c3d
+from conftest import addon_module, write_raw_c3d
 
 pytestmark = pytest.mark.blender
 
@@ -174,3 +174,18 @@ def test_preferences_reset_and_presets(scene, tmp_path):
     assert bpy.ops.romo.settings_preset_add(name="wide gaps") == {"FINISHED"}
     presets = bpy.utils.preset_paths("romo/settings")
     assert any(os.path.isfile(os.path.join(p, "wide_gaps.py")) for p in presets)
+
+
+def test_old_temp_caches_are_pruned(blender, tmp_path):
+    take_store = addon_module("take_store")
+    folder = take_store.temp_cache_dir()
+    os.makedirs(folder, exist_ok=True)
+    old, new, other = (os.path.join(folder, n) for n in ("romo_test_old.npz", "romo_test_new.npy", "notes.txt"))
+    for p in (old, new, other):
+        open(p, "w").close()
+    os.utime(old, (0, 0))
+    os.utime(other, (0, 0))
+    assert take_store.prune_temp_caches() >= 1
+    assert not os.path.exists(old) and os.path.exists(new) and os.path.exists(other)  # only old caches go
+    os.remove(new)
+    os.remove(other)
