@@ -29,6 +29,9 @@ def add_arguments(p):
                    help="canonical frame: heading (about +Z) or the root's full rotation (default heading)")
     t.add_argument("--tilt-prob", type=float, default=0.0,
                    help="share of frames turned about a horizontal axis (flips, lying; default 0)")
+    t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
+                   help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
+                        "with it (default 5,20,0.3; match it to the alignment model's error)")
     t.add_argument("--no-local", action="store_true",
                    help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
                         "folders of its own)")
@@ -61,9 +64,15 @@ def run_label(args) -> int:
             raise RomoError(f"stage {s!r} is not used by layout {layout.name!r} (it uses {', '.join(stages(layout))})")
     if args.no_local and set(wanted) & {"align", "seg"}:
         raise RomoError("--no-local ablates the labellers' local aggregation: use it with --stages body, hand or single")
+    try:
+        yaw = tuple(float(v) for v in args.yaw_noise.split(","))
+    except ValueError:
+        yaw = ()
+    if len(yaw) != 3 or min(yaw) < 0 or yaw[2] > 1:
+        raise RomoError(f"--yaw-noise: expected SD,SD_WIDE,SHARE (degrees, degrees, 0-1), got {args.yaw_noise!r}")
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
-                    local=not args.no_local)
+                    local=not args.no_local, yaw_noise=yaw)
     return 0

@@ -67,7 +67,8 @@ def axis_angle(axis, angle):
     return (np.eye(3)[None] + s * K + (1 - c) * K @ K).astype(np.float32)
 
 
-def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None):
+def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None,
+               yaw_noise=YAW_NOISE_DEG):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
@@ -90,7 +91,7 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
     R = L.heading_matrix(root) if align == "heading" else root.astype(np.float32)
     if stage == "align":
         return dict(pts=pts, mask=mask, target=R)
-    sd = np.where(rng.random(n) < YAW_NOISE_DEG[2], YAW_NOISE_DEG[1], YAW_NOISE_DEG[0])
+    sd = np.where(rng.random(n) < yaw_noise[2], yaw_noise[1], yaw_noise[0])
     Rn = R @ L.yaw_matrices(np.radians(rng.standard_normal(n) * sd))
     if align == "root":  # the root-frame alignment also errs in tilt
         ax = rng.standard_normal((n, 3))
@@ -204,7 +205,7 @@ def export_onnx(stage, model, path):
 
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
-                align="heading", tilt_prob=0.0, local=True):
+                align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG):
     layout = load_layout(layout_name)
     torch.manual_seed(seed)
     model, cfg = build(stage, layout, local)
@@ -218,14 +219,14 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
-        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob]:
+        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob, list(yaw_noise)]:
             state["best"] = -1e9  # scores under another canonical frame / data don't compare
-    state["mode"] = [align, tilt_prob]
+    state["mode"] = [align, tilt_prob, list(yaw_noise)]
     # validation frames: their own random stream and pose pool, so every run of a stage
     # validates on the same frames (and never trains on them)
     vrng = np.random.default_rng(10_000 + seed)
     vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
-    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool)
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise)
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     budget = minutes * 60.0
@@ -243,7 +244,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         frac = el / budget
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
-        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob)
+        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, yaw_noise=yaw_noise)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -292,7 +293,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         "training": {"steps": state["step"], "minutes": round(state["seconds"] / 60, 1), "batch_frames": batch,
                      "lr": lr, "optimizer": "Adam wd 5e-5, cosine per run", "seed": seed,
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
-                     "yaw_noise_deg": list(YAW_NOISE_DEG) if stage != "align" else None,
+                     "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob, "data": "romo_blender.synth.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
