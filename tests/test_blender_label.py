@@ -34,6 +34,7 @@ def test_label_swap_and_relabel(label_models, synthetic_take):
     assert {o.name: o.animation_data.action.name for o in bpy.data.collections["synthetic raw"].objects} == raw_before
     # inject a swap of two labels from frame 200, as a tracker's mistake
     a, b = state.layout.names.index("LKNE"), state.layout.names.index("RKNE")
+    before = state.labels.copy()
     wrong = state.labels.copy()
     wrong[200:][state.labels[200:] == a] = b
     wrong[200:][state.labels[200:] == b] = a
@@ -47,8 +48,11 @@ def test_label_swap_and_relabel(label_models, synthetic_take):
     assert bpy.ops.romo.swap_labels() == {"FINISHED"}
     assert bpy.ops.romo.relabel() == {"FINISHED"}
     fixed = LabelState.load(coll)
-    for m in (a, b):  # the two swapped markers match the truth on every frame again
-        np.testing.assert_array_equal(fixed.labels[vis] == m, truth[vis] == m)
+    agree = lambda labels, m: np.mean((labels[vis] == m) == (truth[vis] == m))
+    for m in (a, b):  # the two swapped markers match the truth again, at least as well as the
+        # networks' own labels did before the swap (a sample or two they miss on their own)
+        assert agree(fixed.labels, m) >= agree(before, m) >= 0.999
+        assert agree(wrong, m) < 0.99  # (the injected swap was far from that)
     # and nothing else got worse: the take is as right as before the injected swap
     assert accuracy(fixed.labels, truth, vis) >= acc
 
