@@ -59,7 +59,8 @@ class LocalAggregation(nn.Module):
         w_a, w_b = first.weight[:, :C], first.weight[:, C:]
         own = h @ (w_a - w_b).t() + first.bias
         other = (h @ w_b.t()).reshape(B * P, C)[flat.reshape(-1)].reshape(self.k, B, P, C)
-        y = second(act(own[None] + other)).amax(0)
+        # the second layer's bias is the same on every edge: added after the max
+        y = (act(own[None] + other) @ second.weight.t()).amax(0) + second.bias
         y = y * nmask[..., :1].to(y.dtype)  # a point with no real neighbour gets nothing
         return x + y
 
