@@ -106,6 +106,17 @@ def gather_part(points, mask, sel, mirror=False, min_points=MIN_POINTS):
     return pts, m, np.where(m, order, -1)
 
 
+def with_context(points, mask, sel, others, radius):
+    """``sel`` [B, P] plus the ``others`` points within ``radius`` (m) of the part's median.
+    A hand cloud alone, centred, does not show which way the hand faces; the wrist and
+    forearm markers next to it do, so the hand labeller sees them too (as points it must
+    leave unlabelled)."""
+    sel = sel & mask
+    c = masked_median(points, sel)
+    near = np.linalg.norm(points - c[:, None], axis=-1) < radius
+    return sel | (others & mask & near & sel.any(1, keepdims=True))
+
+
 def hand_mirror_map(layout: Layout) -> np.ndarray:
     """For each left-hand marker (layout order) the position of its right-hand twin in
     the right-hand label order; a RomoError when the hands don't pair by L/R prefix."""
@@ -224,12 +235,14 @@ def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(lab < N, lab, -1).astype(np.int32)
 
 
-def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats):
-    """Run one part network and scatter its probabilities / features into the frame arrays."""
-    q, qm, idx = gather_part(pts, mask, sel, mirror)
+def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None):
+    """Run one part network and scatter its probabilities / features into the frame arrays.
+    ``context`` [B, P]: extra points the network sees but does not label (not scattered)."""
+    q, qm, idx = gather_part(pts, mask, sel if context is None else sel | context, mirror)
     z, f = _run(sess, q, qm)
     prob = np.exp(z[:, :-1])  # drop the dustbin row
-    r, c = np.nonzero(qm)
+    own = qm & np.take_along_axis(sel, np.clip(idx, 0, sel.shape[1] - 1), 1)
+    r, c = np.nonzero(own)
     dst = idx[r, c]
     scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
     feats[r, dst] = f[r, c]
@@ -317,10 +330,12 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
             out[k][retry[won]] = alt[k][src]
     scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
     if "hand" in st:
-        sess, _ = load_model(layout, "hand", model_dir)
+        sess, hcard = load_model(layout, "hand", model_dir)
+        radius = hcard.get("hand_context_m")  # models trained with wrist context say so
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
-        _part(sess, pk, mask, parts == 1, True, left, N, scores, feats)
-        _part(sess, pk, mask, parts == 2, False, layout.part_markers("right_hand"), N, scores, feats)
+        for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
+            ctx = None if not radius else with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
+            _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx)
     scores[~mask] = 0
     parts = np.where(mask, parts, -1).astype(np.int8)
     return scores[:, :P], feats[:, :P], parts[:, :P], R

@@ -185,6 +185,32 @@ def test_label_capture_deterministic_and_shapes():
     assert np.mean(a.labels[present] == truth[present]) > 0.6  # sanity only; eval label measures
 
 
+def test_hand_context_is_seen_but_not_labelled():
+    pts = np.zeros((1, 6, 3), np.float32)
+    pts[0, :3, 0] = [0.50, 0.52, 0.54]  # a hand
+    pts[0, 3] = [0.42, 0, 0]  # a wrist marker next to it
+    pts[0, 4] = [0.0, 0, 0]  # the body far away
+    mask = np.array([[1, 1, 1, 1, 1, 0]], bool)
+    hand = np.array([[1, 1, 1, 0, 0, 0]], bool)
+    body = ~hand
+    ctx = L.with_context(pts, mask, hand, body, 0.15) & ~hand
+    assert ctx[0].tolist() == [False, False, False, True, False, False]
+
+    class Session:  # stands in for onnxruntime: every point gets label 0, feature = its x
+        def run(self, _, feeds):
+            q = feeds["points"]
+            B, Q = q.shape[:2]
+            z = np.full((B, Q + 1, 3), -30.0, np.float32)
+            z[:, :Q, 0] = 0.0
+            return z, np.repeat(q[..., :1], 4, 2)
+
+    N = 2
+    scores, feats = np.zeros((1, 6, N + 1), np.float32), np.zeros((1, 6, 4), np.float32)
+    L._part(Session(), pts, mask, hand, False, np.array([0, 1]), N, scores, feats, ctx)
+    assert scores[0, :3, 0].tolist() == [1.0, 1.0, 1.0]  # the hand's points are scored
+    assert not scores[0, 3:].any() and not feats[0, 3:].any()  # the context point is not
+
+
 @needs_models
 def test_heading_guard_only_reruns_poor_frames():
     fb = _frames(n=24, noise="production")

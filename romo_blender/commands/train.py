@@ -32,6 +32,9 @@ def add_arguments(p):
     t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
                    help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
                         "with it (default 5,20,0.3; match it to the alignment model's error)")
+    t.add_argument("--hand-context", type=float, default=None, metavar="M",
+                   help="hand stage: body points within M metres of a hand join its cloud as context "
+                        "(default 0.15; 0 = the hand points alone)")
     t.add_argument("--no-local", action="store_true",
                    help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
                         "folders of its own)")
@@ -74,5 +77,6 @@ def run_label(args) -> int:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
-                    local=not args.no_local, yaw_noise=yaw)
+                    local=not args.no_local, yaw_noise=yaw,
+                    **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

@@ -32,6 +32,7 @@ NOISE_MIX = ("production", "grab")
 YAW_NOISE_DEG = (5.0, 20.0, 0.3)  # heading error fed to later stages: sd 5 deg, 30% of frames sd 20 deg
 # (the alignment networks err ~10 deg on average after short training)
 CHECKPOINTS = "checkpoints"
+HAND_CONTEXT_M = 0.15  # body points this close to a hand's median join its cloud as context
 
 
 def build(stage, layout, local=True):
@@ -68,7 +69,7 @@ def axis_angle(axis, angle):
 
 
 def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None,
-               yaw_noise=YAW_NOISE_DEG):
+               yaw_noise=YAW_NOISE_DEG, hand_context=HAND_CONTEXT_M):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
@@ -109,7 +110,10 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
     for p, mirror, cols in jobs:
         to_local = np.full(layout.n_markers + 2, -1, np.int64)  # index -1/-2 wrap to the tail
         to_local[cols] = np.arange(len(cols))
-        q, qm, idx = L.gather_part(pts, mask, part == p, mirror)
+        sel = part == p
+        if stage == "hand" and hand_context:  # wrist/forearm points, to be left unlabelled
+            sel = L.with_context(pts, mask, sel, part == 0, hand_context)
+        q, qm, idx = L.gather_part(pts, mask, sel, mirror)
         ql = np.where(qm, to_local[np.take_along_axis(lab, np.maximum(idx, 0), 1)], -2)
         out.append((q, qm, ql))
     Q = max(o[0].shape[1] for o in out)
@@ -205,7 +209,8 @@ def export_onnx(stage, model, path):
 
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
-                align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG):
+                align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
+                hand_context=HAND_CONTEXT_M):
     layout = load_layout(layout_name)
     torch.manual_seed(seed)
     model, cfg = build(stage, layout, local)
@@ -219,14 +224,14 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
-        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob, list(yaw_noise)]:
+        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob, list(yaw_noise), hand_context]:
             state["best"] = -1e9  # scores under another canonical frame / data don't compare
-    state["mode"] = [align, tilt_prob, list(yaw_noise)]
+    state["mode"] = [align, tilt_prob, list(yaw_noise), hand_context]
     # validation frames: their own random stream and pose pool, so every run of a stage
     # validates on the same frames (and never trains on them)
     vrng = np.random.default_rng(10_000 + seed)
     vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
-    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise)
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context)
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     budget = minutes * 60.0
@@ -244,7 +249,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         frac = el / budget
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
-        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, yaw_noise=yaw_noise)
+        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, yaw_noise=yaw_noise,
+                       hand_context=hand_context)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -286,6 +292,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         "normalisation": L.NORMALISATION,
         "align_target": align,
         "mirror": "left hand mirrored (x -> -x) onto the right-hand label order" if stage == "hand" else None,
+        "hand_context_m": hand_context if stage == "hand" and hand_context else None,
         "architecture": {"type": type(model).__name__, **cfg,
                          "blocks": "alternating self-attention / local aggregation (kNN in feature space)"
                          if cfg.get("local", True) else "self-attention only (local aggregation ablated)"},
