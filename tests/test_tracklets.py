@@ -89,10 +89,10 @@ def test_k_partite_constraints(noisy, noisy_result):
 
 def test_clean_take_gives_one_tracklet_per_trajectory():
     take = marker_take(frames=900, markers=70, seed=4, ghosts=0, gaps_per_s=0, with_confidences=False)
-    # Short occlusions (within the window) are bridged.
+    # Short occlusions (within a 4-frame window) are bridged.
     for m, t0 in ((3, 100), (17, 400), (40, 401), (60, 700)):
         take.positions[t0:t0 + 2][take.truth[t0:t0 + 2] == m] = np.nan
-    trk = build_tracklets(take.positions, take.features, take.frame_rate)
+    trk = build_tracklets(take.positions, take.features, take.frame_rate, TrackletParams(window=4))
     assert trk.count == 70 and purity(trk.ids(), take.truth) == 0
 
 
