@@ -40,8 +40,8 @@ class TrackletParams:
     motion at 60, 120 or 240 Hz.
 
     lambda_fet: metres. Weight of the feature distance in the edge weight
-        w = |p_i - p_j| + lambda_fet * (1 - cos(f_i, f_j)); with 0.1 a cosine
-        distance of 0.1 costs as much as 1 cm. Distances enter w as metres per
+        w = |p_i - p_j| + lambda_fet * (1 - cos(f_i, f_j)); with 0.2 a cosine
+        distance of 0.1 costs as much as 2 cm. Distances enter w as metres per
         120 Hz frame step (distance * rate / 120). 0 ignores the features
         (positions only, th_fet unused).
     th_pos: metres per 120 Hz frame step; edges longer than
@@ -51,8 +51,7 @@ class TrackletParams:
     th_fet: cosine distance in [0, 2]; edges between less similar features are dropped.
     q: L-q norm of the tracklet confidences; 0 = voting, 1 = sum.
     window: largest frame gap an edge may bridge, in 120 Hz frames
-        (1 = adjacent frames only, the sweep's choice: bridging gaps joins more
-        wrong points than it saves; 4 bridges occlusions of up to 3 frames).
+        (1 = adjacent frames only; 4 bridges occlusions of up to 3 frames).
     split_run: a tracklet is cut where its per-frame labels change for good
         to another label held for at least this many 120 Hz frames; a burst
         that returns to the first label, or a null run, is not a change
@@ -63,13 +62,15 @@ class TrackletParams:
         fast markers passing close ones, about twice the clustering time.
     """
 
-    # defaults from `eval sweep` (216 grid points, validation seeds 2000-2005, production and
-    # grab noise, 2026-12-13 models): objective 98.34 against 97.74 for the earlier 0.2/0.5/4
-    lambda_fet: float = 0.1
+    # `eval sweep` on 6 validation takes per noise preferred lambda_fet 0.1, th_fet 1.0,
+    # window 1 (objective 98.34 vs 97.74), but those lost on the held-out takes (production
+    # tracklet hand F1 98.27 vs 98.87): too few validation takes to choose; kept as below
+    # until a sweep on more takes (docs in README, "Tracklet parameters")
+    lambda_fet: float = 0.2
     th_pos: float = 0.08
-    th_fet: float = 1.0
+    th_fet: float = 0.5
     q: float = 1.0
-    window: int = 1
+    window: int = 4
     split_run: int = 20
     candidates: int = 4
     motion: bool = False
