@@ -35,9 +35,9 @@ def _aligned(q):
 
 
 def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
-    """Component-wise running median (odd ``window``, edges repeated) of sign-aligned
-    quaternions [T, J, 4], renormalised: a robust reference pose per frame."""
-    q = _aligned(q)
+    """Component-wise running median (odd ``window``, edges repeated) of quaternions
+    [T, J, 4] already sign-aligned along time (``_aligned``), renormalised: a robust
+    reference pose per frame."""
     r = window // 2
     pad = np.concatenate([np.repeat(q[:1], r, 0), q, np.repeat(q[-1:], r, 0)])
     out = np.empty_like(q)

@@ -268,13 +268,20 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     return dict(scores=scores, feats=feats, parts=parts, R=R, pk=pk, fit=fit)
 
 
+def _pad_to_min_points(points, mask):
+    """Frames padded with masked rows to MIN_POINTS (kNN needs more points than neighbours)."""
+    B, P = mask.shape
+    if P >= MIN_POINTS:
+        return points, mask
+    return (np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1),
+            np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1))
+
+
 def single_network_frames(points, mask, layout, model_dir=None):
     """The baseline: every marker labelled by one network on the centred world cloud (no
     alignment, no segmentation), as SOMA does. Same outputs as ``label_frames``."""
     B, P = mask.shape
-    if P < MIN_POINTS:
-        points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
-        mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
+    points, mask = _pad_to_min_points(points, mask)
     pts, _ = centre(points.astype(np.float32), mask)
     sess, _ = load_model(layout, SINGLE, model_dir)
     z, f = _run(sess, pts, mask)
@@ -302,9 +309,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     st = stages(layout)
     B, P = mask.shape
     N = layout.n_markers
-    if P < MIN_POINTS:
-        points = np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1)
-        mask = np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1)
+    points, mask = _pad_to_min_points(points, mask)
     pts, _ = centre(points.astype(np.float32), mask)
     sess, acard = load_model(layout, "align", model_dir)
     _, card = load_model(layout, "body", model_dir)
@@ -397,14 +402,22 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
     result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
-    if not per_frame:
-        from .tracklets import label_tracklets
-        positions = np.where(vis[..., None], pos, np.nan)
-        lab, ids, tconf = label_tracklets(positions, feats, scores, capture.frame_rate,
-                                          tracklet_params, fixes)
-        result.labels, result.tracklet_ids, result.per_frame = lab.astype(np.int32), ids, False
-        result.confidence = np.where(vis, tconf, np.nan).astype(np.float32)
-    return result
+    return result if per_frame else through_tracklets(capture, result, tracklet_params, fixes)
+
+
+def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None) -> LabelResult:
+    """A per-frame result relabelled through tracklets (its features and scores), as a
+    new LabelResult; the per-frame one is left as it is (evaluation compares both)."""
+    from dataclasses import replace
+
+    from .tracklets import label_tracklets
+    pos = np.asarray(capture.positions, dtype=np.float32)
+    vis = np.isfinite(pos).all(2)
+    positions = np.where(vis[..., None], pos, np.nan)
+    lab, ids, tconf = label_tracklets(positions, result.features, result.scores, capture.frame_rate,
+                                      tracklet_params, fixes)
+    return replace(result, labels=lab.astype(np.int32), tracklet_ids=ids, per_frame=False,
+                   confidence=np.where(vis, tconf, np.nan).astype(np.float32))
 
 
 def _confidence(scores, labels, vis):

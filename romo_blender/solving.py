@@ -340,10 +340,13 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                       rebase=rebase, limits=limits)
     Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
     root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
-    spikes = find_spikes(matrix_to_quaternion(L), frame_rate) if repair_flips else np.zeros((T, 1), bool)
-    if spikes.any():
-        L = quaternion_to_matrix(repair_spikes(matrix_to_quaternion(L), spikes))
-        G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
+    spikes = np.zeros((T, 1), bool)
+    if repair_flips:
+        q_ik = matrix_to_quaternion(L)
+        spikes = find_spikes(q_ik, frame_rate)
+        if spikes.any():
+            L = quaternion_to_matrix(repair_spikes(q_ik, spikes))
+            G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     progress(3, 4)
     t_ref = time.perf_counter()
     if refine_iters > 0:
@@ -357,7 +360,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     q = continuous_quaternions(matrix_to_quaternion(L))
     progress(4, 4)
     now = time.perf_counter()
-    metrics = {"frames": T, "held_frames": int((~ok).sum()), "repaired_frames": int(spikes.any(1).sum()), "network_s": t_net, "refine_s": now - t_ref,
+    metrics = {"frames": T, "held_frames": int((~ok).sum()), "repaired_frames": int(spikes.any(1).sum()),
+               "network_s": t_net, "refine_s": now - t_ref,
                "total_s": now - t0, "frames_per_s": T / max(now - t0, 1e-9)}
     return SolveResult(root, q, skel, Pj, frame_rate, L, G, Jest, metrics=metrics)
 

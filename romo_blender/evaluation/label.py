@@ -153,10 +153,8 @@ def label_cases(cases, layout, **opts):
 
 def through_tracklets(case, result, params):
     """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does)."""
-    from ..tracklets import label_tracklets
-    pos = np.asarray(case.capture.positions, np.float32)
-    labels, _, _ = label_tracklets(pos, result.features, result.scores, case.capture.frame_rate, params)
-    return labels
+    from ..labelling import through_tracklets as relabel
+    return relabel(case.capture, result, params).labels
 
 
 def score(cases, labels, layout) -> dict:
