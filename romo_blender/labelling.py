@@ -32,8 +32,9 @@ from .layouts import PARTS, Layout, load_layout
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
-CHUNK = 256  # frames per onnxruntime call
+CHUNK = 64  # frames per onnxruntime call (small enough that the attention maps stay in cache: 64 ran 20 % faster than 256)
 HEADINGS = 4  # heading candidates tried per frame (see label_frames)
+SEG_UNSURE = 0.03  # hand-segmented points this probably body join the body cloud (body models trained so)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "
@@ -235,17 +236,31 @@ def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(lab < N, lab, -1).astype(np.int32)
 
 
-def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None):
+def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
     """Run one part network and scatter its probabilities / features into the frame arrays.
-    ``context`` [B, P]: extra points the network sees but does not label (not scattered)."""
+    ``context`` [B, P]: extra points the network sees but does not label (not scattered).
+    ``claim`` [B, P] (within ``context``): points the segmentation was unsure about; one
+    becomes this part's when the network gives it a label more probable than null and than
+    the label it holds so far (its rows are overwritten). Returns the claimed points [B, P]."""
     q, qm, idx = gather_part(pts, mask, sel if context is None else sel | context, mirror)
     z, f = _run(sess, q, qm)
     prob = np.exp(z[:, :-1])  # drop the dustbin row
-    own = qm & np.take_along_axis(sel, np.clip(idx, 0, sel.shape[1] - 1), 1)
+    at = np.clip(idx, 0, sel.shape[1] - 1)
+    own = qm & np.take_along_axis(sel, at, 1)
+    claimed = np.zeros(sel.shape, bool)
+    if claim is not None:
+        held = scores[..., :N].max(2)  # the best label probability the point has so far
+        c_ok = qm & ~own & np.take_along_axis(claim, at, 1)
+        c_ok &= prob[..., :-1].max(2) > np.maximum(prob[..., -1], np.take_along_axis(held, at, 1))
+        r, c = np.nonzero(c_ok)
+        scores[r, idx[r, c]] = 0
+        claimed[r, idx[r, c]] = True
+        own |= c_ok
     r, c = np.nonzero(own)
     dst = idx[r, c]
     scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
     feats[r, dst] = f[r, c]
+    return claimed
 
 
 def _body_pass(layout, st, pts, mask, R, model_dir):
@@ -253,19 +268,30 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     each frame's heading: the mean matched (non-null) probability of its body points."""
     N = layout.n_markers
     pk = rotate_into(pts, mask, R)
+    sess, card = load_model(layout, "body", model_dir)
+    unsure = (card.get("body_context") or {}).get("seg_unsure")  # body models trained so say so
     if "seg" in st:
-        sess, _ = load_model(layout, "seg", model_dir)
-        parts = _run(sess, pk, mask)[0].argmax(2)
+        seg, _ = load_model(layout, "seg", model_dir)
+        logits = _run(seg, pk, mask)[0]
+        parts = logits.argmax(2)
+        seg_p = np.exp(logits - logits.max(2, keepdims=True))
+        seg_p /= seg_p.sum(2, keepdims=True)
     else:
         parts = np.zeros(mask.shape, dtype=np.int64)
-    sess, card = load_model(layout, "body", model_dir)
+        seg_p = np.zeros(mask.shape + (3,), np.float32)
+        seg_p[..., 0] = 1
     F = int(card.get("architecture", {}).get("c", 64))
     scores = np.zeros(mask.shape + (N + 1,), np.float32)
     feats = np.zeros(mask.shape + (F,), np.float32)
-    _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats)
+    # body models trained with hand points at the body's edge (their card says so) also
+    # see the hand points the segmentation is unsure about, and keep those they label
+    extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
+    claimed = _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
+                    extra, extra)
+    parts = np.where(claimed, 0, parts)
     body = (parts == 0) & mask
     fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
-    return dict(scores=scores, feats=feats, parts=parts, R=R, pk=pk, fit=fit)
+    return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit)
 
 
 def _pad_to_min_points(points, mask):
@@ -324,10 +350,10 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if len(retry):
         turns = yaw_matrices(2 * np.pi * np.arange(1, K) / K)
         n = len(retry)
-        Rk = np.einsum("bij,kjl->kbil", R0[retry], turns).reshape((K - 1) * n, 3, 3)
-        alt = _body_pass(layout, st, np.tile(pts[retry], (K - 1, 1, 1)), np.tile(mask[retry], (K - 1, 1)),
+        Rk = np.einsum("bij,kjl->kbil", R0[retry], turns).reshape(len(turns) * n, 3, 3)
+        alt = _body_pass(layout, st, np.tile(pts[retry], (len(turns), 1, 1)), np.tile(mask[retry], (len(turns), 1)),
                          Rk, model_dir)
-        fits = np.concatenate([out["fit"][retry][None], alt["fit"].reshape(K - 1, n)])
+        fits = np.concatenate([out["fit"][retry][None], alt["fit"].reshape(len(turns), n)])
         best = fits.argmax(0)
         won = np.nonzero(best > 0)[0]
         src = (best[won] - 1) * n + won
@@ -338,9 +364,17 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         sess, hcard = load_model(layout, "hand", model_dir)
         radius = hcard.get("hand_context_m")  # models trained with wrist context say so
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
+        seg_p = out["seg_p"]
         for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
-            ctx = None if not radius else with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
-            _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx)
+            if not radius:
+                _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats)
+                continue
+            ctx = with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
+            # a context point the segmentation gave to the body while unsure may be this hand's
+            # (the other hand's unsure points are left out: far ones shift the cloud's centre)
+            claim = ctx & (seg_p[..., p] > SEG_UNSURE)
+            claimed = _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
+            parts = np.where(claimed, p, parts)
     scores[~mask] = 0
     parts = np.where(mask, parts, -1).astype(np.int8)
     return scores[:, :P], feats[:, :P], parts[:, :P], R

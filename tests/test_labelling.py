@@ -123,6 +123,15 @@ def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     np.testing.assert_array_equal(a["pts"], b["pts"])
     np.testing.assert_array_equal(a["target"], b["target"])
     assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
+    for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3")):
+        assert main(["train", "label", "--stages", "body", flag, bad, "--minutes", "0"]) == 2
+    # body clouds gain hand points at their edge, to be left unlabelled (null targets)
+    kw = dict(pool=MotionPool(np.random.default_rng(5), size=256))
+    plain = make_batch(PROD, "body", np.random.default_rng(4), 16, "production", **kw)
+    kw = dict(pool=MotionPool(np.random.default_rng(5), size=256))
+    edge = make_batch(PROD, "body", np.random.default_rng(4), 16, "production", body_context=(0.08, 1.0), **kw)
+    assert edge["mask"].sum() > plain["mask"].sum()
+    assert (edge["target"] == -1).sum() - (plain["target"] == -1).sum() == edge["mask"].sum() - plain["mask"].sum()
 
 
 # ---------------------------------------------------------------- numpy / onnxruntime side
@@ -209,6 +218,42 @@ def test_hand_context_is_seen_but_not_labelled():
     L._part(Session(), pts, mask, hand, False, np.array([0, 1]), N, scores, feats, ctx)
     assert scores[0, :3, 0].tolist() == [1.0, 1.0, 1.0]  # the hand's points are scored
     assert not scores[0, 3:].any() and not feats[0, 3:].any()  # the context point is not
+
+
+
+def test_unsure_context_points_are_claimed_only_when_labelled_better():
+    """A point the segmentation was unsure about (a body marker on the hand, say) joins the
+    part's cloud; the part takes it only if it labels it more probably than null and than
+    the label the point already holds from another part's network."""
+    pts = np.zeros((1, 5, 3), np.float32)
+    pts[0, :, 0] = [0.50, 0.52, 0.54, 0.46, 0.44]
+    mask = np.ones((1, 5), bool)
+    own = np.array([[1, 1, 1, 0, 0]], bool)
+    ctx = ~own
+    probs = {0.46: (0.7, 0.3), 0.44: (0.2, 0.8)}  # point 3 looks labelled, point 4 null
+
+    class Session:  # label 0 for the part's points; context points per ``probs`` (label 1, null)
+        def run(self, _, feeds):
+            q = feeds["points"]
+            B, Q = q.shape[:2]
+            z = np.full((B, Q + 1, 3), -30.0, np.float32)
+            z[:, :Q, 0] = 0.0
+            for j in range(Q):
+                for x, (p1, pn) in probs.items():
+                    if abs(q[0, j, 0] - (x - np.median(pts[0, :, 0]))) < 1e-4:
+                        z[0, j] = [-30.0, np.log(p1), np.log(pn)]
+            return z, np.zeros((B, Q, 4), np.float32)
+
+    N = 3
+    for held, want in ((0.0, [True, False]), (0.9, [False, False])):
+        scores = np.zeros((1, 5, N + 1), np.float32)
+        scores[0, 3, 2] = held  # what another part's network gave point 3
+        feats = np.zeros((1, 5, 4), np.float32)
+        claimed = L._part(Session(), pts, mask, own, False, np.array([0, 1]), N, scores, feats, ctx, ctx)
+        assert claimed[0, 3:].tolist() == want
+        assert scores[0, 3, 1] == (pytest.approx(0.7) if want[0] else 0.0)
+        assert scores[0, 3, 2] == pytest.approx(0.0 if want[0] else held)  # a claimed point's old row is cleared
+        assert not scores[0, 4].any()
 
 
 @needs_models

@@ -35,6 +35,9 @@ def add_arguments(p):
     t.add_argument("--hand-context", type=float, default=None, metavar="M",
                    help="hand stage: body points within M metres of a hand join its cloud as context "
                         "(default 0.15; 0 = the hand points alone)")
+    t.add_argument("--body-context", default="0.08,0.3", metavar="M,SHARE",
+                   help="body stage: hand points within M metres of a body point join its cloud as points to leave "
+                        "unlabelled, each with probability SHARE (default 0.08,0.3; 0,0 = off)")
     t.add_argument("--no-local", action="store_true",
                    help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
                         "folders of its own)")
@@ -48,6 +51,17 @@ def add_arguments(p):
 
 def run(args) -> int:
     return args._train(args)
+
+
+def _shares(text, n, flag, form):
+    """``n`` comma-separated non-negative numbers, the last a share (0-1), or a RomoError."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n or min(vals) < 0 or vals[-1] > 1:
+        raise RomoError(f"{flag}: expected {form}, got {text!r}")
+    return vals
 
 
 def run_label(args) -> int:
@@ -67,16 +81,12 @@ def run_label(args) -> int:
             raise RomoError(f"stage {s!r} is not used by layout {layout.name!r} (it uses {', '.join(stages(layout))})")
     if args.no_local and set(wanted) & {"align", "seg"}:
         raise RomoError("--no-local ablates the labellers' local aggregation: use it with --stages body, hand or single")
-    try:
-        yaw = tuple(float(v) for v in args.yaw_noise.split(","))
-    except ValueError:
-        yaw = ()
-    if len(yaw) != 3 or min(yaw) < 0 or yaw[2] > 1:
-        raise RomoError(f"--yaw-noise: expected SD,SD_WIDE,SHARE (degrees, degrees, 0-1), got {args.yaw_noise!r}")
+    yaw = _shares(args.yaw_noise, 3, "--yaw-noise", "SD,SD_WIDE,SHARE (degrees, degrees, 0-1)")
+    body_ctx = _shares(args.body_context, 2, "--body-context", "M,SHARE (metres, 0-1)")
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
-                    local=not args.no_local, yaw_noise=yaw,
+                    local=not args.no_local, yaw_noise=yaw, body_context=body_ctx,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

@@ -33,6 +33,10 @@ YAW_NOISE_DEG = (5.0, 20.0, 0.3)  # heading error fed to later stages: sd 5 deg,
 # (the alignment networks err ~10 deg on average after short training)
 CHECKPOINTS = "checkpoints"
 HAND_CONTEXT_M = 0.15  # body points this close to a hand's median join its cloud as context
+# hand points this close (m) to a body point join the body cloud, each with this probability,
+# as points to leave unlabelled: at run time the points the segmentation is unsure about
+# join the body cloud too, so a body marker segmented as hand can still be labelled
+BODY_CONTEXT = (0.08, 0.3)
 
 
 def build(stage, layout, local=True):
@@ -59,6 +63,13 @@ def _ghost_parts(pts, mask, lab, part_index):
     return np.where(mask, part, -1)
 
 
+def near_points(pts, mask, sel, others, radius):
+    """``others`` points [B, P] within ``radius`` of some ``sel`` point."""
+    d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
+    d = np.where((sel & mask)[:, None, :], d, np.inf).min(2)
+    return others & mask & (d < radius)
+
+
 def axis_angle(axis, angle):
     """Rotation matrices [n, 3, 3] (Rodrigues) about unit axes [n, 3] by angles [n]."""
     x, y, z = axis.T
@@ -69,7 +80,7 @@ def axis_angle(axis, angle):
 
 
 def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None,
-               yaw_noise=YAW_NOISE_DEG, hand_context=HAND_CONTEXT_M):
+               yaw_noise=YAW_NOISE_DEG, hand_context=HAND_CONTEXT_M, body_context=None):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
@@ -113,6 +124,8 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
         sel = part == p
         if stage == "hand" and hand_context:  # wrist/forearm points, to be left unlabelled
             sel = L.with_context(pts, mask, sel, part == 0, hand_context)
+        if stage == "body" and body_context:  # hand points at the body's edge, to be left unlabelled
+            sel = sel | (near_points(pts, mask, sel, part > 0, body_context[0]) & (rng.random(sel.shape) < body_context[1]))
         q, qm, idx = L.gather_part(pts, mask, sel, mirror)
         ql = np.where(qm, to_local[np.take_along_axis(lab, np.maximum(idx, 0), 1)], -2)
         out.append((q, qm, ql))
@@ -210,8 +223,10 @@ def export_onnx(stage, model, path):
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
-                hand_context=HAND_CONTEXT_M):
+                hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT):
     layout = load_layout(layout_name)
+    if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
+        body_context = None
     torch.manual_seed(seed)
     model, cfg = build(stage, layout, local)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=5e-5)
@@ -224,14 +239,15 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
-        if state.get("mode", ["heading", 0.0]) != [align, tilt_prob, list(yaw_noise), hand_context]:
-            state["best"] = -1e9  # scores under another canonical frame / data don't compare
-    state["mode"] = [align, tilt_prob, list(yaw_noise), hand_context]
+    mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else [])
+    if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
+        state["best"] = -1e9  # scores under another canonical frame / data don't compare
+    state["mode"] = mode
     # validation frames: their own random stream and pose pool, so every run of a stage
     # validates on the same frames (and never trains on them)
     vrng = np.random.default_rng(10_000 + seed)
     vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
-    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context)
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context, body_context)
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     budget = minutes * 60.0
@@ -250,7 +266,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
         b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, yaw_noise=yaw_noise,
-                       hand_context=hand_context)
+                       hand_context=hand_context, body_context=body_context)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -293,6 +309,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         "align_target": align,
         "mirror": "left hand mirrored (x -> -x) onto the right-hand label order" if stage == "hand" else None,
         "hand_context_m": hand_context if stage == "hand" and hand_context else None,
+        "body_context": {"train_radius_m": body_context[0], "train_share": body_context[1],
+                         "seg_unsure": L.SEG_UNSURE} if body_context else None,
         "architecture": {"type": type(model).__name__, **cfg,
                          "blocks": "alternating self-attention / local aggregation (kNN in feature space)"
                          if cfg.get("local", True) else "self-attention only (local aggregation ablated)"},
