@@ -420,14 +420,14 @@ def marker_residuals(res: SolveResult, layout, offsets=None, markers=None, measu
     return np.where(meas, d, np.nan)
 
 
-def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float = 25.0) -> int:
-    """Frames where a joint moves faster than ``max_speed`` m/s or a local rotation turns by
-    more than ``max_turn_deg`` from the previous frame at 120 Hz (scaled by the rate)."""
+def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float = 25.0, joints=slice(None)) -> int:
+    """Frames where a joint (of ``joints``) moves faster than ``max_speed`` m/s or a local
+    rotation turns by more than ``max_turn_deg`` from the previous frame at 120 Hz (scaled by the rate)."""
     if res.n_frames < 2:
         return 0
     dt = 1.0 / res.frame_rate
-    v = np.linalg.norm(np.diff(res.joint_positions, axis=0), axis=-1) / dt
-    q = res.rotations
+    v = np.linalg.norm(np.diff(res.joint_positions[:, joints], axis=0), axis=-1) / dt
+    q = res.rotations[:, joints]
     dots = np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1)
     turn = np.degrees(2 * np.arccos(dots)) * (res.frame_rate / 120.0)
     bad = (v > max_speed).any(1) | (turn > max_turn_deg).any(1)

@@ -112,6 +112,24 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert flip_frames(res) < T * 0.02
 
 
+def test_pose_errors_wrist_relative_hand_error():
+    """Moving the left wrist and its fingers together costs hand MPJPE but no wrist-relative
+    hand error; bending one finger costs both."""
+    from romo_blender.evaluation.solve import _summary, pose_errors
+    from romo_blender.rotations import rotvec_to_matrix
+    from romo_blender.skeleton import JOINT_NAMES
+    tk = generate_take("production", n_frames=60, seed=5, noise="clean")
+    tr = tk.truth
+    R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
+    P = tr["joint_positions"].astype(np.float64).copy()
+    left = [j for j, n in enumerate(JOINT_NAMES) if n.startswith("left_") and j >= 22] + [JOINT_NAMES.index("left_wrist")]
+    P[:, left] += 0.01
+    s = _summary(*pose_errors(R, P, tr))
+    assert s["hand_mpjpe_cm"] > 0.4 and s["hand_wrist_relative_mpjpe_cm"] < 1e-4
+    P[:, JOINT_NAMES.index("left_index3")] += 0.02
+    assert _summary(*pose_errors(R, P, tr))["hand_wrist_relative_mpjpe_cm"] > 0.05
+
+
 def test_baseline_fits_markers_on_the_true_skeleton():
     from romo_blender.baseline_solve import fit_take
     L = load_layout("cmu41")

@@ -118,8 +118,8 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
            for k, v in metrics(np.where(true >= 0, true, -1)[vis], labels[vis], layout).items()}
     if solved is not None:
         from ..evaluation.solve import _summary, pose_errors
-        e_pos, e_rot = pose_errors(solved.local_rot, solved.joint_positions, truth)
-        out.update({k: round(v, 3) for k, v in _summary(e_pos, e_rot).items()})
+        errors = pose_errors(solved.local_rot, solved.joint_positions, truth)
+        out.update({k: round(v, 3) for k, v in _summary(*errors).items()})
     return out
 
 

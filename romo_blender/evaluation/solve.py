@@ -58,19 +58,32 @@ def labelled_truth_markers(take):
     return X
 
 
+def _wrist_of_joints():
+    """Index of each joint's wrist (itself for body joints): hand errors relative to it."""
+    from ..skeleton import JOINT_NAMES, N_BODY
+    wrist = {side: JOINT_NAMES.index(f"{side}_wrist") for side in ("left", "right")}
+    return np.array([j if j < N_BODY else wrist[n.split("_")[0]] for j, n in enumerate(JOINT_NAMES)])
+
+
 def pose_errors(local_rot, joint_pos, truth):
-    """(position error cm [T, J], rotation error deg [T, J])."""
+    """(position error cm [T, J], rotation error deg [T, J], wrist-relative position error
+    cm [T, J]: each hand joint's offset from its wrist against the truth's, so the body's
+    wrist error is left out; body joints 0)."""
     from ..hybrid_ik import rotation_error_deg
     from ..rotations import rotvec_to_matrix
-    e_pos = np.linalg.norm(joint_pos - truth["joint_positions"], axis=-1) * 100.0
+    tp = truth["joint_positions"]
+    e_pos = np.linalg.norm(joint_pos - tp, axis=-1) * 100.0
     e_rot = rotation_error_deg(local_rot, rotvec_to_matrix(truth["local_rotvecs"].astype(np.float64)))
-    return e_pos, e_rot
+    w = _wrist_of_joints()
+    e_rel = np.linalg.norm((joint_pos - joint_pos[:, w]) - (tp - tp[:, w]), axis=-1) * 100.0
+    return e_pos, e_rot, e_rel
 
 
-def _summary(e_pos, e_rot):
+def _summary(e_pos, e_rot, e_rel):
     from ..skeleton import N_BODY
     return {"body_mpjpe_cm": float(e_pos[:, :N_BODY].mean()), "hand_mpjpe_cm": float(e_pos[:, N_BODY:].mean()),
-            "body_mpjre_deg": float(e_rot[:, :N_BODY].mean()), "hand_mpjre_deg": float(e_rot[:, N_BODY:].mean())}
+            "body_mpjre_deg": float(e_rot[:, :N_BODY].mean()), "hand_mpjre_deg": float(e_rot[:, N_BODY:].mean()),
+            "hand_wrist_relative_mpjpe_cm": float(e_rel[:, N_BODY:].mean())}
 
 
 def solve_take(take, layout, model, methods=METHODS):
@@ -102,17 +115,17 @@ def solve_take(take, layout, model, methods=METHODS):
 
 def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
     from ..synth import generate_take
-    acc = {m: ([], []) for m in methods}
+    acc = {m: ([], [], []) for m in methods}
     secs = {m: 0.0 for m in methods}
     n = 0
     for k in range(n_takes):
         take = generate_take(layout, frames, seed=seed + k, noise=noise)
-        for m, (ep, er, s) in solve_take(take, layout, model, methods).items():
-            acc[m][0].append(ep)
-            acc[m][1].append(er)
+        for m, (*errors, s) in solve_take(take, layout, model, methods).items():
+            for a, e in zip(acc[m], errors):
+                a.append(e)
             secs[m] += s
         n += frames
-    out = {m: _summary(np.concatenate(acc[m][0]), np.concatenate(acc[m][1])) for m in methods}
+    out = {m: _summary(*(np.concatenate(a) for a in acc[m])) for m in methods}
     for m in methods:
         out[m]["frames_per_s"] = n / max(secs[m], 1e-9)
     if log:
@@ -145,6 +158,7 @@ def _real_summary(res, layout_name):
     return {"marker_residual_cm": float(np.nanmean(resid) * 100),
             "marker_residual_p95_cm": float(np.nanpercentile(resid, 95) * 100),
             "flip_frames": flip_frames(res),
+            "body_flip_frames": flip_frames(res, joints=slice(0, 22)),  # the fingers left out
             "flip_repaired_frames": int(res.metrics.get("repaired_frames", 0)),
             "bone_length_std_cm": float(fk_len.std(0).max() * 100),
             "estimated_bone_length_std_cm": float(est_len.std(0).mean() * 100),
