@@ -28,7 +28,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from .errors import RomoError
-from .layouts import PARTS, Layout, load_layout
+from .layouts import Layout, load_layout
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)

@@ -1,8 +1,6 @@
 """``train label --layout NAME``: train the labelling networks on synthetic frames and
 export them to ONNX with model cards (needs torch: requirements-train.txt)."""
 
-import os
-
 from ..errors import RomoError
 
 HELP = "train networks (label, solve) on synthetic data with torch on the CPU; export ONNX to models/"

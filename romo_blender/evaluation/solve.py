@@ -138,7 +138,7 @@ def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
 
 def real_metrics(path, layout_name, model_dir=None):
     from ..c3d_io import read_c3d
-    from ..solving import flip_frames, marker_residuals, solve_capture
+    from ..solving import solve_capture
     cap = read_c3d(path)
     res = solve_capture(cap, layout_name, model_dir=model_dir)
     return _real_summary(res, layout_name)
