@@ -284,14 +284,17 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     scores = np.zeros(mask.shape + (N + 1,), np.float32)
     feats = np.zeros(mask.shape + (F,), np.float32)
     # body models trained with hand points at the body's edge (their card says so) also
-    # see the hand points the segmentation is unsure about, and keep those they label
+    # see the hand points the segmentation is unsure about; the labels they give them are
+    # kept aside as a fallback for when the hand labeller leaves the point null
     extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
-    claimed = _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
-                    extra, extra)
-    parts = np.where(claimed, 0, parts)
+    fallback = _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
+                     extra, extra)
+    fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
+    scores[fallback], feats[fallback] = 0, 0
     body = (parts == 0) & mask
     fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
-    return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit)
+    return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit,
+                fallback=fallback, fb_scores=fb_scores, fb_feats=fb_feats)
 
 
 def _pad_to_min_points(points, mask):
@@ -375,6 +378,10 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
             claim = ctx & (seg_p[..., p] > SEG_UNSURE)
             claimed = _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
             parts = np.where(claimed, p, parts)
+        # a hand point the body labeller labelled and its hand leaves null becomes body
+        fb = out["fallback"] & (parts > 0) & (scores[..., N] >= scores[..., :N].max(2))
+        scores[fb], feats[fb] = out["fb_scores"][fb], out["fb_feats"][fb]
+        parts = np.where(fb, 0, parts)
     scores[~mask] = 0
     parts = np.where(mask, parts, -1).astype(np.int8)
     return scores[:, :P], feats[:, :P], parts[:, :P], R
