@@ -62,13 +62,12 @@ class TrackletParams:
         fast markers passing close ones, about twice the clustering time.
     """
 
-    # `eval sweep` on 6 validation takes per noise preferred lambda_fet 0.1, th_fet 1.0,
-    # window 1 (objective 98.34 vs 97.74), but those lost on the held-out takes (production
-    # tracklet hand F1 98.27 vs 98.87): too few validation takes to choose; kept as below
-    # until a sweep on more takes (docs in README, "Tracklet parameters")
+    # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
+    # with the shipped models (objective 97.52 vs 97.19 for 0.5); the rest from earlier sweeps
+    # (README, "Tracklet parameters"). Features change with each retrained model: re-sweep then.
     lambda_fet: float = 0.2
     th_pos: float = 0.08
-    th_fet: float = 0.5
+    th_fet: float = 0.3
     q: float = 1.0
     window: int = 4
     split_run: int = 20

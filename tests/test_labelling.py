@@ -290,7 +290,7 @@ def test_eval_label_rows_and_sweep_from_one_network_pass():
     p = argparse.ArgumentParser()
     sweep.add_arguments(p)
     out = sweep.run(p.parse_args(["--seeds", "2000", "--frames", "60", "--noise", "grab", "--lambda-fet", "0,0.2",
-                                  "--th-pos", "0.08", "--th-fet", "0.5", "--q", "1", "--window", "4"]))
+                                  "--th-pos", "0.08", "--th-fet", "0.3", "--q", "1", "--window", "4"]))
     assert out["grid_points"] == 2 and out["current_defaults"] is not None
     assert out["best"]["objective"] >= out["current_defaults"]["objective"]
     with pytest.raises(RomoError, match="--window"):
