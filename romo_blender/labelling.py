@@ -32,7 +32,7 @@ from .layouts import Layout, load_layout
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
-CHUNK = 64  # frames per onnxruntime call (small enough that the attention maps stay in cache: 64 ran 20 % faster than 256)
+CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
 HEADINGS = 4  # heading candidates tried per frame (see label_frames)
 SEG_UNSURE = 0.03  # hand-segmented points this probably body join the body cloud (body models trained so)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
