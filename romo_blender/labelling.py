@@ -34,7 +34,7 @@ MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file_
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
 HEADINGS = 4  # heading candidates tried per frame (see label_frames)
-SEG_UNSURE = 0.03  # hand-segmented points this probably body join the body cloud (body models trained so)
+SEG_UNSURE = 0.03  # a point at least this probably of another part may change to it (see label_frames)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "

@@ -145,6 +145,7 @@ def real_metrics(path, layout_name, model_dir=None):
 
 
 def _real_summary(res, layout_name):
+    from ..skeleton import N_BODY
     from ..solving import flip_frames, marker_residuals
     resid = marker_residuals(res, layout_name)
     # bone-length constancy: the solve's FK lengths (constant by construction) and the
@@ -153,12 +154,12 @@ def _real_summary(res, layout_name):
     kids = np.flatnonzero(par >= 0)
     fk_len = np.linalg.norm(res.joint_positions[:, kids] - res.joint_positions[:, par[kids]], axis=-1)
     est = res.estimated_joints
-    body = kids[kids < 22]
+    body = kids[kids < N_BODY]
     est_len = np.linalg.norm(est[:, body] - est[:, par[body]], axis=-1)
     return {"marker_residual_cm": float(np.nanmean(resid) * 100),
             "marker_residual_p95_cm": float(np.nanpercentile(resid, 95) * 100),
             "flip_frames": flip_frames(res),
-            "body_flip_frames": flip_frames(res, joints=slice(0, 22)),  # the fingers left out
+            "body_flip_frames": flip_frames(res, joints=slice(0, N_BODY)),  # the fingers left out
             "flip_repaired_frames": int(res.metrics.get("repaired_frames", 0)),
             "bone_length_std_cm": float(fk_len.std(0).max() * 100),
             "estimated_bone_length_std_cm": float(est_len.std(0).mean() * 100),

@@ -51,23 +51,25 @@ def build(stage, layout, local=True):
     return LabelNet(n, **cfg), cfg
 
 
+def _distances_to(pts, targets):
+    """Distance [B, P, P] from every point to every ``targets`` point [B, P] (inf elsewhere)."""
+    d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
+    return np.where(targets[:, None, :], d, np.inf)
+
+
 def _ghost_parts(pts, mask, lab, part_index):
     """Part of every point: its marker's part; a ghost takes its nearest marker's part."""
     part = np.where(lab >= 0, part_index[np.maximum(lab, 0)], -1)
     g = (lab == -1) & mask
     if g.any():
-        d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
-        d = np.where((lab >= 0)[:, None, :], d, np.inf)
-        near = np.take_along_axis(part, d.argmin(2), 1)
+        near = np.take_along_axis(part, _distances_to(pts, lab >= 0).argmin(2), 1)
         part = np.where(g, near, part)
     return np.where(mask, part, -1)
 
 
 def near_points(pts, mask, sel, others, radius):
     """``others`` points [B, P] within ``radius`` of some ``sel`` point."""
-    d = np.linalg.norm(pts[:, :, None] - pts[:, None], axis=-1)
-    d = np.where((sel & mask)[:, None, :], d, np.inf).min(2)
-    return others & mask & (d < radius)
+    return others & mask & (_distances_to(pts, sel & mask).min(2) < radius)
 
 
 def axis_angle(axis, angle):
