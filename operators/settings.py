@@ -29,12 +29,23 @@ class RomoLabelItem(bpy.types.PropertyGroup):
     problems: IntProperty(name="Problems", description="Stretches with a gap or low confidence")
 
 
+def _layout_changed(self, _context):
+    """A layout's models come with their own tracklet thresholds: load them on a change."""
+    from ..romo_blender.labelling import tracklet_defaults
+    try:
+        p = tracklet_defaults(self.layout_name())
+    except RomoError:
+        return  # no usable layout yet (e.g. no custom file chosen): Label reports it
+    self.lambda_fet, self.th_pos, self.th_fet, self.q, self.window = p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window
+
+
 class StepSettings:
     """The settings artists tune, shared by the scene (per take) and the preferences (defaults)."""
 
-    layout: EnumProperty(name="Layout", items=_layout_items,
-                         description="Marker layout (and its trained models) of this capture")
-    layout_file: StringProperty(name="Layout File", subtype="FILE_PATH",
+    layout: EnumProperty(name="Layout", items=_layout_items, update=_layout_changed,
+                         description="Marker layout (and its trained models) of this capture; "
+                                     "choosing one loads its models' tracklet thresholds")
+    layout_file: StringProperty(name="Layout File", subtype="FILE_PATH", update=_layout_changed,
                                 description="Custom layout TOML, used when Layout is 'Custom file'")
     lambda_fet: FloatProperty(
         name="Feature Weight", default=_DEFAULTS.lambda_fet, min=0.0, soft_max=2.0, unit="LENGTH",
@@ -65,6 +76,13 @@ class StepSettings:
         description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
                     "2400 deg/s and back within 0.35 s) by interpolating their neighbours, then fit to the markers")
 
+    def layout_name(self) -> str:
+        if self.layout == "CUSTOM":
+            if not self.layout_file:
+                raise RomoError("Layout is 'Custom file' but no layout file is set")
+            return bpy.path.abspath(self.layout_file)
+        return self.layout
+
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
 STEP_SETTINGS = ("layout", "layout_file", "lambda_fet", "th_pos", "th_fet", "q", "window",
@@ -77,18 +95,12 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
     quick_label_index: IntProperty(
         name="Quick Label", default=0, min=0,
         description="Quick-label mode: the label the next click assigns (advances after each)")
+
     def tracklet_params(self) -> TrackletParams:
         params = TrackletParams(lambda_fet=self.lambda_fet, th_pos=self.th_pos, th_fet=self.th_fet,
                                 q=self.q, window=self.window)
         params.check()
         return params
-
-    def layout_name(self) -> str:
-        if self.layout == "CUSTOM":
-            if not self.layout_file:
-                raise RomoError("Layout is 'Custom file' but no layout file is set")
-            return bpy.path.abspath(self.layout_file)
-        return self.layout
 
 
 def addon_package() -> str:

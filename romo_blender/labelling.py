@@ -195,6 +195,26 @@ def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
     return sess, card
 
 
+def tracklet_defaults(layout, model_dir: Optional[str] = None):
+    """The tracklet parameters chosen for a layout's shipped models: TrackletParams with
+    the fields of ``models/<layout>_tracklets.json`` ("params"), where there is one.
+    The features are the models', so a retrained labeller may need other thresholds;
+    the file says how they were chosen."""
+    from .tracklets import TrackletParams
+    name = layout.name if isinstance(layout, Layout) else load_layout(layout).name
+    path = model_paths(name, "tracklets", model_dir)[1]
+    if not os.path.isfile(path):
+        return TrackletParams()
+    try:
+        with open(path) as f:
+            fields = json.load(f)["params"]
+        params = TrackletParams(**fields)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise RomoError(f"bad tracklet defaults file ({exc})", path) from None
+    params.check()
+    return params
+
+
 def _run(sess, pts, mask):
     return sess.run(None, {"points": pts.astype(np.float32), "mask": mask.astype(np.float32)})
 
@@ -289,8 +309,10 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
     fallback = _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
                      extra, extra)
-    fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
-    scores[fallback], feats[fallback] = 0, 0
+    fb_scores = fb_feats = None  # same for every pass of a take: it depends on the card only
+    if extra is not None:
+        fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
+        scores[fallback], feats[fallback] = 0, 0
     body = (parts == 0) & mask
     fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
     return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit,
@@ -361,7 +383,8 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         won = np.nonzero(best > 0)[0]
         src = (best[won] - 1) * n + won
         for k in out:
-            out[k][retry[won]] = alt[k][src]
+            if out[k] is not None:
+                out[k][retry[won]] = alt[k][src]
     scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
     if "hand" in st:
         sess, hcard = load_model(layout, "hand", model_dir)
@@ -379,9 +402,10 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
             claimed = _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
             parts = np.where(claimed, p, parts)
         # a hand point the body labeller labelled and its hand leaves null becomes body
-        fb = out["fallback"] & (parts > 0) & (scores[..., N] >= scores[..., :N].max(2))
-        scores[fb], feats[fb] = out["fb_scores"][fb], out["fb_feats"][fb]
-        parts = np.where(fb, 0, parts)
+        if out["fb_scores"] is not None:
+            fb = out["fallback"] & (parts > 0) & (scores[..., N] >= scores[..., :N].max(2))
+            scores[fb], feats[fb] = out["fb_scores"][fb], out["fb_feats"][fb]
+            parts = np.where(fb, 0, parts)
     scores[~mask] = 0
     parts = np.where(mask, parts, -1).astype(np.int8)
     return scores[:, :P], feats[:, :P], parts[:, :P], R
@@ -443,7 +467,9 @@ def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[s
         feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
     result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
-    return result if per_frame else through_tracklets(capture, result, tracklet_params, fixes)
+    if per_frame:
+        return result
+    return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes)
 
 
 def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None) -> LabelResult:

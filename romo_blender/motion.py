@@ -22,10 +22,11 @@ from .skeleton import (JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIG
                        clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
 
 ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
-              "floor")
+              "floor", "acro")
 HAND_ACTIVITIES = ("relaxed", "grasp", "point", "spread", "pinch", "single", "wave")
 DEFAULT_WEIGHTS = {"walk": 3, "run": 1.5, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 1,
-                   "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5, "floor": 0.8}
+                   "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5, "floor": 0.8,
+                   "acro": 0.0}  # acrobatics only when asked for (weights=): takes stay as they were
 J = JOINT_INDEX
 FADE_S = 0.45  # cross-fade between activities, seconds
 _LEGS = [J[f"{s}_{n}"] for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
@@ -109,7 +110,8 @@ def neutral_pose(n, rng=None, arm_down=1.22, elbow=0.45, neck=0.18):
 
 # ---------------------------------------------------------------- body activities
 # Each takes (t local seconds [n], dur, rng) and returns (rv [n, J, 3] added to the
-# neutral pose, forward speed [n] m/s, yaw rate [n] rad/s, lift [n] m).
+# neutral pose, forward speed [n] m/s, yaw rate [n] rad/s, lift [n] m) and optionally a
+# whole-body turn [n, 2] (pitch about the lateral axis, roll about the forward axis, rad).
 
 
 def _wrap(a):
@@ -334,11 +336,63 @@ def act_floor(t, dur, rng):
     return rv, np.zeros(n), np.zeros(n), np.zeros(n)
 
 
-_BODY_FUNCS = {"floor": act_floor, "dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
+ACRO_KINDS = ("somersault", "handspring", "cartwheel", "handstand")
+
+
+def act_acro(t, dur, rng):
+    """Acrobatics: the whole body turns once about its lateral axis (somersault tucked,
+    handspring or walkover with the arms overhead, handstand held upside down) or its
+    forward axis (cartwheel, arms up and legs apart): inverted poses the other
+    activities never make (CMU subject 85's flips, breakdance)."""
+    n = len(t)
+    kind = ACRO_KINDS[rng.integers(len(ACRO_KINDS))]
+    hold = rng.uniform(0.5, 1.5) if kind == "handstand" else 0.0
+    turn_s = rng.uniform(0.9, 1.6)
+    t0 = rng.uniform(0.4, max(0.41, dur - turn_s - hold - 0.5))
+    s = smoothstep((t - t0) / turn_s * 2) * 0.5  # first half turn up to upside down
+    s = s + smoothstep((t - t0 - turn_s / 2 - hold) / turn_s * 2) * 0.5
+    angle = rng.choice([-1.0, 1.0]) * 2 * np.pi * s
+    pose = smoothstep((t - t0 + 0.35) / 0.35) * smoothstep((t0 + turn_s + hold + 0.35 - t) / 0.35)
+    e = pose[:, None]
+    rv = np.zeros((n, N_JOINTS, 3))
+    lift = np.zeros(n)
+    if kind == "somersault":  # tucked: knees to the chest, hands on the shins
+        for right in (False, True):
+            _side(rv, "left_hip", e * _xyz(rng.uniform(-2.15, -1.7)), right)
+            _side(rv, "left_knee", e * _xyz(rng.uniform(1.9, 2.5)), right)
+            _side(rv, "left_shoulder", e * _xyz(0, rng.uniform(-0.6, 0.2), rng.uniform(-1.3, -0.6)), right)
+            _side(rv, "left_elbow", e * _xyz(0, 0, -rng.uniform(0.6, 1.6)), right)
+        for jn, k in (("spine1", 0.5), ("spine2", 0.45), ("spine3", 0.3), ("neck", 0.5)):
+            rv[:, J[jn]] += e[:, 0, None] * _xyz(k * rng.uniform(0.5, 1.0))
+        if rng.random() < 0.5:  # in the air (else rolled along the floor)
+            height = rng.uniform(0.3, 0.9)
+            tt = np.clip((t - t0) / turn_s, 0, 1)
+            lift = 4 * height * tt * (1 - tt)
+    else:  # arms overhead, legs straight, together or apart
+        spread = rng.uniform(0.4, 0.85) if kind == "cartwheel" else rng.uniform(0.0, 0.3)
+        split = 0.0 if kind == "cartwheel" else rng.uniform(0.0, 1.6) * (rng.random() < 0.6)
+        lead = rng.random() < 0.5
+        arch = rng.uniform(-0.25, 0.1)  # back arched (walkover) to a little bent
+        for right in (False, True):
+            _side(rv, "left_shoulder", e * _xyz(0, -rng.uniform(2.6, 2.9), rng.uniform(-0.4, 0.1)), right)  # from hanging to overhead
+            _side(rv, "left_elbow", e * _xyz(0, 0, -rng.uniform(0.0, 0.35)), right)
+            _side(rv, "left_wrist", e * _xyz(0, rng.uniform(-0.9, -0.4), 0), right)  # palms on the floor
+            flex = -split if right == lead else 0.4 * split / 1.6
+            _side(rv, "left_hip", e * _xyz(flex, -spread), right)
+            _side(rv, "left_knee", e * _xyz(rng.uniform(0.0, 0.3)), right)
+        for jn in ("spine1", "spine2", "spine3"):
+            rv[:, J[jn]] += e[:, 0, None] * _xyz(arch)
+    turn = np.zeros((n, 2))
+    turn[:, 1 if kind == "cartwheel" else 0] = angle
+    speed = (0.0 if kind == "cartwheel" else rng.uniform(0.3, 1.2)) * pose
+    return rv, speed, np.zeros(n), lift, turn
+
+
+_BODY_FUNCS = {"acro": act_acro, "floor": act_floor, "dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
                "jump": act_jump, "bend": act_bend, "idle": act_idle, "rom": act_rom, "random": act_random}
 _DURATIONS = {"floor": (3.0, 7.0), "dance": (3.0, 8.0), "walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
               "squat": (2.0, 5.0), "jump": (1.6, 2.8), "bend": (2.0, 4.0), "idle": (1.0, 4.0),
-              "rom": (2.0, 6.0), "random": (2.0, 5.0)}
+              "rom": (2.0, 6.0), "random": (2.0, 5.0), "acro": (2.5, 4.5)}
 
 
 # ---------------------------------------------------------------- fingers
@@ -436,15 +490,27 @@ def _timeline(times, rng, pick, fade):
     return acc / wsum.reshape((-1,) + (1,) * (acc.ndim - 1))
 
 
+def acro_weights(share):
+    """procedural_motion weights giving acrobatics about ``share`` of the activity
+    segments (None for 0: the defaults, which have none)."""
+    if not share:
+        return None
+    if not 0 < share < 1:
+        raise RomoError(f"acrobatics share must be between 0 and 1, got {share}")
+    return {"acro": share * sum(DEFAULT_WEIGHTS.values()) / (1 - share)}
+
+
 def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120.0,
                       skeleton: Optional[Skeleton] = None, activities: Optional[Sequence[str]] = None,
                       times: Optional[np.ndarray] = None, hands: bool = True,
-                      energy: Optional[float] = None) -> Motion:
+                      energy: Optional[float] = None, weights: Optional[dict] = None) -> Motion:
     """A procedural motion of ``n_frames`` at ``rate`` Hz (or at explicit ``times``).
 
     ``activities``: names from ACTIVITIES to draw from (default: all, weighted by
     DEFAULT_WEIGHTS). The root walks a path that stays inside about +-3 m of the origin.
     ``energy`` speeds every activity up (>1) or down (<1); default random in 0.85-1.35.
+    ``weights``: activity weights replacing DEFAULT_WEIGHTS' (e.g. {"acro": 1.0}); an
+    activity named in ``activities`` is drawn even where its default weight is 0.
     """
     skeleton = skeleton or make_skeleton()
     regular = times is None
@@ -453,7 +519,10 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     for a in names:
         if a not in _BODY_FUNCS:
             raise RomoError(f"unknown activity {a!r} (one of {', '.join(ACTIVITIES)})")
-    p = np.array([DEFAULT_WEIGHTS[a] for a in names], dtype=np.float64)
+    w = {**DEFAULT_WEIGHTS, **(weights or {})}
+    p = np.array([w[a] if w[a] > 0 or not activities else 1.0 for a in names], dtype=np.float64)
+    if p.sum() <= 0:
+        raise RomoError("activity weights are all zero")
     p /= p.sum()
     speed_scale = float(rng.uniform(0.85, 1.35) if energy is None else energy)
     ts = times * speed_scale
@@ -463,14 +532,20 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
         dur = rng.uniform(*_DURATIONS[name])
 
         def make(tl):
-            rv, speed, yaw, lift = _BODY_FUNCS[name](tl, dur, rng)
-            return np.concatenate([rv.reshape(len(tl), -1), speed[:, None], yaw[:, None], lift[:, None]], 1)
+            rv, speed, yaw, lift, *turn = _BODY_FUNCS[name](tl, dur, rng)
+            turn = turn[0] if turn else np.zeros((len(tl), 2))
+            # turns are blended as (cos, sin): a full turn ends where it began
+            return np.concatenate([rv.reshape(len(tl), -1), np.cos(turn), np.sin(turn),
+                                   speed[:, None], yaw[:, None], lift[:, None]], 1)
         return dur, make
 
     acc = _timeline(ts, rng, pick, FADE_S)
     n = len(times)
     rv = acc[:, :N_JOINTS * 3].reshape(n, N_JOINTS, 3) + neutral_pose(n, rng)
     speed, yaw_rate, lift = acc[:, -3] * speed_scale, acc[:, -2] * speed_scale, acc[:, -1]
+    c = N_JOINTS * 3
+    pitch, roll = np.arctan2(acc[:, c + 2], acc[:, c]), np.arctan2(acc[:, c + 3], acc[:, c + 1])
+    tumbles = bool(np.abs(pitch).max() > 1e-6 or np.abs(roll).max() > 1e-6)
     rv += _NOISE_AMP[:, None] * smooth_noise(ts, (N_JOINTS, 3), rng, fmax=1.5)
     if hands:
         hand_idx = LEFT_HAND + RIGHT_HAND + [J["left_wrist"], J["right_wrist"]]
@@ -480,12 +555,15 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     heading = root[:, 3]
     pelvis = rotvec_to_matrix(rv[:, 0])
     glob = yaw_matrix(heading) @ pelvis
+    if tumbles:  # whole-body turns about the heading's lateral (X) and forward (Y) axes
+        glob = yaw_matrix(heading) @ rotvec_to_matrix(pitch[:, None] * [1.0, 0, 0]) \
+            @ rotvec_to_matrix(roll[:, None] * [0, 1.0, 0]) @ pelvis
     rv[:, 0] = matrix_to_rotvec(glob)
     pos = np.concatenate([root[:, :2], np.zeros((n, 1))], 1)
     if regular:  # a take: feet stay planted; sparse batch times keep the commanded path
-        pos = plant_feet(skeleton, rv, pos, lift, times)
+        pos = plant_feet(skeleton, rv, pos, lift, times, hands_down=tumbles)
         pos[:, :2] -= (pos[:, :2].min(0) + pos[:, :2].max(0)) / 2  # centred in the volume
-    pos = ground(skeleton, rv, pos, lift)
+    pos = ground(skeleton, rv, pos, lift, hands_down=tumbles)
     return Motion(rotvec=rv, root_pos=pos, times=times, rate=rate)
 
 
@@ -512,14 +590,21 @@ def _root_path(times, speed, yaw_rate, rng, radius=3.0):
 # balls of the feet, heels (under the ankles), kneecaps, the buttocks (under the pelvis).
 _FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_knee", "right_knee", "pelvis")
 _FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
+# upside down the hands (palms under the wrists), the head and the upper back touch too;
+# only motions that tumble use them, so the other takes stay as they were
+_HAND_POINTS = ("left_wrist", "right_wrist", "left_middle2", "right_middle2", "head", "spine3")
+_HAND_DEPTH = np.array([0.02, 0.02, 0.008, 0.008, 0.07, 0.07])
 
 
-def _contacts(skeleton: Skeleton, R, root_pos, offsets=None):
+def _contacts(skeleton: Skeleton, R, root_pos, offsets=None, hands_down=False):
     """Floor-contact candidates: positions [T, C, 3] (each lowered to its skin surface)."""
     off = skeleton.offsets if offsets is None else offsets
     G, P = forward_kinematics(R, off, root_pos)
-    pts = P[:, [J[n] for n in _FOOT_POINTS]].copy()
-    pts[..., 2] -= _FOOT_DEPTH * skeleton.height
+    names, depth = _FOOT_POINTS, _FOOT_DEPTH
+    if hands_down:
+        names, depth = names + _HAND_POINTS, np.concatenate([depth, _HAND_DEPTH])
+    pts = P[:, [J[n] for n in names]].copy()
+    pts[..., 2] -= depth * skeleton.height
     ends = [k for k, nm in enumerate(skeleton.end_names) if nm.endswith("toe_tip")]
     tips = P[:, skeleton.end_parents[ends]] + np.einsum("tkij,kj->tki", G[:, skeleton.end_parents[ends]],
                                                         skeleton.end_offsets[ends])
@@ -527,20 +612,20 @@ def _contacts(skeleton: Skeleton, R, root_pos, offsets=None):
     return np.concatenate([pts, tips], 1)
 
 
-def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None):
+def ground(skeleton: Skeleton, rv, root_pos, lift=None, offsets=None, hands_down=False):
     """Set the root height so the lowest contact point touches the floor (plus ``lift``)."""
     pos0 = root_pos.copy()
     pos0[:, 2] = 0.0
-    low = _contacts(skeleton, rotvec_to_matrix(rv), pos0, offsets)[..., 2].min(1)
+    low = _contacts(skeleton, rotvec_to_matrix(rv), pos0, offsets, hands_down)[..., 2].min(1)
     out = root_pos.copy()
     out[:, 2] = -low + (0.0 if lift is None else lift)
     return out
 
 
-def plant_feet(skeleton: Skeleton, rv, root_pos, lift, times):
+def plant_feet(skeleton: Skeleton, rv, root_pos, lift, times, hands_down=False):
     """Move the root so that the supporting point (the lowest contact) does not slide on
     the floor; in flight (``lift`` > 1 cm) the commanded root velocity is kept."""
-    rel = _contacts(skeleton, rotvec_to_matrix(rv), np.zeros_like(root_pos))
+    rel = _contacts(skeleton, rotvec_to_matrix(rv), np.zeros_like(root_pos), hands_down=hands_down)
     k = rel[..., 2].argmin(1)
     t = np.arange(1, len(times))
     sup = k[t - 1]  # the point that was the support during the interval

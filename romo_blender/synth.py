@@ -391,14 +391,16 @@ def _pack(tracks, T, pack=True):
 
 def generate_take(layout="production", n_frames: int = 1200, seed: int = 0, noise="production",
                   rate: float = 120.0, motion: Optional[Motion] = None, subject: Optional[Subject] = None,
-                  pack: bool = True, hands: bool = True) -> Take:
+                  pack: bool = True, hands: bool = True, weights: Optional[dict] = None) -> Take:
     """A synthetic take: procedural (or given) motion on a random subject, with the noise
     model applied as a tracker would see it.
 
     The capture's columns are unlabelled trajectories ``*0..*K-1``: a trajectory ends at a
     gap, at the end of a swap (half the time) or at a ghost's end; with ``pack`` (default) a
     column may hold several trajectories one after the other, always separated by at least
-    one missing frame. ``truth`` holds (T frames, C columns, M markers, J = 52 joints):
+    one missing frame. ``weights``: activity weights for the procedural motion (e.g.
+    ``motion.acro_weights(0.2)`` for acrobatics). ``truth`` holds (T frames, C columns,
+    M markers, J = 52 joints):
 
     - ``point_marker`` int16 [T, C]: layout index of the marker each sample came from,
       -1 for a ghost, -2 where the column is empty.
@@ -420,7 +422,7 @@ def generate_take(layout="production", n_frames: int = 1200, seed: int = 0, nois
     rng = np.random.default_rng(seed)
     subject = subject or sample_subject(layout, rng)
     if motion is None:
-        motion = procedural_motion(n_frames, rng, rate, subject.skeleton, hands=hands)
+        motion = procedural_motion(n_frames, rng, rate, subject.skeleton, hands=hands, weights=weights)
     T = motion.n_frames
     R = rotvec_to_matrix(motion.rotvec)
     yaw, shift = _global_transform(cfg, rng)
@@ -503,8 +505,9 @@ class MotionPool:
     independent clips, and the pool regenerates itself after ``reuse`` passes."""
 
     def __init__(self, rng: np.random.Generator, size: int = 24000, spacing: float = 0.1,
-                 clip_frames: int = 600, reuse: int = 24):
+                 clip_frames: int = 600, reuse: int = 24, weights: Optional[dict] = None):
         self.rng, self.size, self.spacing, self.clip, self.reuse = rng, size, spacing, clip_frames, reuse
+        self.weights = weights  # activity weights for procedural_motion (None: its defaults)
         self.rot = None  # float32 [size, J, 3, 3] local rotations
         self.used = 0
 
@@ -513,7 +516,8 @@ class MotionPool:
         rvs = []
         for _ in range(int(np.ceil(self.size / self.clip))):
             m = procedural_motion(self.clip, self.rng, skeleton=ref,
-                                  times=np.arange(self.clip) * self.spacing + self.rng.uniform(0, 1000))
+                                  times=np.arange(self.clip) * self.spacing + self.rng.uniform(0, 1000),
+                                  weights=self.weights)
             rvs.append(m.rotvec)  # root heading is random anyway (batches add a yaw)
         self.rot = rotvec_to_matrix(np.concatenate(rvs)[: self.size].astype(np.float32))
         self.used = 0

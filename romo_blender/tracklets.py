@@ -19,7 +19,7 @@ label changes and at conflicting fixes, L-q scoring and per-frame conflict
 resolution (``tracklet_labels``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Optional, Tuple, Union
 
 import numpy as np
@@ -103,19 +103,22 @@ _FLAGS = (("lambda_fet", float, "feature weight in the edge weight, metres"),
 
 
 def add_tracklet_arguments(parser) -> None:
-    """Add ``--lambda-fet``, ``--th-pos``, ... (defaults: TrackletParams) and ``--motion``."""
+    """Add ``--lambda-fet``, ``--th-pos``, ... and ``--motion``; a flag left out takes the
+    layout's default (models/<layout>_tracklets.json, else TrackletParams')."""
     defaults = TrackletParams()
     for name, kind, text in _FLAGS:
-        parser.add_argument("--" + name.replace("_", "-"), type=kind, default=getattr(defaults, name),
-                            help=f"{text} (default {getattr(defaults, name)})")
+        parser.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
+                            help=f"{text} (default: the layout's, else {getattr(defaults, name)})")
     parser.add_argument("--motion", action="store_true",
                         help="relink adjacent frames with constant-velocity predictions")
 
 
-def tracklet_params_from_args(args) -> TrackletParams:
-    """TrackletParams from arguments added by ``add_tracklet_arguments``, checked."""
-    params = TrackletParams(**{name: getattr(args, name) for name, _, _ in _FLAGS},
-                            motion=bool(args.motion))
+def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
+    """TrackletParams from arguments added by ``add_tracklet_arguments`` over ``base``
+    (the layout's defaults; TrackletParams() without), checked."""
+    given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
+    base = base or TrackletParams()
+    params = replace(base, **given, motion=bool(args.motion) or base.motion)
     params.check()
     return params
 

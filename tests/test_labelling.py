@@ -123,7 +123,8 @@ def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     np.testing.assert_array_equal(a["pts"], b["pts"])
     np.testing.assert_array_equal(a["target"], b["target"])
     assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
-    for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3")):
+    for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3"),
+                      ("--acro", "1.5")):
         assert main(["train", "label", "--stages", "body", flag, bad, "--minutes", "0"]) == 2
     # body clouds gain hand points at their edge, to be left unlabelled (null targets)
     kw = dict(pool=MotionPool(np.random.default_rng(5), size=256))

@@ -203,3 +203,26 @@ def test_eval_synth_runs(tmp_path):
 def test_unknown_noise_preset():
     with pytest.raises(RomoError, match="unknown noise preset"):
         noise_config("loud")
+
+
+def test_acrobatics_turn_the_body_over_and_stay_on_the_floor():
+    from romo_blender.motion import DEFAULT_WEIGHTS, acro_weights, procedural_motion
+    from romo_blender.rotations import rotvec_to_matrix
+    from romo_blender.skeleton import forward_kinematics, make_skeleton
+    sk = make_skeleton()
+    inverted = 0
+    for seed in range(3):
+        m = procedural_motion(480, np.random.default_rng(seed), skeleton=sk, activities=["acro"])
+        _, P = forward_kinematics(rotvec_to_matrix(m.rotvec), sk.offsets, m.root_pos)
+        inverted += int((rotvec_to_matrix(m.rotvec[:, 0])[:, 2, 2] < -0.5).sum())  # pelvis upside down
+        assert P[..., 2].min() > -0.05  # hands, head and back are floor contacts upside down
+        assert np.isfinite(m.rotvec).all()
+    assert inverted > 60
+    # by default there are none: the procedural takes are what they were
+    m = procedural_motion(2400, np.random.default_rng(7), skeleton=sk)
+    assert (rotvec_to_matrix(m.rotvec[:, 0])[:, 2, 2] > 0).all()
+    assert acro_weights(0) is None and acro_weights(0.5)["acro"] > 0
+    with pytest.raises(RomoError, match="between 0 and 1"):
+        acro_weights(1.0)
+    with pytest.raises(RomoError, match="all zero"):
+        procedural_motion(10, np.random.default_rng(0), weights=dict.fromkeys(DEFAULT_WEIGHTS, 0))

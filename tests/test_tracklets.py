@@ -312,6 +312,38 @@ def test_cli_arguments_round_trip():
     assert got.lambda_fet == 0 and got.q == 0 and got.motion
     with pytest.raises(RomoError):
         tracklet_params_from_args(parser.parse_args(["--window", "0"]))
+    # flags left out come from the layout's defaults, given ones win
+    base = TrackletParams(th_fet=0.5, window=2)
+    got = tracklet_params_from_args(parser.parse_args(["--window", "6"]), base)
+    assert got.th_fet == 0.5 and got.window == 6 and got.lambda_fet == base.lambda_fet
+
+
+def test_layout_tracklet_defaults_file(tmp_path):
+    import json
+    from romo_blender.labelling import tracklet_defaults
+    assert tracklet_defaults("production", str(tmp_path)) == TrackletParams()  # no file: the class defaults
+    path = tmp_path / "cmu41_tracklets.json"
+    path.write_text(json.dumps({"layout": "cmu41", "params": {"th_fet": 0.5, "lambda_fet": 0.1}}))
+    got = tracklet_defaults("cmu41", str(tmp_path))
+    assert got.th_fet == 0.5 and got.lambda_fet == 0.1 and got.window == TrackletParams().window
+    for bad in ({"params": {"th_fett": 0.5}}, {"params": {"window": 0}}, {"no": 1}):
+        path.write_text(json.dumps(bad))
+        with pytest.raises(RomoError):
+            tracklet_defaults("cmu41", str(tmp_path))
+    path.write_text("{not json")
+    with pytest.raises(RomoError, match="bad tracklet defaults"):
+        tracklet_defaults("cmu41", str(tmp_path))
+
+
+def test_sweep_writes_the_best_point_as_defaults(tmp_path):
+    from types import SimpleNamespace
+    from romo_blender.evaluation.sweep import GRID, write_defaults
+    from romo_blender.labelling import tracklet_defaults
+    args = SimpleNamespace(models=str(tmp_path), noise="grab", seeds="2000-2001", frames=100, acro=0.2, **GRID)
+    best = {"lambda_fet": 0.4, "th_pos": 0.08, "th_fet": 1.0, "q": 1.0, "window": 4, "objective": 99.0}
+    write_defaults("cmu41", args, best, None)
+    got = tracklet_defaults("cmu41", str(tmp_path))
+    assert (got.lambda_fet, got.th_fet) == (0.4, 1.0)
 
 
 

@@ -202,11 +202,13 @@ def run(args) -> int:
         raise RomoError(f"-j must be at least 1, got {args.jobs}")
     if not 0.0 <= args.null_threshold <= 1.0:
         raise RomoError(f"--null-threshold must be in 0..1, got {args.null_threshold}")
+    from ..labelling import tracklet_defaults
     from ..layouts import load_layout
     from ..tracklets import tracklet_params_from_args
-    load_layout(args.layout)  # a bad layout is one error up front, not one per take
+    layout = load_layout(args.layout)  # a bad layout is one error up front, not one per take
+    params = tracklet_params_from_args(args, tracklet_defaults(layout))
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
-               "blend": args.blend, "params": tracklet_params_from_args(args), "max_fill_gap": args.max_fill_gap,
+               "blend": args.blend, "params": params, "max_fill_gap": args.max_fill_gap,
                "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0

@@ -27,6 +27,9 @@ def add_arguments(p):
                    help="canonical frame: heading (about +Z) or the root's full rotation (default heading)")
     t.add_argument("--tilt-prob", type=float, default=0.0,
                    help="share of frames turned about a horizontal axis (flips, lying; default 0)")
+    t.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="share of the motion segments that are acrobatics (somersaults, handsprings, "
+                        "cartwheels, handstands: inverted poses; default 0)")
     t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
                    help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
                         "with it (default 5,20,0.3; match it to the alignment model's error)")
@@ -69,6 +72,7 @@ def run_label(args) -> int:
         raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
     from ..labelling import SINGLE, stages
     from ..layouts import load_layout
+    from ..motion import acro_weights
     from ..training.label import train_stage
 
     torch.set_num_threads(max(1, args.threads))
@@ -81,10 +85,11 @@ def run_label(args) -> int:
         raise RomoError("--no-local ablates the labellers' local aggregation: use it with --stages body, hand or single")
     yaw = _shares(args.yaw_noise, 3, "--yaw-noise", "SD,SD_WIDE,SHARE (degrees, degrees, 0-1)")
     body_ctx = _shares(args.body_context, 2, "--body-context", "M,SHARE (metres, 0-1)")
+    acro_weights(args.acro)  # a bad share is refused before any stage trains
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
-                    local=not args.no_local, yaw_noise=yaw, body_context=body_ctx,
+                    local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

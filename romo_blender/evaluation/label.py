@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import RomoError
-from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN
+from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN, tracklet_defaults
 from ..layouts import load_layout
 from ..tracklets import add_tracklet_arguments, tracklet_params_from_args
 
@@ -43,6 +43,8 @@ def add_arguments(p):
     p.add_argument("--noise", default="production", help="noise preset of the synthetic takes")
     p.add_argument("--seeds", default="1000-1019", help="seed range A-B or comma list (default 1000-1019)")
     p.add_argument("--frames", type=int, default=1200, help="frames per synthetic take (default 1200)")
+    p.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
     p.add_argument("--compare", action="store_true",
                    help="rows per_frame, positions_only (lambda_fet 0) and tracklets from one network pass")
@@ -120,12 +122,16 @@ def load_cases(args):
     from ..capture import Capture
     if args.synth:
         from ..synth import generate_take
+        from ..motion import acro_weights
         layout = load_layout(args.layout or "production")
+        acro = getattr(args, "acro", 0.0)
+        weights = acro_weights(acro)
         cases = []
         for seed in parse_seeds(args.seeds):
-            take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise)
+            take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
             cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
-        return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases)}
+        return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
+                               **({"acro": acro} if acro else {})}
     from ..c3d_io import read_c3d
     layout = load_layout(args.layout or "cmu41")
     cap = read_c3d(args.c3d)
@@ -166,8 +172,8 @@ def score(cases, labels, layout) -> dict:
 
 def run(args) -> dict:
     t0 = time.time()
-    params = tracklet_params_from_args(args)
     layout, cases, source = load_cases(args)
+    params = tracklet_params_from_args(args, tracklet_defaults(layout, args.models))
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline)
     frames = sum(c.capture.n_frames for c in cases)

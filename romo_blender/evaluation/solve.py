@@ -171,10 +171,10 @@ def chain_metrics(path, layout_name):
     import tempfile
 
     from ..commands.process import label_and_solve
-    from ..tracklets import TrackletParams
+    from ..labelling import tracklet_defaults
     with tempfile.TemporaryDirectory() as tmp:
         report, (_, _, _, _, res) = label_and_solve(path, tmp, {
-            "layout": layout_name, "per_frame": False, "params": TrackletParams(), "no_solve": False,
+            "layout": layout_name, "per_frame": False, "params": tracklet_defaults(layout_name), "no_solve": False,
             "null_threshold": 0.0, "max_fill_gap": 200})
     out = _real_summary(res, layout_name)
     out["chain_markers_present_percent"] = report.get("markers_present_percent")

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..errors import RomoError
-from ..tracklets import TrackletParams
+from ..labelling import tracklet_defaults
 from .label import label_cases, load_cases, score, through_tracklets
 
 HELP = "sweep lambda_fet, th_pos, th_fet, q, window on synthetic validation takes (chooses the defaults)"
@@ -33,6 +33,10 @@ def add_arguments(p):
     p.add_argument("--models", default=None, help="model folder (default models/)")
     for name, values in GRID.items():
         p.add_argument("--" + name.replace("_", "-"), default=values, help=f"comma list (default {values})")
+    p.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="share of the validation motion that is acrobatics (default 0)")
+    p.add_argument("--write", action="store_true",
+                   help="write the best grid point as the layout's defaults (models/<layout>_tracklets.json)")
     p.add_argument("--top", type=int, default=10, help="rows of the table kept in the output (default 10)")
 
 
@@ -53,14 +57,15 @@ def objective(m: dict) -> float:
 
 def run(args) -> dict:
     t0 = time.time()
-    base = TrackletParams()
+    base = tracklet_defaults(args.layout, args.models)
     axes = {name: _values(getattr(args, name), type(getattr(base, name)), name) for name in GRID}
     grid = [replace(base, **dict(zip(axes, combo))) for combo in itertools.product(*axes.values())]
     for p in grid:
         p.check()
     sets = []  # per noise preset: (cases, per-frame results)
     for noise in [n.strip() for n in args.noise.split(",") if n.strip()]:
-        src = SimpleNamespace(synth=True, layout=args.layout, seeds=args.seeds, frames=args.frames, noise=noise)
+        src = SimpleNamespace(synth=True, layout=args.layout, seeds=args.seeds, frames=args.frames, noise=noise,
+                              acro=args.acro)
         layout, cases, _ = load_cases(src)
         results, _ = label_cases(cases, layout, model_dir=args.models)
         sets.append((noise, cases, results))
@@ -76,6 +81,33 @@ def run(args) -> dict:
         rows.append(row)
     rows.sort(key=lambda r: -r["objective"])
     defaults = next((r for r in rows if all(r[n] == getattr(base, n) for n in GRID)), None)
-    return {"layout": layout.name, "noise": args.noise, "seeds": args.seeds, "frames_per_take": args.frames,
-            "grid_points": len(grid), "best": rows[0], "current_defaults": defaults,
-            "per_frame": per_frame, "top": rows[:max(1, args.top)], "seconds": round(time.time() - t0, 1)}
+    out = {"layout": layout.name, "noise": args.noise, "seeds": args.seeds, "frames_per_take": args.frames,
+           "acro": args.acro, "grid_points": len(grid), "best": rows[0], "current_defaults": defaults,
+           "per_frame": per_frame, "top": rows[:max(1, args.top)], "seconds": round(time.time() - t0, 1)}
+    if args.write:
+        out["written"] = write_defaults(layout.name, args, rows[0], defaults)
+    return out
+
+
+def write_defaults(layout_name, args, best, defaults):
+    """The best grid point as the layout's tracklet defaults (models/<layout>_tracklets.json)."""
+    import datetime
+    import json
+
+    from ..labelling import model_paths
+    path = model_paths(layout_name, "tracklets", args.models)[1]
+    flags = [f"--layout {layout_name} --noise {args.noise} --seeds {args.seeds} --frames {args.frames}"]
+    flags += [f"--acro {args.acro}"] if args.acro else []
+    flags += [f"--{name.replace('_', '-')} {getattr(args, name)}" for name in GRID]
+    card = {"layout": layout_name, "params": {name: best[name] for name in GRID},
+            "chosen_by": {"command": "python -m romo_blender eval sweep " + " ".join(flags),
+                          "objective": best["objective"],
+                          "objective_of_previous_defaults": defaults["objective"] if defaults else None},
+            "note": "thresholds for the features of the models beside this file; sweep again after retraining",
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    try:
+        with open(path, "w") as f:
+            json.dump(card, f, indent=1)
+    except OSError as exc:
+        raise RomoError(f"cannot write the tracklet defaults ({exc.strerror})", path) from None
+    return path

@@ -18,6 +18,7 @@ import torch
 
 from .. import labelling as L
 from ..layouts import load_layout
+from ..motion import acro_weights
 from ..synth import MotionPool, noise_config, sample_frames
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
@@ -225,7 +226,7 @@ def export_onnx(stage, model, path):
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
-                hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT):
+                hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0):
     layout = load_layout(layout_name)
     if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
         body_context = None
@@ -241,17 +242,21 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
-    mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else [])
+    mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else []) \
+        + ([["acro", acro]] if acro else [])
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
     # validation frames: their own random stream and pose pool, so every run of a stage
     # validates on the same frames (and never trains on them)
     vrng = np.random.default_rng(10_000 + seed)
-    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
+    weights = acro_weights(acro)
+    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096, weights=weights)
     val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context, body_context)
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
+    # the default shared pool has no acrobatics; a run that wants them draws from its own
+    pool = MotionPool(np.random.default_rng([seed, 1, state["step"]]), weights=weights) if weights else None
     budget = minutes * 60.0
     t0 = time.time()
     last_eval = t0
@@ -267,7 +272,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         frac = el / budget
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
-        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, yaw_noise=yaw_noise,
+        b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, pool, yaw_noise=yaw_noise,
                        hand_context=hand_context, body_context=body_context)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
@@ -321,7 +326,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "lr": lr, "optimizer": "Adam wd 5e-5, cosine per run", "seed": seed,
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
-                     "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob, "data": "romo_blender.synth.sample_frames",
+                     "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
+                     "acro_share": acro, "data": "romo_blender.synth.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},
