@@ -66,8 +66,11 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
     """Marker offsets [M, 3] moved the way another lab would place the same marker set
     (layout.placement): a limb marker in the middle of its bone (upper arm, forearm, thigh,
     shank; not the joint markers) slides anywhere in ``segment_span`` of the bone's length
-    (HDM05 puts UPA and THI 10 cm higher than CMU), and the pelvis markers spread sideways
-    by a factor drawn from ``pelvis_width`` (HDM05's front waist markers are 1.4x CMU's)."""
+    (HDM05 puts UPA and THI 10 cm higher than CMU), the pelvis markers spread sideways
+    by a factor drawn from ``pelvis_width`` (the back ones from ``pelvis_back_width`` where
+    given: HDM05's front waist markers are 1.4x CMU's apart, its back ones 1.9x), the head
+    markers by ``head_width``, and a ``mirrored`` marker moves to the other side with
+    ``mirror_probability`` (HDM05's RBAC sits on the left shoulder blade)."""
     pl = layout.placement
     out = out.copy()
     if "segment_span" in pl:
@@ -82,9 +85,18 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
             along = float(out[i] @ axes[j]) / max(length, 1e-6)
             if 0.15 < along < 0.85:  # a mid-bone marker, not one on a joint
                 out[i] += (rng.uniform(lo, hi) - along) * length * axes[j]
+    joints = np.asarray(layout.joints)
     if "pelvis_width" in pl:
-        pelvis = np.asarray(layout.joints) == JOINT_NAMES.index("pelvis")
-        out[pelvis, 0] *= rng.uniform(*pl["pelvis_width"])
+        pelvis = joints == JOINT_NAMES.index("pelvis")
+        back = pelvis & (out[:, 1] > 0) if "pelvis_back_width" in pl else np.zeros_like(pelvis)
+        out[pelvis & ~back, 0] *= rng.uniform(*pl["pelvis_width"])
+        if back.any():
+            out[back, 0] *= rng.uniform(*pl["pelvis_back_width"])
+    if "head_width" in pl:
+        out[joints == JOINT_NAMES.index("head"), 0] *= rng.uniform(*pl["head_width"])
+    for name in pl.get("mirrored", ()):
+        if rng.random() < pl["mirror_probability"]:
+            out[layout.names.index(name), 0] *= -1
     return out
 
 

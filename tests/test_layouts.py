@@ -70,6 +70,10 @@ BAD = [
      'part = "body"\n', "segment_span must satisfy"),
     ('[placement]\nwidth = 1\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n',
      "placement: unknown key"),
+    ('[placement]\nmirrored = ["B"]\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n',
+     "mirrored: unknown marker"),
+    ('[placement]\nmirrored = ["A"]\nmirror_probability = 2\n[[marker]]\nname = "A"\njoint = "head"\n'
+     'offset = [0, 0, 0]\npart = "body"\n', "mirror_probability must be 0..1"),
 ]
 
 
@@ -119,5 +123,9 @@ def test_lab_placement_moves_mid_bone_markers_only():
     skel = make_skeleton(1.75)
     moved = np.linalg.norm(lab_placement(cmu, skel, cmu.offsets, np.random.default_rng(1)) - cmu.offsets, axis=1)
     names = {cmu.names[i] for i in np.flatnonzero(moved > 1e-9)}
-    assert {"LUPA", "RTHI", "LSHN", "RFRM", "LFWT", "RBWT"} <= names  # mid-bone limb and pelvis markers
-    assert not names & {"LKNE", "LANK", "LELB", "RWRA", "LFHD", "C7", "LSHO"}  # joint and trunk markers stay
+    assert {"LUPA", "RTHI", "LSHN", "RFRM", "LFWT", "RBWT", "LFHD"} <= names  # mid-bone limb, pelvis, head
+    assert not names & {"LKNE", "LANK", "LELB", "RWRA", "C7", "LSHO"}  # joint and trunk markers stay
+    # the asymmetric back marker goes to the other shoulder blade for some subjects
+    rbac = cmu.names.index("RBAC")
+    sides = {np.sign(lab_placement(cmu, skel, cmu.offsets, np.random.default_rng(s))[rbac, 0]) for s in range(12)}
+    assert sides == {-1.0, 1.0}

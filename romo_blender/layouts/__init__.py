@@ -18,7 +18,8 @@ from ..skeleton import JOINT_INDEX, JOINT_NAMES
 PARTS = ("body", "left_hand", "right_hand")
 LAYOUT_DIR = os.path.dirname(os.path.abspath(__file__))
 _TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker", "placement"}
-_PLACEMENT_KEYS = {"probability", "segment_span", "pelvis_width"}
+_PLACEMENT_KEYS = {"probability", "segment_span", "pelvis_width", "pelvis_back_width", "head_width",
+                   "mirrored", "mirror_probability"}
 _MARKER_KEYS = {"name", "joint", "offset", "part", "stick", "radius"}
 
 
@@ -128,10 +129,10 @@ def parse_layout(data: dict, path: str = "<layout>") -> Layout:
     return Layout(name=name, names=names, joints=np.array(joints, dtype=np.int64),
                   offsets=np.array(offsets, dtype=np.float64), parts=parts,
                   sticks=np.array(sticks), radii=np.array(radii), reference_height=ref_h, path=path,
-                  placement=_placement(data.get("placement", {}), path))
+                  placement=_placement(data.get("placement", {}), path, names))
 
 
-def _placement(table, path) -> dict:
+def _placement(table, path, marker_names=()) -> dict:
     """The optional [placement] table (see README.md beside this file), checked."""
     if not isinstance(table, dict):
         raise RomoError("placement must be a table", path)
@@ -141,7 +142,8 @@ def _placement(table, path) -> dict:
     out = {"probability": _number(table.get("probability", 0.5), "placement.probability", path, True)}
     if out["probability"] > 1:
         raise RomoError(f"placement.probability must be 0..1, got {out['probability']}", path)
-    for key, lo_min, hi_max in (("segment_span", 0.0, 1.0), ("pelvis_width", 0.5, 2.0)):
+    for key, lo_min, hi_max in (("segment_span", 0.0, 1.0), ("pelvis_width", 0.5, 2.0),
+                                ("pelvis_back_width", 0.5, 2.5), ("head_width", 0.5, 2.0)):
         if key in table:
             v = table[key]
             if not isinstance(v, list) or len(v) != 2:
@@ -150,6 +152,18 @@ def _placement(table, path) -> dict:
             if not lo_min <= lo <= hi <= hi_max:
                 raise RomoError(f"placement.{key} must satisfy {lo_min} <= low <= high <= {hi_max}, got {v}", path)
             out[key] = [lo, hi]
+    if "mirrored" in table:
+        names = table["mirrored"]
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise RomoError("placement.mirrored must be a list of marker names", path)
+        unknown = [n for n in names if n not in marker_names]
+        if unknown:
+            raise RomoError(f"placement.mirrored: unknown marker(s) {unknown}", path)
+        out["mirrored"] = list(names)
+        out["mirror_probability"] = _number(table.get("mirror_probability", 0.5), "placement.mirror_probability",
+                                            path, True)
+        if out["mirror_probability"] > 1:
+            raise RomoError(f"placement.mirror_probability must be 0..1, got {out['mirror_probability']}", path)
     return out if len(out) > 1 else {}
 
 
