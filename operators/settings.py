@@ -8,6 +8,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import DEFAULT_NULL_THRESHOLD
 from ..romo_blender.layouts import available_layouts
+from ..romo_blender.solving import OUTLIER_M
 from ..romo_blender.tracklets import TrackletParams
 
 _DEFAULTS = TrackletParams()
@@ -71,6 +72,10 @@ class StepSettings:
     max_fill_gap: IntProperty(
         name="Max Fill Gap", default=60, min=0, soft_max=600,
         description="Gaps longer than this many frames are left open instead of filled before solving")
+    outlier_distance: FloatProperty(
+        name="Outlier Distance", default=OUTLIER_M, min=0.0, soft_max=0.3, unit="LENGTH",
+        description="A labelled marker further than this from where the solved skeleton puts it is taken "
+                    "for a mislabel: the solve leaves it out and solves its frames again (0 = off)")
     repair_flips: BoolProperty(
         name="Repair Flips", default=True,
         description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
@@ -86,7 +91,7 @@ class StepSettings:
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
 STEP_SETTINGS = ("layout", "layout_file", "lambda_fet", "th_pos", "th_fet", "q", "window",
-                 "null_threshold", "max_fill_gap", "repair_flips")
+                 "null_threshold", "max_fill_gap", "repair_flips", "outlier_distance")
 
 
 class RomoSettings(StepSettings, bpy.types.PropertyGroup):

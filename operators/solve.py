@@ -37,8 +37,10 @@ def write_solve(take, layout, result):
         store_array(take, "filled", result.filled)  # for the quality report
     residual = marker_residuals(result, layout)
     mean_mm = 1000 * float(np.nanmean(residual)) if np.isfinite(residual).any() else float("nan")
+    outliers = int(result.outliers.sum()) if result.outliers is not None else 0
     return (f"Solved {result.n_frames} frames: armature '{obj.name}', mean marker residual "
-            f"{mean_mm:.1f} mm, {int(result.filled.sum()) if result.filled is not None else 0} samples gap-filled")
+            f"{mean_mm:.1f} mm, {int(result.filled.sum()) if result.filled is not None else 0} samples gap-filled"
+            + (f", {outliers} left out as likely mislabels (check them in the label list)" if outliers else ""))
 
 
 class SolveJob(JobOperator):
@@ -56,11 +58,12 @@ class SolveJob(JobOperator):
             raise RomoError(f"take '{self._take.name}' has no labelled markers")
         self._max_gap = context.scene.romo.max_fill_gap
         self._repair_flips = context.scene.romo.repair_flips
+        self._outlier_m = context.scene.romo.outlier_distance
 
     def job(self, context):
         # a cancel stops the worker at the next stage boundary, before any Blender data
         return threaded(solve_capture, self._markers, self._layout, max_gap=self._max_gap,
-                        repair_flips=self._repair_flips)
+                        repair_flips=self._repair_flips, outlier_m=self._outlier_m)
 
     def apply(self, context, result):
         return write_solve(self._take, self._layout, result)

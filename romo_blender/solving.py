@@ -26,7 +26,7 @@ import numpy as np
 from .blas import single_thread_blas
 from .capture import Capture
 from .errors import RomoError
-from .gap_fill import FillReport, capture_markers, fill_markers
+from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
 from .flip_repair import find_spikes, repair_spikes
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                         skeleton_from_offsets, solve_ik)
@@ -40,6 +40,14 @@ MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest 
 REFINE_ITERS = 4  # marker refinement after the hybrid IK (0: the paper's solve alone)
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
+# A measured marker this far (m) from the one the solve re-creates is taken for a mislabel
+# (real takes: 0.7 cm mean residual) and left out of another pass over its frames. CMU
+# 85_02 labelled by the networks: 2 passes at 5 cm cut the flip frames 69 -> 27 and the
+# residual 1.96 -> 0.68 cm; with the file's labels 11 samples go (2 -> 3 flip frames;
+# 4 cm dropped sound markers in its handspring and made 4 more).
+OUTLIER_M = 0.05
+OUTLIER_PASSES = 2
+OUTLIER_MARGIN_S = 0.25  # frames re-solved around an outlier, each side (the flip repair's window)
 NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
             "about +Z) plus 3-D translation of the visible pelvis markers onto the reference "
@@ -190,6 +198,7 @@ class SolveResult:
     markers: np.ndarray = None  # [T, M, 3] filled input markers (layout order)
     filled: np.ndarray = None  # [T, M] bool
     measured: np.ndarray = None  # [T, M] bool
+    outliers: np.ndarray = None  # [T, M] bool: labelled samples the solve left out (see OUTLIER_M)
     metrics: Dict[str, float] = field(default_factory=dict)
 
     @property
@@ -299,7 +308,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
                   measured: Optional[np.ndarray] = None, progress=None,
-                  repair_flips: bool = True) -> SolveResult:
+                  repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -309,7 +318,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     as a prior (0 = the paper's hybrid solve alone). ``repair_flips``: short rotation
     spikes of the per-frame solve are replaced by slerps of their sound neighbours before
     the refinement (flip_repair; the count is ``metrics["repaired_frames"]``).
-    ``progress(done, total)`` is called
+    ``marker_offsets`` [M, 3]: calibrated marker offsets for the refinement (default:
+    calibrated on these frames). ``progress(done, total)`` is called
     between the stages (networks, IK, refinement), where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
@@ -354,7 +364,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         X = np.asarray(markers, dtype=np.float64)
         meas = np.asarray(visible if measured is None else measured, bool) & np.isfinite(X).all(-1)
         draft = SolveResult(root, None, skel, Pj, frame_rate, L, G)
-        mo = calibrate_marker_offsets(draft, layout, X, meas)
+        mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
@@ -369,40 +379,88 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
 def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
                   smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
-                  repair_flips: bool = True) -> SolveResult:
+                  repair_flips: bool = True, outlier_m: float = OUTLIER_M,
+                  outlier_passes: int = OUTLIER_PASSES) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
-    stay flagged in ``SolveResult.filled``. ``progress(done, total)``: see solve_markers."""
+    stay flagged in ``SolveResult.filled``. Measured markers more than ``outlier_m`` from
+    the solve's re-created ones (mislabels) are dropped, filled like gaps, and their frames
+    solved again, up to ``outlier_passes`` times (``outlier_m`` 0: never);
+    ``SolveResult.outliers`` flags them. ``progress(done, total)``: see solve_markers."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
-    X, F = capture_markers(capture, layout)
-    measured = np.isfinite(X).all(-1) & ~F
-    report = FillReport()
-    if fill:
-        X, method, report = fill_markers(X, layout, measured=measured, max_gap=max_gap)
-        F = F | (method > 0)
+    if not (outlier_m >= 0 and outlier_passes >= 0):
+        raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {outlier_m}")
+    t0 = time.perf_counter()
+    X0, F0 = capture_markers(capture, layout)
+    measured = np.isfinite(X0).all(-1) & ~F0
+
+    def filled(measured):
+        if not fill:
+            return X0, F0, FillReport()
+        X, method, report = fill_markers(np.where(measured[..., None] | F0[..., None], X0, np.nan), layout,
+                                         measured=measured, max_gap=max_gap)
+        return X, F0 | (method > 0), report
+
+    X, F, report = filled(measured)
     if progress is not None:
         progress(1, 4)
-    vis = np.isfinite(X).all(-1)
-    res = solve_markers(X, vis, layout, model, fk_correction, model_dir, capture.frame_rate, smooth=smooth,
-                        refine_iters=refine_iters, measured=measured, progress=progress,
-                        repair_flips=repair_flips)
-    res.markers, res.filled, res.measured = X, F, measured
+    opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=fk_correction,
+                frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters, repair_flips=repair_flips)
+    res = solve_markers(X, np.isfinite(X).all(-1), layout, measured=measured, progress=progress, **opts)
+    outliers = np.zeros_like(measured)
+    margin = max(1, int(round(OUTLIER_MARGIN_S * capture.frame_rate)))
+    for _ in range(outlier_passes if outlier_m > 0 else 0):
+        robust = calibrate_marker_offsets(res, layout, X, measured, robust=True)
+        resid = marker_residuals(res, layout, robust, markers=X, measured=measured)
+        # a mislabel drags the solve and its neighbours' residuals with it: they go too and
+        # are filled from the sound ones (dropping only each frame's worst markers per pass
+        # left CMU 85_02 with 66 flip frames instead of 27)
+        new = np.nan_to_num(resid, nan=0.0) > outlier_m
+        if not new.any():
+            break
+        mo = calibrate_marker_offsets(res, layout, X, measured & ~new)
+        outliers |= new
+        measured = measured & ~new
+        X, F, report = filled(measured)
+        around = np.convolve(new.any(1), np.ones(2 * margin + 1), mode="same") > 0
+        for a, b in runs_of_missing(around):
+            sub = solve_markers(X[a:b], np.isfinite(X[a:b]).all(-1), layout, measured=measured[a:b],
+                                offsets=res.skeleton.offsets, marker_offsets=mo, **opts)
+            _splice(res, sub, a, b)
+            res.metrics["resolved_frames"] = res.metrics.get("resolved_frames", 0) + (b - a)
+    res.rotations = continuous_quaternions(res.rotations)
+    res.markers, res.filled, res.measured, res.outliers = X, F, measured, outliers
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
+    res.metrics["outlier_samples"] = int(outliers.sum())
+    total = time.perf_counter() - t0  # fill and outlier passes included
+    res.metrics.update(total_s=total, frames_per_s=res.n_frames / max(total, 1e-9))
     return res
+
+
+def _splice(res: SolveResult, sub: SolveResult, a: int, b: int) -> None:
+    """Frames a:b of ``res`` replaced by ``sub`` (a solve of just those frames)."""
+    for name in ("root_translation", "rotations", "joint_positions", "local_rot", "global_rot", "estimated_joints"):
+        getattr(res, name)[a:b] = getattr(sub, name)
 
 
 # ---------------------------------------------------------------- quality without ground truth
 
 
-def calibrate_marker_offsets(res: SolveResult, layout, markers=None, measured=None) -> np.ndarray:
+def calibrate_marker_offsets(res: SolveResult, layout, markers=None, measured=None, robust=False) -> np.ndarray:
     """Per-marker offsets [M, 3] in its joint's frame: the mean over measured frames of
-    G_j^T (x_m - p_j) (classic solvers' marker calibration)."""
+    G_j^T (x_m - p_j) (classic solvers' marker calibration); ``robust``: the median, which
+    stretches of mislabelled samples do not drag along."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     X = res.markers if markers is None else markers
     meas = res.measured if measured is None else measured
     j = np.asarray(layout.joints)
     G = res.global_rot[:, j]
     local = np.einsum("tmji,tmj->tmi", G, np.where(meas[..., None], X, 0.0) - res.joint_positions[:, j])
+    if robust:
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # never-measured markers: NaN -> 0
+            return np.nan_to_num(np.nanmedian(np.where(meas[..., None], local, np.nan), axis=0))
     n = np.maximum(meas.sum(0), 1)
     return (local * meas[..., None]).sum(0) / n[:, None]
 

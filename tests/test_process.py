@@ -54,3 +54,5 @@ def test_bad_arguments_fail_clearly(tmp_path):
     assert proc.returncode == 2 and "null-threshold" in proc.stderr
     proc = run_cli("process", "x.c3d", "-o", tmp_path, "-j", "0")
     assert proc.returncode == 2 and "-j" in proc.stderr
+    proc = run_cli("process", "x.c3d", "-o", tmp_path, "--outlier-distance", "-0.1")
+    assert proc.returncode == 2 and "outlier-distance" in proc.stderr

@@ -9,6 +9,7 @@ import pytest
 from romo_blender.bvh import Y_UP_TO_Z_UP, bvh_global, load_bvh
 from romo_blender.bvh_write import write_result_bvh
 from romo_blender.capture import Capture
+from romo_blender.errors import RomoError
 from romo_blender.hybrid_ik import quaternion_to_matrix, rotation_error_deg, truth_skeleton
 from romo_blender.layouts import load_layout
 from romo_blender.rotations import rotvec_to_matrix, yaw_matrix
@@ -110,6 +111,27 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert e[:, :22].mean() < 3.0 and e[:, 22:].mean() < 3.0
     assert np.nanmean(marker_residuals(res, L)) < 0.02
     assert flip_frames(res) < T * 0.02
+
+
+def test_mislabelled_markers_are_left_out_of_the_solve():
+    L = load_layout("production")
+    tk = generate_take("production", n_frames=240, seed=78, noise="clean")
+    tr = tk.truth
+    X = tr["markers"].copy()
+    a, b = L.names.index("LELB"), L.names.index("LFHD")  # labels swapped for half a second
+    X[100:160, [a, b]] = X[100:160, [b, a]]
+    cap = Capture(positions=X, labels=list(L.names), frame_rate=120.0)
+    kept = solve_capture(cap, L, outlier_m=0)
+    cleaned = solve_capture(cap, L)
+    assert kept.outliers.sum() == 0 and kept.metrics["outlier_samples"] == 0
+    assert cleaned.outliers[100:160, [a, b]].mean() > 0.9
+    assert not cleaned.outliers[:90].any() and not cleaned.outliers[170:].any()  # sound frames keep every marker
+    assert not cleaned.measured[cleaned.outliers].any()  # left out, filled like gaps
+    err = [np.linalg.norm(r.joint_positions[100:160, :22] - tr["joint_positions"][100:160, :22], axis=-1).mean()
+           for r in (kept, cleaned)]
+    assert err[1] < 0.5 * err[0]
+    with pytest.raises(RomoError, match="outlier distance"):
+        solve_capture(cap, L, outlier_m=-1)
 
 
 def test_pose_errors_wrist_relative_hand_error():

@@ -15,6 +15,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from ..errors import RomoError, stdout_to_stderr
 from ..labelled_take import DEFAULT_NULL_THRESHOLD
+from ..solving import OUTLIER_M
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
 
@@ -33,6 +34,9 @@ def add_arguments(p):
                    help="labels less confident than this (0-1) are left unlabelled")
     p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
     p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
+    p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
+                   help=f"labelled markers further than this (m) from the solve are left out as mislabels "
+                        f"(default {OUTLIER_M}; 0 = off)")
 
 
 def take_name(path):
@@ -79,7 +83,8 @@ def label_and_solve(path, outdir, options):
         from ..solving import flip_frames, marker_residuals, solve_capture
         t = time.perf_counter()
         res = solve_capture(markers, layout, max_gap=options["max_fill_gap"],
-                            repair_flips=options.get("repair_flips", True))
+                            repair_flips=options.get("repair_flips", True),
+                            outlier_m=options.get("outlier_m", OUTLIER_M))
         timings["solve_s"] = time.perf_counter() - t
         out_bvh = os.path.join(outdir, f"{name}.bvh")
         write_bvh(out_bvh, res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
@@ -89,6 +94,7 @@ def label_and_solve(path, outdir, options):
             "marker_residual_mm": round(1000 * float(np.nanmean(resid)), 2) if np.isfinite(resid).any() else None,
             "filled_samples": int(res.filled.sum()) if res.filled is not None else 0,
             "flip_frames": flip_frames(res),
+            "outlier_samples": int(res.outliers.sum()),
         })
     from ..quality_report import take_report, write_report_png
     filled = res.filled if res is not None else None
@@ -149,6 +155,7 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
         p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
     settings.null_threshold, settings.max_fill_gap = options["null_threshold"], options["max_fill_gap"]
     settings.repair_flips = options.get("repair_flips", True)
+    settings.outlier_distance = options.get("outlier_m", OUTLIER_M)
     state = label_state.LabelState(take, layout, raw, labels, confidence, None, tracklet_ids)
     state.rebuild(bpy.context)
     if solved is not None:
@@ -202,6 +209,8 @@ def run(args) -> int:
         raise RomoError(f"-j must be at least 1, got {args.jobs}")
     if not 0.0 <= args.null_threshold <= 1.0:
         raise RomoError(f"--null-threshold must be in 0..1, got {args.null_threshold}")
+    if not args.outlier_distance >= 0:
+        raise RomoError(f"--outlier-distance must be >= 0 metres (0 = off), got {args.outlier_distance}")
     from ..labelling import tracklet_defaults
     from ..layouts import load_layout
     from ..tracklets import tracklet_params_from_args
@@ -209,7 +218,8 @@ def run(args) -> int:
     params = tracklet_params_from_args(args, tracklet_defaults(layout))
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "max_fill_gap": args.max_fill_gap,
-               "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair}
+               "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair,
+               "outlier_m": args.outlier_distance}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

@@ -5,6 +5,7 @@ import os
 import numpy as np
 
 from ..errors import RomoError
+from ..solving import OUTLIER_M
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -19,6 +20,9 @@ def add_arguments(p):
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
     p.add_argument("--no-flip-repair", action="store_true",
                    help="keep short rotation flips of the per-frame solve (default: repaired, see flip_repair)")
+    p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
+                   help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
+                        f"left out and its frames solved again (default {OUTLIER_M}; 0 = off)")
     p.add_argument("--units", default="cm", choices=["m", "cm", "mm"], help="BVH units (default cm)")
     p.add_argument("--z-up", action="store_true", help="keep Blender's Z-up axes in the BVH (default Y up)")
     p.add_argument("--npz", metavar="FILE.npz", help="also save the solve (root, quaternions w,x,y,z, offsets, "
@@ -49,7 +53,7 @@ def run(args) -> int:
     cap = read_c3d(args.input)
     res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
                         fk_correction=not args.no_fk_correction, model_dir=args.models,
-                        repair_flips=not args.no_flip_repair)
+                        repair_flips=not args.no_flip_repair, outlier_m=args.outlier_distance)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:
         save_npz(args.npz, res)
@@ -57,7 +61,8 @@ def run(args) -> int:
     m = res.metrics
     print(f"solved {res.n_frames} frames at {res.frame_rate:g} Hz in {m['total_s']:.2f} s "
           f"({m['frames_per_s']:.0f} frames/s); filled {int(res.filled.sum())} samples, "
-          f"{m.get('fill_unfilled_samples', 0)} left as gaps")
+          f"{m.get('fill_unfilled_samples', 0)} left as gaps, {m['outlier_samples']} left out as mislabels "
+          f"(further than {100 * args.outlier_distance:g} cm from the solve)")
     print(f"marker residual {100 * np.nanmean(resid):.2f} cm mean, {100 * np.nanpercentile(resid, 95):.2f} cm p95; "
           f"{flip_frames(res)} flip frames; subject height {res.skeleton.height:.2f} m")
     print(f"wrote {out}" + (f" and {args.npz}" if args.npz else ""))

@@ -170,7 +170,7 @@ def fit_stats(model, b):
 
 
 def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk=4096, log=print,
-                eval_every=60.0, ckpt=None, resume=False):
+                eval_every=60.0, ckpt=None, resume=False, body_frame="yaw"):
     """Train the parts' networks together on shared synthetic frames for ``minutes``
     (one step of each per batch). ``ckpt``: checkpoint file written at every validation
     (and read first with ``resume``). Returns (models, metrics, training info) per part."""
@@ -185,6 +185,10 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
                 models[p].load_state_dict(c["models"][p])
                 done[p] = c["steps"].get(p, 0)
         log(f"resumed {ckpt} ({', '.join(f'{p} {n} steps' for p, n in done.items())})")
+        was = c.get("body_frame", "yaw")  # checkpoints before this key were all yaw-frame
+        if was != body_frame and "body" in parts:
+            log(f"note: the checkpoint's body network was trained in the {was!r} body frame and now "
+                f"continues in {body_frame!r} (a warm start, as the shipped solver's recipe does)")
         seed = seed + 1000 * (1 + max(done.values(), default=0))  # new frames, not the same stream again
     # validation frames: own random stream and pose pool (the same frames every run, never trained on)
     vrng = np.random.default_rng(10_000 + seed)
@@ -233,7 +237,7 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
             if ckpt:
                 os.makedirs(os.path.dirname(os.path.abspath(ckpt)), exist_ok=True)
                 torch.save({"models": {p: (best[p][1] or models[p].state_dict()) for p in parts},
-                            "steps": {p: done.get(p, 0) + step for p in parts}}, ckpt)
+                            "steps": {p: done.get(p, 0) + step for p in parts}, "body_frame": body_frame}, ckpt)
     metrics, info = {}, {}
     for p in parts:
         if best[p][1] is not None:
@@ -291,7 +295,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
     parts = parts or list(specs)
     ckpt = os.path.join(ckpt_dir, f"solve_{layout.name}.pt") if ckpt_dir else None
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
-                                            eval_every=eval_every, ckpt=ckpt, resume=resume)
+                                            eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame)
     out_dir = out_dir or S.MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)
