@@ -176,6 +176,19 @@ def test_preferences_reset_and_presets(scene, tmp_path):
     assert any(os.path.isfile(os.path.join(p, "wide_gaps.py")) for p in presets)
 
 
+def test_choosing_a_layout_loads_its_tracklet_thresholds(scene):
+    import importlib
+    labelling = importlib.import_module("bl_ext.user_default.romo.romo_blender.labelling")
+    settings = scene.romo
+    settings.layout = "production"
+    settings.th_fet, settings.window = 1.7, 9  # an artist's tuning for the old layout
+    settings.layout = "cmu41"
+    want = labelling.tracklet_defaults("cmu41")
+    assert settings.th_fet == pytest.approx(want.th_fet) and settings.window == want.window
+    settings.layout = "production"
+    assert settings.th_fet == pytest.approx(labelling.tracklet_defaults("production").th_fet)
+
+
 def test_old_temp_caches_are_pruned(blender, tmp_path):
     take_store = addon_module("take_store")
     folder = take_store.temp_cache_dir()
