@@ -20,6 +20,8 @@ def add_parser(sub):
     t.add_argument("--body-frame", default="yaw", choices=["yaw", "rigid"],
                    help="body normalisation: heading only (yaw) or the pelvis markers' full frame (rigid: "
                         "lying, flips)")
+    t.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="share of the motion segments that are acrobatics (inverted poses; default 0)")
     t.add_argument("--resume", action="store_true", help="continue from the checkpoint (e.g. with a lower --lr)")
     return t
 
@@ -30,11 +32,13 @@ def run(args) -> int:
     except ImportError:
         raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
     from ..layouts import load_layout
+    from ..motion import acro_weights
     from ..solving import part_specs
     from .solve_train import train_solver
 
     torch.set_num_threads(max(1, args.threads))
     layout = load_layout(args.layout)
+    acro_weights(args.acro)  # a bad share is refused before training starts
     have = list(part_specs(layout, args.body_frame))
     parts = have if args.parts == "all" else [p.strip() for p in args.parts.split(",")]
     bad = [p for p in parts if p not in have]
@@ -42,7 +46,7 @@ def run(args) -> int:
         raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
     train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
                  eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume,
-                 body_frame=args.body_frame)
+                 body_frame=args.body_frame, acro=args.acro)
     return 0
 
 

@@ -20,6 +20,7 @@ from torch import nn
 from .. import solving as S
 from ..layouts import load_layout
 from ..skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
+from ..motion import acro_weights
 from ..synth import MotionPool, noise_config, sample_frames
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}
@@ -170,7 +171,7 @@ def fit_stats(model, b):
 
 
 def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk=4096, log=print,
-                eval_every=60.0, ckpt=None, resume=False, body_frame="yaw"):
+                eval_every=60.0, ckpt=None, resume=False, body_frame="yaw", acro=0.0):
     """Train the parts' networks together on shared synthetic frames for ``minutes``
     (one step of each per batch). ``ckpt``: checkpoint file written at every validation
     (and read first with ``resume``). Returns (models, metrics, training info) per part."""
@@ -192,11 +193,14 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
         seed = seed + 1000 * (1 + max(done.values(), default=0))  # new frames, not the same stream again
     # validation frames: own random stream and pose pool (the same frames every run, never trained on)
     vrng = np.random.default_rng(10_000 + seed)
-    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096)
+    weights = acro_weights(acro)
+    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096, weights=weights)
     val_np = [make_batch(layout, sub, vrng, 1024, pool=vpool) for _ in range(2)]
     val = {p: [_t(b[p]) for b in val_np] for p in parts}
     rng = np.random.default_rng([seed, 1])
-    data = make_batch(layout, sub, rng, chunk)
+    # the default shared pool has no acrobatics; a run that wants them draws from its own
+    pool = MotionPool(np.random.default_rng([seed, 2]), weights=weights) if weights else None
+    data = make_batch(layout, sub, rng, chunk, pool=pool)
     for p in parts:
         if p not in done:  # resumed models keep their standardisation
             fit_stats(models[p], data[p])
@@ -209,7 +213,7 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
     while time.time() - t0 < budget:
         frac = (time.time() - t0) / budget
         if step and step % (2 * chunk // batch) == 0:  # fresh frames every second pass
-            data = make_batch(layout, sub, rng, chunk)
+            data = make_batch(layout, sub, rng, chunk, pool=pool)
         idx = rng.integers(0, chunk, batch)
         for p in parts:
             for g in opts[p].param_groups:
@@ -289,13 +293,14 @@ def weights_to_fp16(path, min_size=1024):
 
 
 def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=None, log=print,
-                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False, body_frame="yaw"):
+                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False, body_frame="yaw", acro=0.0):
     layout = load_layout(layout_name)
     specs = S.part_specs(layout, body_frame)
     parts = parts or list(specs)
     ckpt = os.path.join(ckpt_dir, f"solve_{layout.name}.pt") if ckpt_dir else None
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
-                                            eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame)
+                                            eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame,
+                                            acro=acro)
     out_dir = out_dir or S.MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)
@@ -318,7 +323,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
         "loss": {"lambda": LAMBDA, "form": "mean per-point L2 (cm) + L2 of [cos, sin] + per-joint L2 (cm)"},
         "training": {p: {k: v for k, v in training[p].items() if k != "history"} for p in models}
         | {"batch_frames": batch, "lr": lr, "optimizer": "AdamW wd 1e-5, warm-up + cosine", "seed": seed,
-           "noise": "production", "frames_per_subject": 16,
+           "noise": "production", "frames_per_subject": 16, "acro_share": acro,
            "jitter_augmentation": f"{JITTER_FRACTION:.0%} of frames +-U(0, {JITTER_MAX * 100:g} cm)",
            "data": "romo_blender.synth.sample_frames", "threads": torch.get_num_threads(),
            "torch": torch.__version__},
