@@ -33,7 +33,7 @@ from .layouts import Layout, load_layout
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
-HEADINGS = 4  # heading candidates tried per frame (see label_frames)
+HEADINGS = 4  # heading candidates tried per frame by heading-frame models (see label_frames)
 SEG_UNSURE = 0.03  # a point at least this probably of another part may change to it (see label_frames)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
@@ -344,7 +344,7 @@ def single_network_frames(points, mask, layout, model_dir=None):
 
 
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
-                 headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN):
+                 headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
 
     ``headings`` > 1 is a guard against the alignment's front/back flips: frames whose
@@ -354,7 +354,11 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     multiples of 360/headings degrees, and each keeps the turn that fits best. The fit of
     a well-aligned frame depends on the model (~0.88-0.90 for the shipped ones), hence
     the relative test; frames that fit well run once, so the guard costs little on clean
-    takes (a negative margin tries every turn on every frame).
+    takes (a negative margin tries every turn on every frame). By default (None) the guard
+    runs for heading-frame alignment models (HEADINGS turns) and not for root-frame ones:
+    those estimate the full rotation and have no front/back flip to catch, and on the real
+    CMU and HDM05 takes the turns only found confident wrong fits (tracklet F1 97.1 / 92.2
+    with the guard, 99.5 / 95.1 without; synthetic cmu41 takes within 0.2 either way).
     Returns (scores [B, P, N+1], features [B, P, F], parts int8 [B, P], heading [B, 3, 3])."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     st = stages(layout)
@@ -369,6 +373,8 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
                         "frames (align_target in their cards); retrain or restore them together")
     R0 = project_so3(_run(sess, pts, mask)[0])
     out = _body_pass(layout, st, pts, mask, R0, model_dir)
+    if headings is None:
+        headings = HEADINGS if acard.get("align_target", "heading") == "heading" else 1
     K = max(1, int(headings))
     fit = out["fit"]
     retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
@@ -413,7 +419,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
 
 def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
-                  headings: int = HEADINGS, retry_margin: float = RETRY_MARGIN,
+                  headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
                   pipeline: str = "romo") -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 

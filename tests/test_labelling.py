@@ -10,6 +10,7 @@ import pytest
 from romo_blender import labelling as L
 from romo_blender.errors import RomoError
 from romo_blender.layouts import load_layout
+from romo_blender.synth import MotionPool, sample_frames
 
 PROD = load_layout("production")
 
@@ -22,7 +23,6 @@ needs_models = pytest.mark.skipif(not _have_models(PROD), reason="models/product
 
 
 def _frames(n=12, seed=3, noise="grab"):
-    from romo_blender.synth import sample_frames
     return sample_frames(PROD, n, np.random.default_rng(seed), noise=noise)
 
 
@@ -272,6 +272,13 @@ def test_heading_guard_only_reruns_poor_frames():
     assert np.all(np.minimum(ang, 90 - ang) < 1e-3)
     with pytest.raises(RomoError, match="pipeline"):
         L.label_capture(_take_capture(), PROD, pipeline="soma")
+    # root-frame alignment models (cmu41) estimate the full rotation: no guard by default
+    cmu = load_layout("cmu41")
+    fb = sample_frames(cmu, 24, np.random.default_rng(3), noise="grab", pool=MotionPool(np.random.default_rng(4), size=256))
+    _, acard = L.load_model(cmu, "align")
+    assert acard["align_target"] == "root"
+    np.testing.assert_array_equal(L.label_frames(fb.points, fb.mask, cmu)[0],
+                                  L.label_frames(fb.points, fb.mask, cmu, headings=1)[0])
 
 
 def _take_capture():

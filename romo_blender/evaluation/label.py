@@ -50,8 +50,9 @@ def add_arguments(p):
                    help="rows per_frame, positions_only (lambda_fet 0) and tracklets from one network pass")
     p.add_argument("--models", default=None, help="model folder (default models/)")
     p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
-    p.add_argument("--headings", type=int, default=HEADINGS,
-                   help=f"heading candidates of the flip guard (default {HEADINGS}; 1 = alignment only)")
+    p.add_argument("--headings", type=int, default=None,
+                   help=f"heading candidates of the flip guard (default {HEADINGS} for heading-frame alignment "
+                        "models, 1 for root-frame ones; 1 = alignment only)")
     p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
                    help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
     p.add_argument("--pipeline", choices=PIPELINES, default="romo",
