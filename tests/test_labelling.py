@@ -115,7 +115,6 @@ def test_local_aggregation_matches_the_edge_formula():
 def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     pytest.importorskip("torch")
     from romo_blender.cli import main
-    from romo_blender.synth import MotionPool
     from romo_blender.training.label import make_batch
     batch = lambda: make_batch(PROD, "hand", np.random.default_rng(4), 16, "grab",
                                pool=MotionPool(np.random.default_rng(5), size=256))
