@@ -336,14 +336,18 @@ def act_floor(t, dur, rng):
     return rv, np.zeros(n), np.zeros(n), np.zeros(n)
 
 
-ACRO_KINDS = ("somersault", "handspring", "cartwheel", "handstand")
+ACRO_KINDS = ("somersault", "handspring", "cartwheel", "handstand", "scramble")
+_ACRO_LIMBS = [J[f"{s}_{n}"] for s in ("left", "right") for n in ("hip", "knee", "ankle", "collar", "shoulder",
+                                                                 "elbow", "wrist")] + [J["spine1"], J["spine2"], J["spine3"], J["neck"]]
 
 
 def act_acro(t, dur, rng):
     """Acrobatics: the whole body turns once about its lateral axis (somersault tucked,
     handspring or walkover with the arms overhead, handstand held upside down) or its
-    forward axis (cartwheel, arms up and legs apart): inverted poses the other
-    activities never make (CMU subject 85's flips, breakdance)."""
+    forward axis (cartwheel, arms up and legs apart), or tips over about a random horizontal
+    axis part way or all the way with the limbs anywhere in their range (scramble: round-offs,
+    breakdance, falls; CMU 85_02's flip reaches 130 deg with one leg tucked, one straight and
+    the shoulders twisted): inverted poses the other activities never make."""
     n = len(t)
     kind = ACRO_KINDS[rng.integers(len(ACRO_KINDS))]
     hold = rng.uniform(0.5, 1.5) if kind == "handstand" else 0.0
@@ -356,6 +360,20 @@ def act_acro(t, dur, rng):
     e = pose[:, None]
     rv = np.zeros((n, N_JOINTS, 3))
     lift = np.zeros(n)
+    if kind == "scramble":
+        lo, hi = np.maximum(LIMIT_LO[_ACRO_LIMBS], -2.5), np.minimum(LIMIT_HI[_ACRO_LIMBS], 2.5)
+        frac = rng.uniform(0.5, 0.85)
+        rv[:, _ACRO_LIMBS] += e[..., None] * (((hi - lo) / 2 * frac)[None] * smooth_noise(
+            t, (len(_ACRO_LIMBS), 3), rng, fmax=rng.uniform(0.5, 1.5)) + ((hi + lo) / 2 * frac)[None])
+        full = rng.random() < 0.4
+        peak = 2 * np.pi if full else rng.uniform(1.5, 3.0)
+        s_turn = smoothstep((t - t0) / turn_s)
+        angle = rng.choice([-1.0, 1.0]) * (peak * s_turn if full else peak * np.sin(np.pi * s_turn))
+        axis = rng.uniform(0, 2 * np.pi)
+        turn = np.stack([np.cos(axis) * angle, np.sin(axis) * angle], 1)
+        return rv, rng.uniform(0.0, 0.8) * pose, np.zeros(n), np.zeros(n), turn
+    # the others: their pose, varied a little on each side (people are not symmetric)
+    rv[:, _ACRO_LIMBS] += e[..., None] * 0.25 * smooth_noise(t, (len(_ACRO_LIMBS), 3), rng, fmax=1.0)
     if kind == "somersault":  # tucked: knees to the chest, hands on the shins
         for right in (False, True):
             _side(rv, "left_hip", e * _xyz(rng.uniform(-2.15, -1.7)), right)
@@ -590,10 +608,12 @@ def _root_path(times, speed, yaw_rate, rng, radius=3.0):
 # balls of the feet, heels (under the ankles), kneecaps, the buttocks (under the pelvis).
 _FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_knee", "right_knee", "pelvis")
 _FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
-# upside down the hands (palms under the wrists), the head and the upper back touch too;
+# upside down the hands (palms under the wrists), elbows, shoulders, the head and the upper
+# back touch too;
 # only motions that tumble use them, so the other takes stay as they were
-_HAND_POINTS = ("left_wrist", "right_wrist", "left_middle2", "right_middle2", "head", "spine3")
-_HAND_DEPTH = np.array([0.02, 0.02, 0.008, 0.008, 0.07, 0.07])
+_HAND_POINTS = ("left_wrist", "right_wrist", "left_middle2", "right_middle2", "head", "spine3",
+                "left_elbow", "right_elbow", "left_shoulder", "right_shoulder")
+_HAND_DEPTH = np.array([0.02, 0.02, 0.008, 0.008, 0.07, 0.07, 0.03, 0.03, 0.05, 0.05])
 
 
 def _contacts(skeleton: Skeleton, R, root_pos, offsets=None, hands_down=False):

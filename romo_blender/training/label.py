@@ -18,7 +18,7 @@ import torch
 
 from .. import labelling as L
 from ..layouts import load_layout
-from ..motion import acro_weights
+from ..motion import ACRO_KINDS, acro_weights
 from ..synth import MotionPool, noise_config, sample_frames
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
@@ -243,7 +243,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
     mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else []) \
-        + ([["acro", acro]] if acro else []) + ([["placement", layout.placement]] if layout.placement else [])
+        + ([["acro", acro, list(ACRO_KINDS)]] if acro else []) + ([["placement", layout.placement]] if layout.placement else [])
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
