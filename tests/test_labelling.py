@@ -304,6 +304,17 @@ def test_eval_label_rows_and_sweep_from_one_network_pass():
         sweep.run(p.parse_args(["--window", "four"]))
 
 
+def test_duplicate_points_scored_strictly_and_as_one():
+    from romo_blender.evaluation.label import as_one, coincident_alias
+    pos = np.array([[[0, 0, 0], [1, 0, 0], [0, 0, 0], [5, 5, 5]]] * 2, np.float64)  # point 2 duplicates point 0
+    truth = np.array([[0, 1, -1, -1]] * 2)
+    alias = coincident_alias(pos, truth)
+    assert alias.tolist() == [[-1, -1, 0, -1]] * 2  # the far unlabelled point is a ghost, not an alias
+    pred = np.array([[-1, 1, 0, -1], [0, 1, -1, -1]])  # frame 0: the duplicate took the label
+    assert as_one(truth, alias, pred).tolist() == [[0, 1, -1, -1], [0, 1, -1, -1]]
+    assert pred[0].tolist() == [-1, 1, 0, -1]  # the strict prediction is left as it was
+
+
 @needs_models
 def test_layout_mismatch_refused(tmp_path):
     cmu = load_layout("cmu41")

@@ -59,6 +59,12 @@ def main():
             if r is not None:
                 print(f"| {label} | {text} | {fmt(r['body_f1'])} | {fmt(r['body_acc'])} | {fmt(r['hand_f1'])} "
                       f"| {fmt(r['hand_acc'])} | {fmt(r['null_acc'])} |", flush=True)
+        for key, text in ROWS:  # a file exporting markers twice: each copy and its marker scored as one point
+            r = out["rows"].get(key, {}).get("coincident_as_one")
+            if r is not None:
+                print(f"| {label} | {text}, its {out['coincident_points']} duplicate points as one | "
+                      f"{fmt(r['body_f1'])} | {fmt(r['body_acc'])} | {fmt(r['hand_f1'])} | {fmt(r['hand_acc'])} "
+                      f"| {fmt(r['null_acc'])} |", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(results, fh, indent=1)

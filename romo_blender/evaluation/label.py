@@ -24,6 +24,7 @@ labelling table (per frame, tracklets on positions only, full tracklets) under `
 
 import time
 from dataclasses import dataclass, replace
+from typing import Optional
 
 import numpy as np
 
@@ -103,11 +104,30 @@ def metrics(true, pred, layout):
     return out
 
 
-def _shuffle(positions, truth, rng):
+def _shuffle(positions, truth, alias, rng):
     T, P = truth.shape
     perm = np.argsort(rng.random((T, P)), axis=1)
     rows = np.arange(T)[:, None]
-    return positions[rows, perm], truth[rows, perm]
+    return positions[rows, perm], truth[rows, perm], alias[rows, perm]
+
+
+COINCIDENT_M = 1e-4  # an unlabelled point this close to a labelled marker is that marker exported twice
+
+
+def coincident_alias(positions, truth, radius=COINCIDENT_M):
+    """int64 [T, P]: for an unlabelled (-1) point lying on a labelled marker's point of the
+    same frame (HDM05 exports LFHD, CLAV and LFWT a second time as *0..*2), that marker's
+    index; else -1."""
+    T, P = truth.shape
+    alias = np.full((T, P), -1, np.int64)
+    for p in np.flatnonzero((truth == -1).any(0)):
+        d = np.linalg.norm(positions[:, [p]] - positions, axis=-1)  # [T, P]
+        d[:, p] = np.inf
+        d = np.where(truth >= 0, np.nan_to_num(d, nan=np.inf), np.inf)
+        q = d.argmin(1)
+        hit = (truth[:, p] == -1) & (d[np.arange(T), q] < radius)
+        alias[hit, p] = truth[hit, q[hit]]
+    return alias
 
 
 @dataclass
@@ -116,6 +136,7 @@ class Case:
 
     capture: object
     truth: np.ndarray
+    alias: Optional[np.ndarray] = None  # [T, P]: the marker an unlabelled duplicate point lies on, else -1
 
 
 def load_cases(args):
@@ -143,9 +164,11 @@ def load_cases(args):
         raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
     vis = np.isfinite(cap.positions).all(2)
     truth = np.where(vis, truth_col[None], -2)
-    pos, truth = _shuffle(cap.positions, truth, np.random.default_rng(args.shuffle_seed))
+    alias = coincident_alias(np.asarray(cap.positions), truth)
+    pos, truth, alias = _shuffle(cap.positions, truth, alias, np.random.default_rng(args.shuffle_seed))
     blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
-    return layout, [Case(blind, truth)], {"source": args.c3d,
+    return layout, [Case(blind, truth, alias if (alias >= 0).any() else None)], {"source": args.c3d,
+                                          "coincident_points": int((alias >= 0).sum()),
                                           "unlabelled_or_unknown_points": sum(1 for l in cap.labels if l not in idx),
                                           "layout_markers_absent": missing}
 
@@ -164,11 +187,32 @@ def through_tracklets(case, result, params):
     return relabel(case.capture, result, params).labels
 
 
+def as_one(truth, alias, pred):
+    """Predictions with each duplicate point and its marker's point scored as one: where the
+    label went to the duplicate and not to the marker's point, the two swap."""
+    pred = np.array(pred)
+    T, P = truth.shape
+    inv = np.full((T, int(truth.max(initial=0)) + 1), -1, np.int64)
+    r, c = np.nonzero(truth >= 0)
+    inv[r, truth[r, c]] = c
+    r, c = np.nonzero(alias >= 0)
+    o = inv[r, alias[r, c]]
+    sw = (o >= 0) & (pred[r, c] == alias[r, c])
+    sw[sw] &= pred[r[sw], o[sw]] != alias[r[sw], c[sw]]
+    pred[r[sw], c[sw]], pred[r[sw], o[sw]] = pred[r[sw], o[sw]], alias[r[sw], c[sw]]
+    return pred
+
+
 def score(cases, labels, layout) -> dict:
     present = [c.truth != -2 for c in cases]
     true = np.concatenate([c.truth[m] for c, m in zip(cases, present)])
     pred = np.concatenate([np.asarray(l)[m] for l, m in zip(labels, present)])
-    return metrics(true, pred, layout)
+    out = metrics(true, pred, layout)
+    if any(c.alias is not None for c in cases):  # strict above; duplicates as one point beside it
+        one = np.concatenate([(as_one(c.truth, c.alias, l) if c.alias is not None else np.asarray(l))[m]
+                              for c, l, m in zip(cases, labels, present)])
+        out["coincident_as_one"] = {k: v for k, v in metrics(true, one, layout).items() if k != "null_points"}
+    return out
 
 
 def run(args) -> dict:
