@@ -12,6 +12,7 @@ from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatPrope
 from bpy_extras.io_utils import ImportHelper
 
 from ..romo_blender.c3d_io import read_c3d
+from ..romo_blender.capture import duplicate_columns
 from ..romo_blender.errors import RomoError
 from ..romo_blender.keyframes import rate_to_fps, scene_frames
 from .markers import create_markers, ensure_collection
@@ -76,7 +77,7 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         wm = context.window_manager
-        imported, failed = [], []
+        imported, failed, doubles = [], [], []
         for path in self.paths():
             try:
                 capture = read_c3d(path, keep_model_outputs=self.keep_model_outputs, up_axis=self.up_axis)
@@ -87,6 +88,8 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
                 finally:
                     wm.progress_end()
                 imported.append(coll.name)
+                names = capture.full_labels()
+                doubles += [f"{coll.name}: {names[c]} repeats {names[k]}" for c, k, _ in duplicate_columns(capture)]
             except RomoError as exc:
                 failed.append(str(exc))
         if not imported:
@@ -96,6 +99,8 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
         # Partial success is a warning, so a script importing a folder is not stopped by one bad file.
         for msg in failed:
             self.report({"WARNING"}, msg)
+        if doubles:  # one label can go to only one of two coinciding points
+            self.report({"WARNING"}, "Points exported twice (same position in nearly every frame): " + "; ".join(doubles))
         self.report({"WARNING"} if failed else {"INFO"},
                     f"Imported {len(imported)} take(s): {', '.join(imported)}"
                     + (f"; {len(failed)} failed" if failed else ""))

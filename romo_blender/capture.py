@@ -108,3 +108,26 @@ class Capture:
             residuals=None if self.residuals is None else self.residuals[:, cols],
             filled=None if self.filled is None else self.filled[:, cols],
         )
+
+
+def duplicate_columns(capture: Capture, radius: float = 1e-4, share: float = 0.9,
+                      sample: int = 500) -> List[tuple]:
+    """(column, earlier column it repeats, share of its frames) for every point that lies
+    within ``radius`` m of an earlier column in at least ``share`` of the frames where both
+    are seen: a marker exported twice (HDM05's *0..*2 repeat LFHD, CLAV, LFWT). Checked on
+    ``sample`` evenly spaced frames."""
+    pos = np.asarray(capture.positions)
+    if capture.n_frames == 0 or capture.n_points < 2:
+        return []
+    rows = np.unique(np.linspace(0, capture.n_frames - 1, min(sample, capture.n_frames)).astype(int))
+    x = pos[rows]
+    out = []
+    for c in range(1, capture.n_points):
+        d = np.linalg.norm(x[:, :c] - x[:, c:c + 1], axis=-1)  # [F, c]
+        seen = np.isfinite(d)
+        both = seen.sum(0)
+        same = ((d < radius) & seen).sum(0) / np.maximum(both, 1)
+        k = int(np.argmax(same))
+        if both[k] and same[k] >= share:
+            out.append((c, k, float(same[k])))
+    return out

@@ -68,3 +68,15 @@ def test_cache_errors(tmp_path):
     bad.write_bytes(b"junk")
     with pytest.raises(RomoError, match="unreadable"):
         load_capture(bad)
+
+
+def test_duplicate_columns_found():
+    from romo_blender.capture import Capture, duplicate_columns
+    rng = np.random.default_rng(0)
+    pos = rng.normal(size=(50, 4, 3))
+    pos[:, 3] = pos[:, 1]  # a marker exported twice
+    pos[10:20, 3] = np.nan  # gaps do not count against it
+    pos[:, 2] = pos[:, 0]
+    pos[:30, 2] += 0.01  # together only for 40 % of the frames: not a double
+    cap = Capture(positions=pos, labels=["A", "B", "*0", "*1"], frame_rate=100.0)
+    assert duplicate_columns(cap) == [(3, 1, 1.0)]

@@ -3,7 +3,7 @@
 import sys
 
 from ..c3d_io import read_c3d
-from ..capture import is_unlabelled
+from ..capture import duplicate_columns, is_unlabelled
 from ..errors import RomoError
 
 HELP = "summarise C3D files: frames, rate, points, units, missing %%, labels"
@@ -27,6 +27,10 @@ def summary(capture, all_labels=False) -> str:
         f"  subjects {', '.join(subjects) if subjects else '-'}",
         f"  labels   {' '.join(shown) if shown else '-'}",
     ]
+    dups = duplicate_columns(capture)
+    if dups:  # a marker exported twice: a labeller can give its label to only one of them
+        names = capture.full_labels()
+        lines.append("  doubles  " + ", ".join(f"{names[c]} = {names[k]} ({100 * s:.0f}%)" for c, k, s in dups))
     return "\n".join(lines)
 
 
