@@ -1,6 +1,6 @@
 """Print the README's labelling table (markdown) from the project's own evaluation.
 
-    python tools/label_table.py [--seeds 1000-1019] [--frames 300] [--json OUT.json]
+    python tools/label_table.py [--seeds 1000-1019] [--frames 300] [--only synth|real] [--json OUT.json]
 
 Each source is one ``eval label --compare`` run (rows: per frame, tracklets on
 positions only, full tracklets), plus the single-network baseline per frame where its
@@ -38,11 +38,14 @@ def main():
     p.add_argument("--seeds", default="1000-1019")
     p.add_argument("--frames", default="300")
     p.add_argument("--json", default=None, help="also write every result to this file")
+    p.add_argument("--only", choices=("synth", "real"), default=None,
+                   help="only the synthetic (production layout) or only the real (cmu41) rows")
     a = p.parse_args()
     synth = ["--synth", "--seeds", a.seeds, "--frames", a.frames]
-    sources = [("synthetic production", synth + ["--noise", "production"]),
-               ("synthetic grab", synth + ["--noise", "grab"])]
-    for name, label in (("cmu_85_02.c3d", "real CMU 85_02 (cmu41)"), ("hdm05_mm_01-02_03_120.c3d", "real HDM05 (cmu41)")):
+    sources = [] if a.only == "real" else [("synthetic production", synth + ["--noise", "production"]),
+                                           ("synthetic grab", synth + ["--noise", "grab"])]
+    real = (("cmu_85_02.c3d", "real CMU 85_02 (cmu41)"), ("hdm05_mm_01-02_03_120.c3d", "real HDM05 (cmu41)"))
+    for name, label in () if a.only == "synth" else real:
         if os.path.isfile(os.path.join(REAL, name)):
             sources.append((label, ["--c3d", os.path.join(REAL, name), "--layout", "cmu41"]))
     results = {}
