@@ -12,11 +12,13 @@ import os
 import bpy
 import numpy as np
 
+from ..romo_blender.errors import RomoError
 from ..romo_blender.label_edits import label_stats, new_fixes
 from ..romo_blender.labelled_take import assemble
 from ..romo_blender.layouts import LAYOUT_DIR, load_layout
 from .markers import create_markers
-from .take_store import capture_for_collection, load_array, stage_collection, store_array, take_frames
+from .take_store import (capture_for_collection, load_array, stage_collection, store_array, take_collection,
+                         take_frames)
 
 LOW_CONFIDENCE = 0.5
 
@@ -93,6 +95,15 @@ class LabelState:
             item.present = s.present_percent
             item.confidence = 0.0 if np.isnan(s.mean_confidence) else s.mean_confidence
             item.problems = len(s.problem_frames)
+
+
+def active_state(operator, context):
+    """The active take's LabelState, or None once ``operator`` has reported why not."""
+    try:
+        return LabelState.load(take_collection(context))
+    except RomoError as exc:
+        operator.report({"ERROR"}, str(exc))
+        return None
 
 
 def clear_stage(take, role):

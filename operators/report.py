@@ -9,8 +9,8 @@ import bpy
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import assemble
 from ..romo_blender.quality_report import take_report, write_report_png
-from .label_state import LOW_CONFIDENCE, LabelState
-from .take_store import cache_dir, load_array, take_collection
+from .label_state import LOW_CONFIDENCE, active_state
+from .take_store import cache_dir, load_array
 
 
 class ROMO_OT_show_report(bpy.types.Operator):
@@ -21,12 +21,10 @@ class ROMO_OT_show_report(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     def execute(self, context):
-        try:
-            take = take_collection(context)
-            state = LabelState.load(take)
-        except RomoError as exc:
-            self.report({"ERROR"}, str(exc))
+        state = active_state(self, context)
+        if state is None:
             return {"CANCELLED"}
+        take = state.take
         labelled = assemble(state.raw, state.labels, state.layout.names, state.confidence)
         present = labelled.markers.visible
         try:

@@ -10,7 +10,7 @@ from bpy.props import EnumProperty, StringProperty
 
 from ..romo_blender import label_edits
 from ..romo_blender.errors import RomoError
-from .label_state import LOW_CONFIDENCE, LabelState
+from .label_state import LOW_CONFIDENCE, LabelState, active_state
 from .take_store import take_collection
 
 MODES = [("WHOLE", "Whole", "The marker's whole tracklet (or unbroken stretch)"),
@@ -134,10 +134,8 @@ class ROMO_OT_next_problem(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     def execute(self, context):
-        try:
-            state = LabelState.load(take_collection(context))
-        except RomoError as exc:
-            self.report({"ERROR"}, str(exc))
+        state = active_state(self, context)
+        if state is None:
             return {"CANCELLED"}
         settings = context.scene.romo
         if not settings.label_items:
