@@ -113,9 +113,10 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=256):
+           joint_weight=0.3, iters=4, chunk=256, finger_iters=None):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
-    markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]."""
+    markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
+    (``finger_iters`` for the fingers' pass; default ``iters``)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -127,9 +128,10 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     fingers = np.zeros(skel.n_joints, bool)
     fingers[N_BODY:] = True
     hand_m = np.array([p != "body" for p in layout.parts])
-    passes = [(~fingers, ~hand_m, False)] + ([(fingers, hand_m, True)] if hand_m.any() else [])
+    passes = [(~fingers, ~hand_m, False, iters)] + \
+        ([(fingers, hand_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
     with single_thread_blas():
-        for free, mk, fix in passes:
+        for free, mk, fix, n_iter in passes:
             Wp = W * mk
             jt = None
             if joint_targets is not None:
@@ -137,7 +139,7 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
             for a in range(0, len(X), chunk):
                 b = min(len(X), a + chunk)
                 root[a:b], L[a:b], _ = fit_chunk(
-                    X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], iters,
+                    X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
                     joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight, free=free, fix_root=fix)
     return root, L
 

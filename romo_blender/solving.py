@@ -37,7 +37,12 @@ from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY,
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 END_NAMES = make_skeleton().end_names  # skeleton end-site order
 MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest solvable neighbour
-REFINE_ITERS = 4  # marker refinement after the hybrid IK (0: the paper's solve alone)
+# Marker refinement after the hybrid IK (0: the paper's solve alone): iterations of the body
+# pass, then of the fingers' pass. eval solve (2 x 480 frames): body 4 -> 12 iterations took
+# MPJRE 3.27 -> 2.76 deg and MPJPE 0.477 -> 0.458 cm (16: 2.71, 24: 2.69); the fingers are
+# best at 4 (8 cost 0.03 cm).
+REFINE_ITERS = 12
+REFINE_FINGER_ITERS = 4
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 # A measured marker this far (m) from the one the solve re-creates is taken for a mislabel
@@ -365,7 +370,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         meas = np.asarray(visible if measured is None else measured, bool) & np.isfinite(X).all(-1)
         draft = SolveResult(root, None, skel, Pj, frame_rate, L, G)
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
-        root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters)
+        root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters,
+                         finger_iters=min(refine_iters, REFINE_FINGER_ITERS))
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     progress(4, 4)
