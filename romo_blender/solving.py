@@ -46,10 +46,11 @@ REFINE_FINGER_ITERS = 4
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 # A measured marker this far (m) from the one the solve re-creates is taken for a mislabel
-# (real takes: 0.7 cm mean residual) and left out of another pass over its frames. CMU
-# 85_02 labelled by the networks: 2 passes at 5 cm cut the flip frames 69 -> 27 and the
-# residual 1.96 -> 0.68 cm; with the file's labels 11 samples go (2 -> 3 flip frames;
-# 4 cm dropped sound markers in its handspring and made 4 more).
+# (real takes: 0.6-0.7 cm mean residual) and left out of another pass over its frames. CMU
+# 85_02 labelled by the networks: 2 passes at 5 cm cut the flip frames 69 -> 27 (residual
+# 1.96 -> 0.68 cm) with the earlier labellers and 32 -> 22 with the retrained ones; with the
+# file's labels 11 samples go and the flip frames stay at 2 (4 cm dropped sound markers in
+# its flip and made 4 more).
 OUTLIER_M = 0.05
 OUTLIER_PASSES = 2
 OUTLIER_MARGIN_S = 0.25  # frames re-solved around an outlier, each side (the flip repair's window)
