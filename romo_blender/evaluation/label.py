@@ -29,7 +29,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import RomoError
-from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN, tracklet_defaults
+from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, tracklet_defaults
 from ..layouts import load_layout
 from ..tracklets import add_tracklet_arguments, tracklet_params_from_args
 
@@ -222,7 +222,9 @@ def run(args) -> dict:
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline)
     frames = sum(c.capture.n_frames for c in cases)
-    common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": args.headings,
+    headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
+        default_headings(layout, args.models)
+    common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": headings,
               "retry_margin": args.retry_margin, "label_fps": round(frames / max(label_s, 1e-9), 1)}
     per_frame = score(cases, [r.labels for r in results], layout)
     if args.compare:  # the labelling table's rows from one network pass
