@@ -343,11 +343,10 @@ def single_network_frames(points, mask, layout, model_dir=None):
     return scores[:, :P], f[:, :P], parts[:, :P].astype(np.int8), R
 
 
-def default_headings(layout, model_dir: Optional[str] = None) -> int:
-    """Heading candidates of the flip guard for a layout's models: HEADINGS for a
-    heading-frame alignment model, 1 (no guard) for a root-frame one (see label_frames)."""
-    _, acard = load_model(layout, "align", model_dir)
-    return HEADINGS if acard.get("align_target", "heading") == "heading" else 1
+def default_headings(align_card: dict) -> int:
+    """Heading candidates of the flip guard for an alignment model (its card): HEADINGS for
+    a heading-frame model, 1 (no guard) for a root-frame one (see label_frames)."""
+    return HEADINGS if align_card.get("align_target", "heading") == "heading" else 1
 
 
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
@@ -380,7 +379,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
                         "frames (align_target in their cards); retrain or restore them together")
     R0 = project_so3(_run(sess, pts, mask)[0])
     out = _body_pass(layout, st, pts, mask, R0, model_dir)
-    K = max(1, int(default_headings(layout, model_dir) if headings is None else headings))
+    K = max(1, int(default_headings(acard) if headings is None else headings))
     fit = out["fit"]
     retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
     if len(retry):

@@ -29,7 +29,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import RomoError
-from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, tracklet_defaults
+from ..labelling import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
 from ..layouts import load_layout
 from ..tracklets import add_tracklet_arguments, tracklet_params_from_args
 
@@ -146,7 +146,7 @@ def load_cases(args):
         from ..synth import generate_take
         from ..motion import acro_weights
         layout = load_layout(args.layout or "production")
-        acro = getattr(args, "acro", 0.0)
+        acro = args.acro
         weights = acro_weights(acro)
         cases = []
         for seed in parse_seeds(args.seeds):
@@ -223,7 +223,7 @@ def run(args) -> dict:
                                    retry_margin=args.retry_margin, pipeline=args.pipeline)
     frames = sum(c.capture.n_frames for c in cases)
     headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
-        default_headings(layout, args.models)
+        default_headings(load_model(layout, "align", args.models)[1])
     common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": headings,
               "retry_margin": args.retry_margin, "label_fps": round(frames / max(label_s, 1e-9), 1)}
     per_frame = score(cases, [r.labels for r in results], layout)

@@ -132,6 +132,13 @@ def parse_layout(data: dict, path: str = "<layout>") -> Layout:
                   placement=_placement(data.get("placement", {}), path, names))
 
 
+def _probability(table, key, path, default=0.5) -> float:
+    v = _number(table.get(key, default), f"placement.{key}", path, True)
+    if v > 1:
+        raise RomoError(f"placement.{key} must be 0..1, got {v}", path)
+    return v
+
+
 def _placement(table, path, marker_names=()) -> dict:
     """The optional [placement] table (see README.md beside this file), checked."""
     if not isinstance(table, dict):
@@ -139,9 +146,7 @@ def _placement(table, path, marker_names=()) -> dict:
     bad = set(table) - _PLACEMENT_KEYS
     if bad:
         raise RomoError(f"placement: unknown key(s) {sorted(bad)} (expected {sorted(_PLACEMENT_KEYS)})", path)
-    out = {"probability": _number(table.get("probability", 0.5), "placement.probability", path, True)}
-    if out["probability"] > 1:
-        raise RomoError(f"placement.probability must be 0..1, got {out['probability']}", path)
+    out = {"probability": _probability(table, "probability", path)}
     for key, lo_min, hi_max in (("segment_span", 0.0, 1.0), ("pelvis_width", 0.5, 2.0),
                                 ("pelvis_back_width", 0.5, 2.5), ("head_width", 0.5, 2.0)):
         if key in table:
@@ -160,10 +165,7 @@ def _placement(table, path, marker_names=()) -> dict:
         if unknown:
             raise RomoError(f"placement.mirrored: unknown marker(s) {unknown}", path)
         out["mirrored"] = list(names)
-        out["mirror_probability"] = _number(table.get("mirror_probability", 0.5), "placement.mirror_probability",
-                                            path, True)
-        if out["mirror_probability"] > 1:
-            raise RomoError(f"placement.mirror_probability must be 0..1, got {out['mirror_probability']}", path)
+        out["mirror_probability"] = _probability(table, "mirror_probability", path)
     return out if len(out) > 1 else {}
 
 

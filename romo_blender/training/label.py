@@ -242,8 +242,9 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         opt.load_state_dict(c["opt"])
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
-    mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else []) \
-        + ([["acro", acro, list(ACRO_KINDS)]] if acro else []) + ([["placement", layout.placement]] if layout.placement else [])
+    mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else [])
+    mode += [["acro", acro, list(ACRO_KINDS)]] if acro else []
+    mode += [["placement", layout.placement]] if layout.placement else []
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
