@@ -14,7 +14,8 @@ Pipeline per frame (batched over frames):
 4. scores of the parts are assembled into [T, P, N + 1] and each label is kept by its
    most confident point only (one-to-one; the others become null).
 
-``per_frame=False`` then labels through tracklets (``tracklets.label_tracklets``).
+By default the labels then go through tracklets (``tracklets.label_tracklets``);
+``per_frame=True`` stops at step 4.
 
 Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
 ``<layout>_<stage>.json`` (layout, label order, normalisation, training, metrics).
@@ -421,15 +422,16 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     return scores[:, :P], feats[:, :P], parts[:, :P], R
 
 
-def label_capture(capture, layout, per_frame: bool = True, model_dir: Optional[str] = None,
+def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
                   headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
                   pipeline: str = "romo") -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
-    and run ``chunk`` at a time. ``per_frame=False`` labels through tracklets using the
-    per-point features and Sinkhorn scores. ``progress(done, total)`` is called per chunk.
+    and run ``chunk`` at a time. Labels go through tracklets (the per-point features and
+    Sinkhorn scores) unless ``per_frame``, which returns the networks' per-frame labels.
+    ``progress(done, total)`` is called per chunk.
     ``pipeline="single"`` runs the single-network baseline instead (evaluation only).
     """
     if pipeline not in PIPELINES:

@@ -177,8 +177,8 @@ def test_label_frames_padding_and_order_invariant():
 def test_label_capture_deterministic_and_shapes():
     from romo_blender.synth import generate_take
     take = generate_take(PROD, n_frames=24, seed=8, noise="production")
-    a = L.label_capture(take.capture, PROD, chunk=10)
-    b = L.label_capture(take.capture, PROD, chunk=24)
+    a = L.label_capture(take.capture, PROD, per_frame=True, chunk=10)
+    b = L.label_capture(take.capture, PROD, per_frame=True, chunk=24)
     T, P = take.capture.positions.shape[:2]
     assert a.labels.shape == (T, P) and a.scores.shape == (T, P, PROD.n_markers + 1)
     assert a.features.shape[:2] == (T, P) and a.confidence.shape == (T, P)
@@ -192,6 +192,16 @@ def test_label_capture_deterministic_and_shapes():
     truth = take.truth["point_marker"]
     present = truth >= 0
     assert np.mean(a.labels[present] == truth[present]) > 0.6  # sanity only; eval label measures
+
+
+@needs_models
+def test_package_label_entry_point_uses_tracklets():
+    import romo_blender
+    from romo_blender.synth import generate_take
+    take = generate_take(PROD, n_frames=12, seed=9, noise="production")
+    r = romo_blender.label(take.capture, PROD)
+    assert not r.per_frame and r.tracklet_ids is not None
+    assert romo_blender.label(take.capture, PROD, per_frame=True).per_frame
 
 
 def test_hand_context_is_seen_but_not_labelled():
