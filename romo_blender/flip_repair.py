@@ -11,6 +11,12 @@ side. A deviation alone is not enough (a quick wave of the hand is one too): the
 run of deviating frames must also hold a turn faster than any joint turns, the
 jump into or out of a flip. The marker refinement that follows the IK then fits the
 repaired pose to the markers. Classic solvers offer the same "flip filter".
+
+A joint with no marker on it or below it (the toes of the CMU 41-marker layout) has
+only the network's guess, which the refinement cannot correct: after it, any step of
+such a joint faster than a joint turns is smoothed over (``limit_turns``), whatever the
+median says (CMU 85_02's right toe turned 47 degrees in one frame and 37 back, 27 from
+its window's median).
 """
 
 import numpy as np
@@ -104,3 +110,34 @@ def repair_spikes(q: np.ndarray, bad: np.ndarray) -> np.ndarray:
         sel = bad[:, j]
         out[sel, j] = slerp(q[lo[sel], j], q[hi[sel], j], frac[sel])
     return out
+
+
+def limit_turns(q: np.ndarray, joints: np.ndarray, frame_rate: float,
+                max_turn_deg_s: float = MAX_TURN_DEG_S, passes: int = 4) -> np.ndarray:
+    """Quaternions [T, J, 4] where, for the ``joints`` (bool [J]), both frames of every step
+    faster than ``max_turn_deg_s`` are replaced by the slerp of the sound frames around them;
+    repeated (a repair can leave a fast step at its edges, then the span widens)."""
+    q = _aligned(_unit(np.asarray(q, dtype=np.float64)))
+    joints = np.asarray(joints, bool)
+    if len(q) < 3 or not joints.any():
+        return q
+    for _ in range(passes):
+        turn = np.degrees(2 * np.arccos(np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1))) * frame_rate
+        fast = (turn > max_turn_deg_s) & joints[None]
+        if not fast.any():
+            break
+        bad = np.zeros(q.shape[:2], bool)
+        bad[1:] |= fast
+        bad[:-1] |= fast
+        q = _aligned(repair_spikes(q, bad))
+    return q
+
+
+def unobserved_joints(parents, marker_joints) -> np.ndarray:
+    """bool [J]: joints with no marker on them or on any joint below them."""
+    seen = np.zeros(len(parents), bool)
+    for j in set(int(j) for j in marker_joints):
+        while j >= 0 and not seen[j]:
+            seen[j] = True
+            j = int(parents[j])
+    return ~seen

@@ -27,7 +27,7 @@ from .blas import single_thread_blas
 from .capture import Capture
 from .errors import RomoError
 from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
-from .flip_repair import find_spikes, repair_spikes
+from .flip_repair import find_spikes, limit_turns, repair_spikes, unobserved_joints
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                         skeleton_from_offsets, solve_ik)
 from .layouts import Layout, load_layout
@@ -323,7 +323,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     markers (default ``visible``) at per-take calibrated offsets, with the network joints
     as a prior (0 = the paper's hybrid solve alone). ``repair_flips``: short rotation
     spikes of the per-frame solve are replaced by slerps of their sound neighbours before
-    the refinement (flip_repair; the count is ``metrics["repaired_frames"]``).
+    the refinement (flip_repair; the count is ``metrics["repaired_frames"]``), and joints
+    with no marker on or below them turn no faster than joints do (``limit_turns``).
     ``marker_offsets`` [M, 3]: calibrated marker offsets for the refinement (default:
     calibrated on these frames). ``progress(done, total)`` is called
     between the stages (networks, IK, refinement), where a cancel can stop the solve."""
@@ -375,6 +376,13 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                          finger_iters=min(refine_iters, REFINE_FINGER_ITERS))
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
+    unseen = unobserved_joints(skel.parents, layout.joints)
+    if repair_flips and unseen.any():  # guesses no marker checks: no faster than joints turn
+        q_lim = limit_turns(q, unseen, frame_rate)
+        if not np.allclose(q_lim, q):
+            q = continuous_quaternions(q_lim)
+            L = quaternion_to_matrix(q)
+            G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     progress(4, 4)
     now = time.perf_counter()
     metrics = {"frames": T, "held_frames": int((~ok).sum()), "repaired_frames": int(spikes.any(1).sum()),

@@ -38,6 +38,9 @@ REFERENCE_RATE = 120.0  # Hz at which th_pos and window are specified
 # the 10-minute take 35% slower under load (cache and memory bandwidth shared).
 THREADS = 1
 _FEATURE_BATCH = 1 << 13  # edges per feature-distance batch
+# Largest change of a point's per-frame step (m per 120 Hz frame, i.e. acceleration * dt^2)
+# for its label-derived velocity to be trusted: 2 cm is 290 m/s^2, beyond a hand's in a flip.
+MAX_STEP_CHANGE = 0.02
 
 # The 27 cells around (and including) a cell: with cells as wide as the search
 # radius, every point within the radius lies in one of them.
@@ -322,27 +325,83 @@ def _match_adjacent(nodes: Nodes, src_pos, radius, scale, cosine, lambda_fet, th
     return succ, pred
 
 
+def label_predecessors(nodes: Nodes, labels: np.ndarray) -> np.ndarray:
+    """int32 [n]: the node of the previous frame with the same per-frame label (-1 none).
+    ``labels`` int [n], -1 = none; a label that two nodes of one frame hold is ignored."""
+    out = np.full(len(nodes), -1, np.int32)
+    ok = np.flatnonzero(labels >= 0)
+    if ok.size == 0:
+        return out
+    n_lab = int(labels.max()) + 1
+    # a dense [frames, labels] table of node indices: linear time, ~4 bytes per sample
+    key = nodes.frame[ok].astype(np.int64) * n_lab + labels[ok]
+    table = np.full(nodes.n_frames * n_lab, -1, np.int32)
+    table[key] = ok
+    table[np.bincount(key, minlength=len(table)) > 1] = -1
+    has = key >= n_lab  # not in the first frame
+    out[ok[has]] = table[key[has] - n_lab]
+    out[ok[table[key] != ok]] = -1  # duplicated labels have no namesake either
+    return out
+
+
+def label_velocities(nodes: Nodes, labels: np.ndarray, frame_rate: float, back: int = 3) -> np.ndarray:
+    """float32 [n, 3]: each node's step from its previous-frame namesake (per-frame
+    ``labels``, see ``label_predecessors``), trusted only where the namesake's own step
+    agrees with it (a wrong label in any of three frames makes a jump of a marker spacing).
+    A node without a trusted step takes the nearest trusted one of its namesakes up to
+    ``back`` frames before (one swapped frame leaves three untrusted): markers of a limb
+    move alike, so even a swapped namesake's step is a good guess. 0 where none is found."""
+    prev = label_predecessors(nodes, labels)
+    has = prev >= 0
+    pp = np.where(has, prev, 0)
+    step = np.zeros_like(nodes.pos)
+    step[has] = nodes.pos[has] - nodes.pos[prev[has]]
+    jump = np.linalg.norm(step - step[pp], axis=1)
+    steady = has & (prev[pp] >= 0) & (jump <= MAX_STEP_CHANGE * (REFERENCE_RATE / frame_rate) ** 2)
+    velocity = np.where(steady[:, None], step, 0.0).astype(np.float32)
+    found = steady.copy()
+    src = prev
+    for _ in range(back):
+        ok = ~found & (src >= 0)
+        cand = np.where(ok, src, 0)
+        ok &= steady[cand]
+        velocity[ok] = step[cand[ok]]
+        found |= ok
+        src = np.where(src >= 0, prev[np.maximum(src, 0)], -1)
+    return velocity
+
+
 def link_chains(nodes: Nodes, frame_rate: float, th_pos: float, lambda_fet: float,
                 th_fet: float, max_gap: int, cosine: Optional[FeatureCosine] = None,
-                motion: bool = False):
+                motion: bool = False, labels: Optional[np.ndarray] = None):
     """Successor / predecessor of each node (-1 none) after greedy clustering.
 
     Stage one matches every frame to the next; with ``motion`` it is run again
-    with each point moved by its velocity from the first run, so position
-    distances become constant-velocity residuals (fast points passing close
-    ones). Stage two matches chain tails to chain heads 1..max_gap frames
-    later against the tail's constant-velocity prediction: it bridges
-    occlusions and rejoins fast points whose raw step exceeded th_pos.
+    with each point moved by its velocity, so position distances become
+    constant-velocity residuals (fast points passing close ones). With
+    ``labels`` (per-frame labels per node, -1 none) the velocities come from
+    them (``label_velocities``) and the plain run is skipped; else from a
+    first, plain run's links. Where a hand moves further in a frame than its
+    markers are apart, that plain run links neighbours and its velocities
+    carry the swap on; the labels' do not. Stage two
+    matches chain tails to chain heads 1..max_gap frames later against the
+    tail's constant-velocity prediction: it bridges occlusions and rejoins
+    fast points whose raw step exceeded th_pos.
     """
     n = len(nodes)
     scale = frame_rate / REFERENCE_RATE  # distances -> metres per 120 Hz step
     radius = pos_radius(th_pos, frame_rate, 1)
-    succ, pred = _match_adjacent(nodes, nodes.pos, radius, scale, cosine, lambda_fet, th_fet)
-    if motion:
-        has = pred >= 0
-        moved = nodes.pos.copy()
-        moved[has] += nodes.pos[has] - np.take(nodes.pos, pred[has], axis=0)
-        succ, pred = _match_adjacent(nodes, moved, radius, scale, cosine, lambda_fet, th_fet)
+    velocity = None
+    if motion and labels is not None:  # one pass: velocities from the labels
+        velocity = label_velocities(nodes, labels, frame_rate)
+    else:
+        succ, pred = _match_adjacent(nodes, nodes.pos, radius, scale, cosine, lambda_fet, th_fet)
+        if motion:
+            has = pred >= 0
+            velocity = np.zeros_like(nodes.pos)
+            velocity[has] = nodes.pos[has] - np.take(nodes.pos, pred[has], axis=0)
+    if velocity is not None:
+        succ, pred = _match_adjacent(nodes, nodes.pos + velocity, radius, scale, cosine, lambda_fet, th_fet)
     # Bridging starts at gap 1: a chain broken because a fast point moved
     # further than th_pos in one frame is rejoined when the step is close to
     # its predicted one (residual within th_pos).

@@ -19,6 +19,7 @@ label changes and at conflicting fixes, L-q scoring and per-frame conflict
 resolution (``tracklet_labels``).
 """
 
+import argparse
 from dataclasses import dataclass, replace
 from typing import Mapping, Optional, Tuple, Union
 
@@ -57,9 +58,16 @@ class TrackletParams:
         that returns to the first label, or a null run, is not a change
         (0 = never cut).
     candidates: labels per tracklet tried in a per-frame conflict.
-    motion: link adjacent frames a second time with constant-velocity
-        predictions (position term = prediction residual): fewer swaps of
-        fast markers passing close ones, about twice the clustering time.
+    motion: link adjacent frames against constant-velocity predictions
+        (position term = prediction residual), each point moved by its step
+        from its previous-frame namesake under the per-frame labels: a hand
+        that moves further in a frame than its markers are apart (CMU 85_02's
+        take-off, 8-10 cm per frame with wrist markers 5 cm apart) no longer
+        swaps them (CMU 85_02 tracklets 99.81 -> 99.99; synthetic seeds
+        1000-1019 at 600 frames: production body / hand 99.60 / 98.76 ->
+        99.67 / 98.93, grab 98.91 / 95.42 -> 98.97 / 95.79). Without labels
+        (``build_tracklets`` alone) the velocities come from a first, plain
+        linking pass, which doubles the clustering time.
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -72,7 +80,7 @@ class TrackletParams:
     window: int = 4
     split_run: int = 20
     candidates: int = 4
-    motion: bool = False
+    motion: bool = True
 
     def check(self):
         if self.th_pos <= 0:
@@ -109,8 +117,9 @@ def add_tracklet_arguments(parser) -> None:
     for name, kind, text in _FLAGS:
         parser.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
                             help=f"{text} (default: the layout's, else {getattr(defaults, name)})")
-    parser.add_argument("--motion", action="store_true",
-                        help="relink adjacent frames with constant-velocity predictions")
+    parser.add_argument("--motion", action=argparse.BooleanOptionalAction, default=None,
+                        help="link adjacent frames against constant-velocity predictions "
+                             "(default: the layout's, else on)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
@@ -118,7 +127,9 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    params = replace(base, **given, motion=bool(args.motion) or base.motion)
+    if args.motion is not None:
+        given["motion"] = bool(args.motion)
+    params = replace(base, **given)
     params.check()
     return params
 
@@ -155,8 +166,10 @@ def _check_inputs(positions, features, confidences):
 
 
 def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame_rate: float,
-                    params: Optional[TrackletParams] = None) -> Tracklets:
-    """Greedy K-partite clustering of a take's points into tracklets."""
+                    params: Optional[TrackletParams] = None,
+                    labels: Optional[np.ndarray] = None) -> Tracklets:
+    """Greedy K-partite clustering of a take's points into tracklets. ``labels`` int [T, P]
+    (per-frame labels, -1 none) give ``params.motion`` its velocities where they can."""
     params = params or TrackletParams()
     params.check()
     positions = np.asarray(positions, dtype=np.float32)
@@ -166,8 +179,9 @@ def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame
     nodes = flatten_nodes(positions)
     use_features = features is not None and params.lambda_fet > 0
     cosine = FeatureCosine(np.asarray(features)) if use_features else None
+    node_labels = None if labels is None else np.asarray(labels).reshape(-1)[nodes.flat]
     _, pred = link_chains(nodes, frame_rate, params.th_pos, params.lambda_fet, params.th_fet,
-                          params.frames(params.window, frame_rate), cosine, params.motion)
+                          params.frames(params.window, frame_rate), cosine, params.motion, node_labels)
     _, order, starts = chain_ids(pred)
     return Tracklets(nodes, order, starts)
 
@@ -191,6 +205,22 @@ def fixes_array(fixes: Fixes, shape: Tuple[int, int], n_labels: int) -> np.ndarr
     if bad.any():
         raise RomoError(f"fixed labels must be -1 (null) or 0..{n_labels - 1}")
     return out
+
+
+def per_frame_labels(positions, conf_rows, fixes=None, node_label=None) -> np.ndarray:
+    """int32 [T, P] per-frame labels for the motion pass's velocities: the user's fixes
+    (``fixes_array`` flattened) where given, else the confidences' argmax (``node_label``
+    when the caller has it); -1 null or absent."""
+    T, P = positions.shape[:2]
+    nodes = flatten_nodes(positions)
+    null = conf_rows.shape[1] - 1
+    lab = node_argmax(conf_rows, nodes.flat) if node_label is None else node_label
+    if fixes is not None:
+        fixed = fixes[nodes.flat]
+        lab = np.where(fixed != FIX_NONE, fixed, lab)
+    out = np.full(T * P, -1, np.int32)
+    out[nodes.flat] = np.where(lab == null, -1, lab)
+    return out.reshape(T, P)
 
 
 def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
@@ -220,15 +250,19 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     T, P = positions.shape[:2]
     L = confidences.shape[2]
     null = L - 1
-    if tracklets is None:
-        tracklets = build_tracklets(positions, features, frame_rate, params)
-    nodes = tracklets.nodes
     conf_rows = confidences.reshape(T * P, L)
+    fixes = fixes_array(fixes, (T, P), null).ravel()
+    # nodes are the visible samples in (frame, slot) order, whoever built the tracklets
+    node_label = node_argmax(conf_rows, flatten_nodes(positions).flat if tracklets is None
+                             else tracklets.nodes.flat)
+    if tracklets is None:
+        motion_labels = per_frame_labels(positions, conf_rows, fixes, node_label) if params.motion else None
+        tracklets = build_tracklets(positions, features, frame_rate, params, motion_labels)
+    nodes = tracklets.nodes
     order = tracklets.order
     flat = nodes.flat[order]
-    node_label = node_argmax(conf_rows, nodes.flat)
     seq = node_label[order]
-    fixed = fixes_array(fixes, (T, P), null).ravel()[flat]
+    fixed = fixes[flat]
 
     starts = tracklets.starts
     starts = apply_cuts(starts, split_cuts(seq, starts, params.frames(params.split_run, frame_rate), null))

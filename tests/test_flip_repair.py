@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from romo_blender.flip_repair import find_spikes, repair_spikes, slerp
+from romo_blender.flip_repair import find_spikes, limit_turns, repair_spikes, slerp, unobserved_joints
 
 
 def about_z(deg):
@@ -39,3 +39,23 @@ def test_slerp_ends_and_midpoint():
     np.testing.assert_allclose(slerp(a, b, np.array(0.0)), a, atol=1e-12)
     np.testing.assert_allclose(slerp(a, -b, np.array(1.0)), b, atol=1e-12)  # either sign of b
     np.testing.assert_allclose(angle_deg(slerp(a, b, np.array(0.5)), about_z(45.0)), 0, atol=1e-6)
+
+
+def test_turns_of_unobserved_joints_are_limited_and_others_kept():
+    T, rate = 120, 120.0
+    base = np.linspace(0, 40, T)
+    spiky = base.copy()
+    spiky[60] += 45  # one frame 45 degrees off: 27 from a window median, so find_spikes keeps it
+    q = np.stack([about_z(spiky), about_z(spiky)], 1)
+    out = limit_turns(q, np.array([True, False]), rate)
+    steps = angle_deg(out[1:], out[:-1]) * rate
+    assert steps[:, 0].max() <= 2400 and angle_deg(out[:, 0], about_z(base)).max() < 1.0
+    np.testing.assert_allclose(angle_deg(out[:, 1], q[:, 1]), 0, atol=1e-6)  # observed joint untouched
+    slow = about_z(np.linspace(0, 90, T))[:, None]
+    np.testing.assert_allclose(angle_deg(limit_turns(slow, np.array([True]), rate), slow), 0, atol=1e-6)
+
+
+def test_unobserved_joints_have_no_marker_on_or_below_them():
+    parents = np.array([-1, 0, 1, 0, 3])  # 0 - 1 - 2 and 0 - 3 - 4
+    assert unobserved_joints(parents, [2]).tolist() == [False, False, False, True, True]
+    assert unobserved_joints(parents, [1, 3]).tolist() == [False, False, True, False, True]

@@ -282,6 +282,31 @@ def test_error_bursts_are_not_split():
     assert (labels[is_a] == 4).all() and (labels[take.truth == 9] == 9).all()
 
 
+def test_label_predecessors_skip_labels_held_twice():
+    from romo_blender.tracklet_graph import flatten_nodes, label_predecessors
+    nodes = flatten_nodes(np.zeros((4, 3, 3), np.float32))
+    labels = np.array([0, 1, 2, 1, 0, -1, 2, 2, 0, 0, 1, 2])
+    assert label_predecessors(nodes, labels).tolist() == [-1, -1, -1, 1, 0, -1, -1, -1, 4, 8, -1, -1]
+
+
+def test_fast_neighbours_keep_their_labels_with_motion():
+    """Two markers 5 cm apart speeding up to 9 cm per frame (a hand at take-off): nearest-
+    point linking swaps them once a step exceeds half their spacing; velocities from the
+    per-frame labels keep them apart, and keep the tracklets whole."""
+    T = 40
+    step = np.minimum(0.01 + 0.004 * np.arange(T), 0.09)
+    x = np.concatenate([[0.0], np.cumsum(step[1:])]).astype(np.float32)
+    pos = np.zeros((T, 2, 3), np.float32)
+    pos[:, 0, 0], pos[:, 1, 0] = x, x + 0.05
+    conf = np.full((T, 2, 3), 0.01, np.float32)
+    conf[:, 0, 0] = conf[:, 1, 1] = 0.98
+    conf[30] = [[0.4, 0.5, 0.1], [0.5, 0.4, 0.1]]  # one frame the networks swap: tracklets fix it
+    got = {m: label_tracklets(pos, None, conf, 120.0, TrackletParams(motion=m)) for m in (False, True)}
+    truth = np.tile(np.array([0, 1]), (T, 1))
+    assert (got[True][0] == truth).all() and len(np.unique(got[True][1])) == 2
+    assert len(np.unique(got[False][1])) > 2  # plain linking breaks (and swaps) them
+
+
 def test_motion_prediction_helps_positions_only():
     take = marker_take(frames=1200, markers=60, seed=5, ghosts=1.0, gaps_per_s=0.05, error_rate=0.2)
     visible = ~np.isnan(take.positions[..., 0])
@@ -308,8 +333,9 @@ def test_cli_arguments_round_trip():
     parser = argparse.ArgumentParser()
     add_tracklet_arguments(parser)
     assert tracklet_params_from_args(parser.parse_args([])) == TrackletParams()
-    got = tracklet_params_from_args(parser.parse_args(["--lambda-fet", "0", "--q", "0", "--motion"]))
-    assert got.lambda_fet == 0 and got.q == 0 and got.motion
+    got = tracklet_params_from_args(parser.parse_args(["--lambda-fet", "0", "--q", "0", "--no-motion"]))
+    assert got.lambda_fet == 0 and got.q == 0 and not got.motion
+    assert tracklet_params_from_args(parser.parse_args(["--motion"]), TrackletParams(motion=False)).motion
     with pytest.raises(RomoError):
         tracklet_params_from_args(parser.parse_args(["--window", "0"]))
     # flags left out come from the layout's defaults, given ones win

@@ -177,28 +177,33 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
 
     Features have the labelling networks' width (64). tracklet_s: clustering
     (graph + greedy K-partite); label_s: the labelling after it (splits, L-q
-    scores, conflicts) on confidences generated after the clustering, stored
-    as ``conf_dtype``: float16 by default, since float32 confidences of a
-    10-minute take are 2.4 GB on their own. *_cpu_s: the same in process CPU time, steadier than
+    scores, conflicts) on generated confidences, stored as ``conf_dtype``:
+    float16 by default, since float32 confidences of a 10-minute take are 2.4 GB
+    on their own. They exist before the clustering, as in the pipeline: with
+    ``params.motion`` their argmax labels give the velocities (in tracklet_s). *_cpu_s: the same in process CPU time, steadier than
     wall time on a busy machine. cluster_peak_mb / peak_mb: the process's peak
     resident memory (ru_maxrss) after clustering / at the end, inputs and their
     generation included, so upper bounds. Timed without tracemalloc, which
     slows numpy-heavy code ~1.5x.
     """
-    from ..tracklets import TrackletParams, build_tracklets, label_tracklets
+    from ..tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
 
     params = params or TrackletParams()
     take = marker_take(frames, points, seed=seed, feature_dim=feature_dim, with_confidences=False)
+    inputs = take.positions.nbytes + take.features.nbytes
+    conf = labels = None
+    if with_labels:  # the confidences exist before clustering, as in the pipeline
+        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
+        inputs += conf.nbytes
     t0, c0 = time.perf_counter(), time.process_time()
-    trk = build_tracklets(take.positions, take.features, take.frame_rate, params)
+    if conf is not None and params.motion:  # the motion pass's velocities come from the labels
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]))
+    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels)
     t1, c1 = time.perf_counter(), time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
            "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
-           "tracklet_cpu_s": round(c1 - c0, 3), "cluster_peak_mb": _maxrss_mb()}
-    inputs = take.positions.nbytes + take.features.nbytes
+           "tracklet_cpu_s": round(c1 - c0, 3), "cluster_peak_mb": _maxrss_mb(), "motion": params.motion}
     if with_labels:
-        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
-        inputs += conf.nbytes
         t1, c1 = time.perf_counter(), time.process_time()
         labels, _, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate,
                                        params, tracklets=trk)
