@@ -64,7 +64,7 @@ class TrackletParams:
         that moves further in a frame than its markers are apart (CMU 85_02's
         take-off, 8-10 cm per frame with wrist markers 5 cm apart) no longer
         swaps them (CMU 85_02 tracklets 99.81 -> 99.99; synthetic seeds
-        1000-1019 at 600 frames: production body / hand 99.60 / 98.76 ->
+        1000-1019 at 1200 frames: production body / hand 99.60 / 98.76 ->
         99.67 / 98.93, grab 98.91 / 95.42 -> 98.97 / 95.79). Without labels
         (``build_tracklets`` alone) the velocities come from a first, plain
         linking pass, which doubles the clustering time.
