@@ -439,6 +439,8 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
         X, F, report = filled(measured)
         around = np.convolve(new.any(1), np.ones(2 * margin + 1), mode="same") > 0
         for a, b in runs_of_missing(around):
+            if progress is not None:  # a cancel may stop the passes between re-solves
+                progress(4, 4)
             sub = solve_markers(X[a:b], np.isfinite(X[a:b]).all(-1), layout, measured=measured[a:b],
                                 offsets=res.skeleton.offsets, marker_offsets=mo, **opts)
             _splice(res, sub, a, b)

@@ -133,6 +133,19 @@ def test_mislabelled_markers_are_left_out_of_the_solve():
     with pytest.raises(RomoError, match="outlier distance"):
         solve_capture(cap, L, outlier_m=-1)
 
+    class Stop(Exception):
+        pass
+
+    calls = []
+
+    def progress(done, total):  # what a cancelled job's progress does: raise in the worker
+        calls.append(done)
+        if calls.count(4) > 1:  # past the first solve, inside the outlier passes
+            raise Stop
+
+    with pytest.raises(Stop):
+        solve_capture(cap, L, progress=progress)
+
 
 def test_pose_errors_wrist_relative_hand_error():
     """Moving the left wrist and its fingers together costs hand MPJPE but no wrist-relative
