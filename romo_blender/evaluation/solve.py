@@ -3,7 +3,9 @@ the 30 finger joints) on synthetic held-out takes, the jitter table of the paper
 default solve (hybrid IK + marker refinement), the paper's hybrid solver alone, the solver
 without FK correction and the optimisation baseline, and on a
 real labelled C3D (no ground-truth skeleton) the marker residual, bone-length constancy
-and flip frames.
+and flip frames. ``calibrated_*`` keys: the default solve given each subject's true
+skeleton and marker placement, the floor that the placement (1-2 cm per marker, unknown
+per take) leaves to any solver without a subject calibration.
 
 Synthetic takes are labelled perfectly (each sample keeps the marker it came from), so
 the numbers measure solving alone; production noise keeps occlusion (filled before
@@ -23,8 +25,11 @@ HELP = "solver accuracy: MPJPE/MPJRE on synthetic takes, jitter table, real-C3D 
 
 JITTER_LEVELS = ("0", "0.2", "0.5", "1.0")
 # solve: the default output (hybrid IK + marker refinement); hybrid: the paper's solve alone;
-# no_fk: hybrid without FK correction; baseline: optimisation only
+# no_fk: hybrid without FK correction; baseline: optimisation only; calibrated: the default
+# solve given the subject's true skeleton and marker placement (what a perfect subject
+# calibration would give: the floor of what placement leaves unobservable; not a method)
 METHODS = ("solve", "hybrid", "no_fk", "baseline")
+CALIBRATED = "calibrated"
 REAL_C3D = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
     __file__))))), "shared", "data", "c3d", "real", "cmu_85_02.c3d")
 
@@ -100,9 +105,11 @@ def solve_take(take, layout, model, methods=METHODS):
     res = None
     for m in methods:
         t0 = time.perf_counter()
-        if m in ("solve", "hybrid", "no_fk"):
+        if m in ("solve", "hybrid", "no_fk", CALIBRATED):
+            truth = dict(offsets=take.truth["bone_offsets"], marker_offsets=take.truth["marker_offsets"]) \
+                if m == CALIBRATED else {}
             r = solve_markers(Xf, vis, layout, model, fk_correction=(m != "no_fk"), frame_rate=take.capture.frame_rate,
-                              refine_iters=REFINE_ITERS if m == "solve" else 0, measured=meas)
+                              refine_iters=0 if m in ("hybrid", "no_fk") else REFINE_ITERS, measured=meas, **truth)
             res = r if m == "hybrid" else res
             out[m] = pose_errors(r.local_rot, r.joint_positions, take.truth) + (time.perf_counter() - t0,)
         elif m == "baseline":
@@ -193,10 +200,10 @@ def run(args) -> dict:
     log = None if args.json else (lambda s: print(s, flush=True))
     out = {"layout": layout.name, "takes": args.takes, "frames": args.frames,
            "hands_solved": any(p != "body" for p in layout.parts)}  # else the fingers stay at rest
-    prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods, log)
+    prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods + (CALIBRATED,), log)
     out.update(prod["solve"])
     out["solve_frames_per_s"] = prod["solve"]["frames_per_s"]
-    for m in methods[1:]:
+    for m in methods[1:] + (CALIBRATED,):
         for k, v in prod[m].items():
             out[f"{m}_{k}"] = v
     if not args.no_jitter:
