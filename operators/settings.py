@@ -37,7 +37,8 @@ def _layout_changed(self, _context):
         p = tracklet_defaults(self.layout_name())
     except RomoError:
         return  # no usable layout yet (e.g. no custom file chosen): Label reports it
-    self.lambda_fet, self.th_pos, self.th_fet, self.q, self.window = p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window
+    for name in TRACKLET_SETTINGS:
+        setattr(self, name, getattr(p, name))
 
 
 class StepSettings:
@@ -66,6 +67,10 @@ class StepSettings:
     window: IntProperty(
         name="Bridge Gaps", default=_DEFAULTS.window, min=1, soft_max=30,
         description="Largest gap (120 Hz frames) one trajectory may jump over; 1 = adjacent frames only")
+    motion: BoolProperty(
+        name="Follow Motion", default=_DEFAULTS.motion,
+        description="Join points across frames by where their labelled neighbours' steps say they go "
+                    "(constant velocity): fast hands keep their markers apart")
     null_threshold: FloatProperty(
         name="Null Below", default=DEFAULT_NULL_THRESHOLD, min=0.0, max=1.0, subtype="FACTOR",
         description="A point whose best label confidence is below this stays unlabelled")
@@ -90,8 +95,9 @@ class StepSettings:
 
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
-STEP_SETTINGS = ("layout", "layout_file", "lambda_fet", "th_pos", "th_fet", "q", "window",
-                 "null_threshold", "max_fill_gap", "repair_flips", "outlier_distance")
+TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion")
+STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + \
+    ("null_threshold", "max_fill_gap", "repair_flips", "outlier_distance")
 
 
 class RomoSettings(StepSettings, bpy.types.PropertyGroup):
@@ -102,8 +108,7 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
         description="Quick-label mode: the label the next click assigns (advances after each)")
 
     def tracklet_params(self) -> TrackletParams:
-        params = TrackletParams(lambda_fet=self.lambda_fet, th_pos=self.th_pos, th_fet=self.th_fet,
-                                q=self.q, window=self.window)
+        params = TrackletParams(**{name: getattr(self, name) for name in TRACKLET_SETTINGS})
         params.check()
         return params
 

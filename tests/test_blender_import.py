@@ -116,7 +116,9 @@ def test_sidebar_and_settings_are_registered(scene):
     settings = scene.romo
     assert settings.layout in ("production", "cmu41")
     params = settings.tracklet_params()
-    assert params.th_pos == pytest.approx(settings.th_pos)
+    assert params.th_pos == pytest.approx(settings.th_pos) and params.motion == settings.motion
+    settings.motion = False
+    assert not settings.tracklet_params().motion
     settings.layout = "CUSTOM"
     with pytest.raises(Exception, match="no layout file"):
         settings.layout_name()

@@ -74,7 +74,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
     def draw(self, context):
         settings = context.scene.romo
         col = self.layout.column(align=True)
-        for name in ("lambda_fet", "th_pos", "th_fet", "q", "window", "null_threshold"):
+        for name in ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion", "null_threshold"):
             col.prop(settings, name)
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
