@@ -11,6 +11,7 @@ markers). After a pass the per-take marker offsets are re-calibrated (closed for
 of each marker in its joint's frame) and the take is fitted again.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Optional, Tuple
 
 import numpy as np
@@ -20,6 +21,11 @@ from .hybrid_ik import kabsch
 from .layouts import Layout, load_layout
 from .rotations import rotvec_to_matrix, skew
 from .skeleton import N_BODY, Skeleton, attach, forward_kinematics
+
+
+# Threads for the refinement's chunks: numpy releases the GIL in the batched products and
+# solves, so two chunks run side by side (each with single-threaded BLAS).
+REFINE_THREADS = 2
 
 
 def _ancestors(parents, joints):
@@ -130,17 +136,23 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     hand_m = np.array([p != "body" for p in layout.parts])
     passes = [(~fingers, ~hand_m, False, iters)] + \
         ([(fingers, hand_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
-    with single_thread_blas():
+    spans = [(a, min(len(X), a + chunk)) for a in range(0, len(X), chunk)]
+    with single_thread_blas(), ThreadPoolExecutor(max(1, min(REFINE_THREADS, len(spans)))) as pool:
         for free, mk, fix, n_iter in passes:
             Wp = W * mk
             jt = None
             if joint_targets is not None:
                 jt = np.where(free[None, :, None], joint_targets, np.nan)
-            for a in range(0, len(X), chunk):
-                b = min(len(X), a + chunk)
-                root[a:b], L[a:b], _ = fit_chunk(
-                    X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
-                    joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight, free=free, fix_root=fix)
+
+            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter):
+                a, b = span
+                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
+                                 joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
+                                 free=free, fix_root=fix)
+
+            # chunks are independent (no warm start across them): same result on any thread count
+            for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):
+                root[a:b], L[a:b] = r, l
     return root, L
 
 
