@@ -224,8 +224,18 @@ class FeatureCosine:
 
     def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
         """float32 cosine distances; callers pass cache-sized batches."""
-        fa = self.rows.take(flat_a, axis=0).astype(np.float32, copy=False)
-        fb = self.rows.take(flat_b, axis=0).astype(np.float32, copy=False)
+        if len(flat_a) == 0:
+            return np.zeros(0, np.float32)
+        lo = int(min(flat_a.min(), flat_b.min()))
+        hi = int(max(flat_a.max(), flat_b.max())) + 1
+        if self.rows.dtype != np.float32 and hi - lo <= 2 * (len(flat_a) + len(flat_b)):
+            # float16 rows: converting the few frames' block an edge batch spans once is 3x
+            # cheaper than converting each edge's two rows (every row is in ~6 edges)
+            block = self.rows[lo:hi].astype(np.float32)
+            fa, fb = block.take(flat_a - lo, axis=0), block.take(flat_b - lo, axis=0)
+        else:
+            fa = self.rows.take(flat_a, axis=0).astype(np.float32, copy=False)
+            fb = self.rows.take(flat_b, axis=0).astype(np.float32, copy=False)
         cos = np.einsum("ij,ij->i", fa, fb)
         out = 1.0 - cos * self.inv.take(flat_a) * self.inv.take(flat_b)
         return np.clip(out, 0.0, 2.0, out=out)

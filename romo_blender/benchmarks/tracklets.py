@@ -74,7 +74,8 @@ def label_confidences(truth: np.ndarray, n_labels: int, error_rate: float,
 def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0, seed: int = 0,
                 ghosts: float = 1.0, gaps_per_s: float = 0.05, error_rate: float = 0.15,
                 feature_dim: Optional[int] = 16, feature_noise: float = 0.3,
-                with_confidences: bool = True, jitter: float = 0.0005) -> MarkerTake:
+                with_confidences: bool = True, jitter: float = 0.0005,
+                feature_dtype=np.float32) -> MarkerTake:
     """A synthetic take of ``markers`` labelled markers plus ghosts.
 
     ghosts: mean ghost points per frame; gaps_per_s: occlusions per marker per
@@ -145,7 +146,7 @@ def marker_take(frames: int = 600, markers: int = 60, frame_rate: float = 120.0,
     if feature_dim:
         emb = rng.normal(0, 1, (N, feature_dim)).astype(np.float32)
         emb /= np.linalg.norm(emb, axis=1, keepdims=True)
-        features = np.empty((T, P, feature_dim), np.float32)
+        features = np.empty((T, P, feature_dim), feature_dtype)
         ghost_rng = np.random.default_rng(seed + 1)
         n_ghost_emb = int(gfeat_id.max()) + 1 if G else 1
         gemb = ghost_rng.normal(0, 1, (n_ghost_emb, feature_dim)).astype(np.float32)
@@ -189,7 +190,9 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     from ..tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
 
     params = params or TrackletParams()
-    take = marker_take(frames, points, seed=seed, feature_dim=feature_dim, with_confidences=False)
+    # features float16, as label_capture stores a take's
+    take = marker_take(frames, points, seed=seed, feature_dim=feature_dim, with_confidences=False,
+                       feature_dtype=np.float16)
     inputs = take.positions.nbytes + take.features.nbytes
     conf = labels = None
     if with_labels:  # the confidences exist before clustering, as in the pipeline
