@@ -8,8 +8,6 @@ earlier stage errs (heading off by a few degrees; ghosts go to the part of their
 marker, as the segmentation does with them).
 """
 
-import datetime
-import json
 import os
 import time
 
@@ -20,6 +18,7 @@ from .. import labelling as L
 from ..layouts import load_layout
 from ..motion import ACRO_KINDS, acro_weights
 from ..synth import MotionPool, noise_config, sample_frames
+from .cards import write_card
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
 CONFIGS = {
@@ -332,10 +331,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "onnx_bytes": os.path.getsize(onnx_path),
     }
-    with open(card_path, "w") as f:
-        json.dump(card, f, indent=1)
+    write_card(card, card_path, onnx_path)
     log(f"exported {onnx_path} ({card['onnx_bytes'] / 1e6:.2f} MB) val {metrics}")
     return card

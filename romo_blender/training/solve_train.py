@@ -8,8 +8,6 @@ The three parts are exported together as one ONNX graph, ``models/solve_<layout>
 with a model card.
 """
 
-import datetime
-import json
 import os
 import time
 
@@ -22,6 +20,7 @@ from ..layouts import load_layout
 from ..skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
 from ..motion import acro_weights
 from ..synth import MotionPool, noise_config, sample_frames
+from .cards import write_card
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}
 LAMBDA = {"pos": 1.0, "tw": 10.0, "skel": 1.0}
@@ -330,10 +329,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
         "metrics": {"validation": metrics, "note": "per frame, production noise + jitter augmentation, "
                     "part-frame errors before IK"},
         "history": {p: training[p]["history"] for p in models},
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "onnx_bytes": os.path.getsize(onnx_path),
     }
-    with open(card_path, "w") as f:
-        json.dump(card, f, indent=1)
+    write_card(card, card_path, onnx_path)
     log(f"wrote {onnx_path} ({card['onnx_bytes'] / 1e6:.1f} MB) and {card_path}")
     return card
