@@ -29,6 +29,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from .errors import RomoError
+from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 from .layouts import Layout, load_layout
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
@@ -314,10 +315,16 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     if extra is not None:
         fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
         scores[fallback], feats[fallback] = 0, 0
-    body = (parts == 0) & mask
-    fit = np.where(body, 1.0 - scores[..., N], 0).sum(1) / np.maximum(body.sum(1), 1)
+    fit = body_fit(scores, parts, mask)
     return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit,
                 fallback=fallback, fb_scores=fb_scores, fb_feats=fb_feats)
+
+
+def body_fit(scores, parts, mask) -> np.ndarray:
+    """[B]: how well each frame's labelling fits, the mean matched (non-null) probability of
+    its body points (scores [B, P, N+1], parts [B, P], mask [B, P])."""
+    body = (parts == 0) & mask
+    return np.where(body, 1.0 - scores[..., -1].astype(np.float32), 0).sum(1) / np.maximum(body.sum(1), 1)
 
 
 def _pad_to_min_points(points, mask):
@@ -351,8 +358,10 @@ def default_headings(align_card: dict) -> int:
 
 
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
-                 headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN):
+                 headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
+                 rotations: Optional[np.ndarray] = None):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
+    ``rotations`` [B, 3, 3] replaces the alignment network's (and the guard's) rotations.
 
     ``headings`` > 1 is a guard against the alignment's front/back flips: frames whose
     body fit (mean matched probability of the body points) is more than ``retry_margin``
@@ -378,9 +387,9 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if acard.get("align_target", "heading") != card.get("align_target", "heading"):
         raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
                         "frames (align_target in their cards); retrain or restore them together")
-    R0 = project_so3(_run(sess, pts, mask)[0])
+    R0 = project_so3(_run(sess, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
     out = _body_pass(layout, st, pts, mask, R0, model_dir)
-    K = max(1, int(default_headings(acard) if headings is None else headings))
+    K = 1 if rotations is not None else max(1, int(default_headings(acard) if headings is None else headings))
     fit = out["fit"]
     retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
     if len(retry):
@@ -449,32 +458,48 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     parts = np.full((T, P), -1, np.int8)
     heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
     feats = None
-    for a in range(0, T, chunk):
-        b = min(T, a + chunk)
-        m = vis[a:b]
-        n_max = int(m.sum(1).max(initial=0))
-        if n_max == 0:
-            continue
-        order = np.argsort(~m, axis=1, kind="stable")[:, :n_max]
-        rows = np.arange(b - a)[:, None]
+
+    def run(frames, rotations=None):
+        """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
+        m = vis[frames]
+        order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max(initial=0))]
+        rows = np.arange(len(frames))[:, None]
         cm = m[rows, order]
-        cp = np.where(cm[..., None], pos[a:b][rows, order], 0)
+        cp = np.where(cm[..., None], pos[frames][rows, order], 0)
         if pipeline == SINGLE:
-            s, f, pt, R = single_network_frames(cp, cm, layout, model_dir)
-        else:
-            s, f, pt, R = label_frames(cp, cm, layout, model_dir, headings, retry_margin)
-        lab = one_to_one(s, cm)
+            return (order, cm) + single_network_frames(cp, cm, layout, model_dir)
+        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations)
+
+    def store(frames, order, cm, s, f, pt, R):
+        nonlocal feats
         if feats is None:
             feats = np.zeros((T, P, f.shape[2]), np.float16)
+        lab = one_to_one(s, cm)
         r, c = np.nonzero(cm)
-        dst = order[r, c]
-        scores[a + r, dst] = s[r, c]
-        feats[a + r, dst] = f[r, c]
-        labels[a + r, dst] = lab[r, c]
-        parts[a + r, dst] = pt[r, c]
-        heading[a:b] = R
+        t, dst = frames[r], order[r, c]
+        scores[frames] = 0
+        scores[t, dst], feats[t, dst], labels[t, dst], parts[t, dst] = s[r, c], f[r, c], lab[r, c], pt[r, c]
+        heading[frames] = R
+
+    for a in range(0, T, chunk):
+        frames = np.arange(a, min(T, a + chunk))
+        if vis[frames].any():
+            store(frames, *run(frames))
         if progress is not None:
-            progress(b, T)
+            progress(frames[-1] + 1, T)
+    if pipeline != SINGLE and feats is not None:
+        # frames whose alignment jumps away from its neighbours' are labelled again with their
+        # neighbourhood's median rotation, kept unless the network's fits clearly better
+        suspect, median = alignment_outliers(heading, vis.any(1), capture.frame_rate)
+        todo = np.flatnonzero(suspect)
+        for a in range(0, len(todo), chunk):
+            frames = todo[a:a + chunk]
+            order, cm, s, f, pt, R = run(frames, median[frames])
+            rows = np.arange(len(frames))[:, None]
+            old_fit = body_fit(scores[frames][rows, order], parts[frames][rows, order], cm)
+            better = body_fit(s, pt, cm) > old_fit - ALIGN_FIT_MARGIN
+            if better.any():
+                store(frames[better], order[better], cm[better], s[better], f[better], pt[better], R[better])
     if feats is None:
         feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
