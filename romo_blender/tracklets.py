@@ -48,7 +48,9 @@ class TrackletParams:
     th_pos: metres per 120 Hz frame step; edges longer than
         th_pos * (120 / rate) * gap are dropped. 0.08 m allows 9.6 m/s (fast
         hands and feet: samples/sample_production.c3d reaches 8 m/s at its 99th
-        percentile, and with 0.05 m breaks into 5x as many tracklets).
+        percentile, and with 0.05 m breaks into 5x as many tracklets). With
+        ``motion`` the length is measured from the point's predicted position,
+        so it bounds the change of speed where a velocity is known.
     th_fet: cosine distance in [0, 2]; edges between less similar features are dropped.
     q: L-q norm of the tracklet confidences; 0 = voting, 1 = sum.
     window: largest frame gap an edge may bridge, in 120 Hz frames
