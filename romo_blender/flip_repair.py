@@ -27,11 +27,11 @@ MAX_TURN_DEG_S = 2400.0  # ...if its run holds a turn faster than joints turn (2
 CHUNK = 2048  # frames per median block (memory: CHUNK x joints x 4 x window)
 
 
-def _unit(q):
+def unit(q):
     return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
 
 
-def _aligned(q):
+def aligned_in_time(q):
     """Signs flipped along time so consecutive quaternions lie in one hemisphere."""
     q = np.array(q, dtype=np.float64, copy=True)
     if len(q) > 1:
@@ -40,9 +40,14 @@ def _aligned(q):
     return q
 
 
+def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle in degrees between unit quaternions a and b [..., 4] (either sign of each)."""
+    return np.degrees(2 * np.arccos(np.abs(np.sum(a * b, -1)).clip(0, 1)))
+
+
 def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
     """Component-wise running median (odd ``window``, edges repeated) of quaternions
-    [T, J, 4] already sign-aligned along time (``_aligned``), renormalised: a robust
+    [T, J, 4] already sign-aligned along time (``aligned_in_time``), renormalised: a robust
     reference pose per frame."""
     r = window // 2
     pad = np.concatenate([np.repeat(q[:1], r, 0), q, np.repeat(q[-1:], r, 0)])
@@ -51,7 +56,7 @@ def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
         b = min(len(q), a + CHUNK)
         win = np.lib.stride_tricks.sliding_window_view(pad[a:b + 2 * r], window, axis=0)
         out[a:b] = np.median(win, axis=-1)
-    return _unit(out)
+    return unit(out)
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -64,7 +69,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
     small = s < 1e-6
     w0 = np.where(small, 1 - t, np.sin((1 - t) * th) / np.where(small, 1, s))
     w1 = np.where(small, t, np.sin(t * th) / np.where(small, 1, s))
-    return _unit(w0[..., None] * q0 + w1[..., None] * q1)
+    return unit(w0[..., None] * q0 + w1[..., None] * q1)
 
 
 def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX_DEVIATION_DEG,
@@ -74,11 +79,11 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
     window = max(3, int(round(window_s * frame_rate)) | 1)
     if T < window:
         return np.zeros(q.shape[:2], bool)
-    q = _aligned(_unit(np.asarray(q, dtype=np.float64)))
+    q = aligned_in_time(unit(np.asarray(q, dtype=np.float64)))
     med = median_rotations(q, window)
-    far = np.degrees(2 * np.arccos(np.abs(np.sum(q * med, -1)).clip(0, 1))) > max_deviation_deg
+    far = angle_deg(q, med) > max_deviation_deg
     turn = np.zeros(far.shape)
-    turn[1:] = np.degrees(2 * np.arccos(np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1))) * frame_rate
+    turn[1:] = angle_deg(q[1:], q[:-1]) * frame_rate
     # a frame's speed test covers the step into it and the step out of it
     fast = (turn > max_turn_deg_s) | (np.concatenate([turn[1:], np.zeros((1,) + turn.shape[1:])]) > max_turn_deg_s)
     # keep the runs of deviating frames (per joint) that hold a fast step
@@ -93,7 +98,7 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
 def repair_spikes(q: np.ndarray, bad: np.ndarray) -> np.ndarray:
     """Quaternions [T, J, 4] with each joint's ``bad`` frames replaced by the slerp between
     its nearest sound frames before and after (held at the take's ends)."""
-    q = _unit(np.asarray(q, dtype=np.float64))
+    q = unit(np.asarray(q, dtype=np.float64))
     T, J = bad.shape
     out = q.copy()
     t = np.arange(T)
@@ -117,19 +122,19 @@ def limit_turns(q: np.ndarray, joints: np.ndarray, frame_rate: float,
     """Quaternions [T, J, 4] where, for the ``joints`` (bool [J]), both frames of every step
     faster than ``max_turn_deg_s`` are replaced by the slerp of the sound frames around them;
     repeated (a repair can leave a fast step at its edges, then the span widens)."""
-    q = _aligned(_unit(np.asarray(q, dtype=np.float64)))
+    q = aligned_in_time(unit(np.asarray(q, dtype=np.float64)))
     joints = np.asarray(joints, bool)
     if len(q) < 3 or not joints.any():
         return q
     for _ in range(passes):
-        turn = np.degrees(2 * np.arccos(np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1))) * frame_rate
+        turn = angle_deg(q[1:], q[:-1]) * frame_rate
         fast = (turn > max_turn_deg_s) & joints[None]
         if not fast.any():
             break
         bad = np.zeros(q.shape[:2], bool)
         bad[1:] |= fast
         bad[:-1] |= fast
-        q = _aligned(repair_spikes(q, bad))
+        q = aligned_in_time(repair_spikes(q, bad))
     return q
 
 

@@ -11,7 +11,7 @@ network's labelling fits clearly better (``labelling.label_capture``).
 
 import numpy as np
 
-from .flip_repair import _aligned, _unit, median_rotations
+from .flip_repair import aligned_in_time, angle_deg, median_rotations, unit
 from .hybrid_ik import matrix_to_quaternion, quaternion_to_matrix
 
 WINDOW_S = 0.3  # median window: runs of wrong frames up to ~0.15 s are outvoted
@@ -34,9 +34,8 @@ def alignment_outliers(rotations: np.ndarray, present: np.ndarray, frame_rate: f
     idx = np.flatnonzero(present)  # frames without points have no alignment: left out
     if len(idx) < window:
         return bad, median
-    q = _aligned(_unit(matrix_to_quaternion(np.asarray(rotations, np.float64)[idx])))
+    q = aligned_in_time(unit(matrix_to_quaternion(np.asarray(rotations, np.float64)[idx])))
     med = median_rotations(q[:, None], window)[:, 0]
-    dev = np.degrees(2 * np.arccos(np.abs(np.sum(q * med, -1)).clip(0, 1)))
-    bad[idx] = dev > max_jump_deg
+    bad[idx] = angle_deg(q, med) > max_jump_deg
     median[idx] = quaternion_to_matrix(med)
     return bad, median

@@ -27,7 +27,7 @@ from .blas import single_thread_blas
 from .capture import Capture
 from .errors import RomoError
 from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
-from .flip_repair import find_spikes, limit_turns, repair_spikes, unobserved_joints
+from .flip_repair import angle_deg, find_spikes, limit_turns, repair_spikes, unobserved_joints
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                         skeleton_from_offsets, solve_ik)
 from .layouts import Layout, load_layout
@@ -503,7 +503,6 @@ def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float =
     dt = 1.0 / res.frame_rate
     v = np.linalg.norm(np.diff(res.joint_positions[:, joints], axis=0), axis=-1) / dt
     q = res.rotations[:, joints]
-    dots = np.abs(np.sum(q[1:] * q[:-1], -1)).clip(0, 1)
-    turn = np.degrees(2 * np.arccos(dots)) * (res.frame_rate / 120.0)
+    turn = angle_deg(q[1:], q[:-1]) * (res.frame_rate / 120.0)
     bad = (v > max_speed).any(1) | (turn > max_turn_deg).any(1)
     return int(bad.sum())
