@@ -476,8 +476,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
             feats = np.zeros((T, P, f.shape[2]), np.float16)
         lab = one_to_one(s, cm)
         r, c = np.nonzero(cm)
-        t, dst = frames[r], order[r, c]
-        scores[frames] = 0
+        t, dst = frames[r], order[r, c]  # every visible point of the frames: a relabel overwrites all
         scores[t, dst], feats[t, dst], labels[t, dst], parts[t, dst] = s[r, c], f[r, c], lab[r, c], pt[r, c]
         heading[frames] = R
 

@@ -209,12 +209,12 @@ def fixes_array(fixes: Fixes, shape: Tuple[int, int], n_labels: int) -> np.ndarr
     return out
 
 
-def per_frame_labels(positions, conf_rows, fixes=None, node_label=None) -> np.ndarray:
+def per_frame_labels(positions, conf_rows, fixes=None, node_label=None, nodes=None) -> np.ndarray:
     """int32 [T, P] per-frame labels for the motion pass's velocities: the user's fixes
     (``fixes_array`` flattened) where given, else the confidences' argmax (``node_label``
-    when the caller has it); -1 null or absent."""
+    and ``nodes``, the positions' ``flatten_nodes``, when the caller has them); -1 null or absent."""
     T, P = positions.shape[:2]
-    nodes = flatten_nodes(positions)
+    nodes = flatten_nodes(positions) if nodes is None else nodes
     null = conf_rows.shape[1] - 1
     lab = node_argmax(conf_rows, nodes.flat) if node_label is None else node_label
     if fixes is not None:
@@ -255,10 +255,10 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     conf_rows = confidences.reshape(T * P, L)
     fixes = fixes_array(fixes, (T, P), null).ravel()
     # nodes are the visible samples in (frame, slot) order, whoever built the tracklets
-    node_label = node_argmax(conf_rows, flatten_nodes(positions).flat if tracklets is None
-                             else tracklets.nodes.flat)
+    nodes = flatten_nodes(positions) if tracklets is None else tracklets.nodes
+    node_label = node_argmax(conf_rows, nodes.flat)
     if tracklets is None:
-        motion_labels = per_frame_labels(positions, conf_rows, fixes, node_label) if params.motion else None
+        motion_labels = per_frame_labels(positions, conf_rows, fixes, node_label, nodes) if params.motion else None
         tracklets = build_tracklets(positions, features, frame_rate, params, motion_labels)
     nodes = tracklets.nodes
     order = tracklets.order
