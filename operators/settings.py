@@ -71,6 +71,19 @@ class StepSettings:
         name="Follow Motion", default=_DEFAULTS.motion,
         description="Join points across frames by where their labelled neighbours' steps say they go "
                     "(constant velocity): fast hands keep their markers apart")
+    rigid: BoolProperty(
+        name="Rigid Check", default=_DEFAULTS.rigid,
+        description="After labelling, check each label against markers that keep their distance over "
+                    "the take (same segment): off ones are released, unlabelled points that fit a "
+                    "missing label take it")
+    rigid_release: FloatProperty(
+        name="Release Above", default=_DEFAULTS.rigid_release, min=0.001, soft_max=0.05, unit="LENGTH",
+        description="Rigid check: a label whose point misses its partners' distances by more than this "
+                    "(median) is released")
+    rigid_accept: FloatProperty(
+        name="Accept Below", default=_DEFAULTS.rigid_accept, min=0.001, soft_max=0.03, unit="LENGTH",
+        description="Rigid check: an unlabelled point takes a missing label when it misses that label's "
+                    "partners' distances by less than this")
     null_threshold: FloatProperty(
         name="Null Below", default=DEFAULT_NULL_THRESHOLD, min=0.0, max=1.0, subtype="FACTOR",
         description="A point whose best label confidence is below this stays unlabelled")
@@ -95,7 +108,8 @@ class StepSettings:
 
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
-TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion")
+TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
+                     "rigid", "rigid_release", "rigid_accept")
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + \
     ("null_threshold", "max_fill_gap", "repair_flips", "outlier_distance")
 

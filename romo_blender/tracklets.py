@@ -26,6 +26,7 @@ from typing import Mapping, Optional, Tuple, Union
 import numpy as np
 
 from .errors import RomoError
+from .rigid_relabel import RigidParams, rigid_relabel
 from .tracklet_graph import (REFERENCE_RATE, FeatureCosine, chain_ids, flatten_nodes,
                              link_chains)
 from .tracklet_labels import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
@@ -70,6 +71,13 @@ class TrackletParams:
         99.67 / 98.93, grab 98.91 / 95.42 -> 98.97 / 95.79). Without labels
         (``build_tracklets`` alone) the velocities come from a first, plain
         linking pass, which doubles the clustering time.
+    rigid: check the labels against the take's rigid marker pairs afterwards
+        (``rigid_relabel``): a sample off its partners' distances by more than
+        rigid_release metres (median) is released, and open points take open
+        labels whose partners they fit within rigid_accept metres. It mends the
+        body / hand border errors the networks make (synthetic seeds 1000-1019,
+        300 frames, tracklet errors: production body 1741 -> 440 samples, hand
+        805 -> 481; grab body 2733 -> 1243, hand 2547 -> 1347).
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -83,6 +91,9 @@ class TrackletParams:
     split_run: int = 20
     candidates: int = 4
     motion: bool = True
+    rigid: bool = True
+    rigid_release: float = 0.01
+    rigid_accept: float = 0.004
 
     def check(self):
         if self.th_pos <= 0:
@@ -95,6 +106,10 @@ class TrackletParams:
             raise RomoError(f"window must be at least 1 frame, got {self.window}")
         if self.split_run < 0 or self.candidates < 1:
             raise RomoError("split_run must be >= 0 and candidates >= 1")
+        self.rigid_params().check()
+
+    def rigid_params(self) -> RigidParams:
+        return RigidParams(release=self.rigid_release, accept=self.rigid_accept)
 
     def frames(self, count: int, frame_rate: float) -> int:
         """A 120 Hz frame count at ``frame_rate`` (at least 1 where count is)."""
@@ -109,7 +124,9 @@ _FLAGS = (("lambda_fet", float, "feature weight in the edge weight, metres"),
           ("th_fet", float, "largest feature cosine distance of an edge (0-2)"),
           ("q", float, "L-q norm of tracklet confidences: 0 votes, 1 sums"),
           ("window", int, "largest frame gap bridged, in 120 Hz frames"),
-          ("split_run", int, "120 Hz frames a new label must hold to split a tracklet (0 never)"))
+          ("split_run", int, "120 Hz frames a new label must hold to split a tracklet (0 never)"),
+          ("rigid_release", float, "rigid check: median miss (m) that releases a label"),
+          ("rigid_accept", float, "rigid check: largest miss (m) at which a point takes a free label"))
 
 
 def add_tracklet_arguments(parser) -> None:
@@ -122,6 +139,9 @@ def add_tracklet_arguments(parser) -> None:
     parser.add_argument("--motion", action=argparse.BooleanOptionalAction, default=None,
                         help="link adjacent frames against constant-velocity predictions "
                              "(default: the layout's, else on)")
+    parser.add_argument("--rigid", action=argparse.BooleanOptionalAction, default=None,
+                        help="check labels against the take's rigid marker pairs "
+                             "(default: the layout's, else on)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
@@ -129,8 +149,9 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    if args.motion is not None:
-        given["motion"] = bool(args.motion)
+    for flag in ("motion", "rigid"):
+        if getattr(args, flag) is not None:
+            given[flag] = bool(getattr(args, flag))
     params = replace(base, **given)
     params.check()
     return params
@@ -225,6 +246,19 @@ def per_frame_labels(positions, conf_rows, fixes=None, node_label=None, nodes=No
     return out.reshape(T, P)
 
 
+def _rigid_check(positions, labels, conf, n_labels, params, fixes):
+    """Labels and confidences (flat) after ``rigid_relabel``; a label it gave has
+    confidence 1 - cost / (2 * accept): 0.5 at the largest cost it takes."""
+    T, P = positions.shape[:2]
+    new, changed, cost = rigid_relabel(positions, labels.reshape(T, P), n_labels,
+                                       params.rigid_params(), locked=(fixes != FIX_NONE).reshape(T, P))
+    new, changed, cost = new.ravel(), changed.ravel(), cost.ravel()
+    conf = conf.copy()
+    moved = changed & (new >= 0)
+    conf[moved] = 1.0 - cost[moved] / (2.0 * params.rigid_accept)
+    return new, conf
+
+
 def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
                     confidences: np.ndarray, frame_rate: float,
                     params: Optional[TrackletParams] = None, fixes: Fixes = None,
@@ -288,8 +322,10 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     conf[has] = 1.0
     labels = np.full(T * P, -1, np.int32)
     labels[flat] = np.where(lab == null, -1, lab)
-    ids = np.full(T * P, -1, np.int32)
-    ids[flat] = trk
     out_conf = np.full(T * P, np.nan, np.float32)
     out_conf[flat] = conf
+    if params.rigid:
+        labels, out_conf = _rigid_check(positions, labels, out_conf, null, params, fixes)
+    ids = np.full(T * P, -1, np.int32)
+    ids[flat] = trk
     return labels.reshape(T, P), ids.reshape(T, P), out_conf.reshape(T, P)

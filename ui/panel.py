@@ -76,6 +76,12 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         col = self.layout.column(align=True)
         for name in ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion", "null_threshold"):
             col.prop(settings, name)
+        col = self.layout.column(align=True)
+        col.prop(settings, "rigid")
+        sub = col.column(align=True)
+        sub.active = settings.rigid
+        sub.prop(settings, "rigid_release")
+        sub.prop(settings, "rigid_accept")
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
 

@@ -1,0 +1,211 @@
+"""Label check against the take's rigid marker pairs.
+
+Markers on one segment (and some across a joint, e.g. outer wrist to outer hand)
+keep their distance over a take to within millimetres. The labelling networks
+see one frame at a time and are least sure at the body / hand border: a hand
+marker that the segmentation gave to a hand labeller has no body label to take
+and goes null, or a wrist point takes the hand's label and leaves the wrist
+empty. Checked against the distances the take itself shows, such errors are
+plain: the point is centimetres off every partner's distance.
+
+The pass, per frame, over the labelled result:
+1. rigid pairs: labels whose distance varies by at most ``max_spread`` (median
+   absolute deviation) over the labelled frames, closer than ``max_distance``;
+2. a labelled sample whose median miss of its present partners' distances exceeds
+   ``release`` (with at least ``min_partners`` present) is released: its point
+   and label are open again; unreleased samples are sure;
+3. open points (released and null ones) and open labels (released and missing
+   ones) of a frame are matched greedily by their cost, the median miss against
+   the sure partners present (at least ``min_partners``; with fewer, against
+   the current labels but the point's own), where it is below
+   ``accept``; a released sample left unmatched gets its label back if that is
+   still free. Locked samples (user fixes) are never released or moved.
+"""
+
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+
+from .errors import RomoError
+from .tracklet_graph import greedy_matching
+
+_STAT_FRAMES = 4000  # frames sampled for the pair statistics: a take's distances don't need all
+_CHUNK = 4096  # frames per block of candidate costs
+
+
+@dataclass
+class RigidParams:
+    max_spread: float = 0.003  # m: median absolute deviation of a pair's distance
+    max_distance: float = 0.35  # m: farther pairs say little about a point's place
+    min_frames: int = 20  # frames both labels must share for a pair to count
+    release: float = 0.015  # m: a sample whose median miss is larger is released
+    accept: float = 0.008  # m: the largest cost at which an open point takes an open label
+    min_partners: int = 2
+
+    def check(self):
+        for name in ("max_spread", "max_distance", "release", "accept"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise RomoError(f"rigid check: {name} must be a positive distance in metres, got {v!r}")
+        if self.min_frames < 1 or self.min_partners < 1:
+            raise RomoError("rigid check: min_frames and min_partners must be at least 1")
+
+
+def label_positions(positions: np.ndarray, labels: np.ndarray, n_labels: int) -> np.ndarray:
+    """Positions per label, float32 [T, N, 3], NaN where the label is not in the frame."""
+    T = labels.shape[0]
+    X = np.full((T, n_labels, 3), np.nan, np.float32)
+    t, p = np.nonzero(labels >= 0)
+    X[t, labels[t, p]] = positions[t, p]
+    return X
+
+
+def _column_medians(d: np.ndarray) -> np.ndarray:
+    """Median of each column's finite values (np.sort puts NaN last; nanmedian is far slower)."""
+    count = np.isfinite(d).sum(0)
+    srt = np.sort(d, axis=0)
+    lo = np.take_along_axis(srt, np.maximum(count - 1, 0)[None] // 2, 0)[0]
+    hi = np.take_along_axis(srt, np.maximum(count, 1)[None] // 2, 0)[0]
+    return np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
+
+
+def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a, b, distance) of the rigid label pairs, both directions, sorted by a."""
+    T, N = X.shape[:2]
+    S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
+    a, b = np.triu_indices(N, 1)
+    d = np.linalg.norm(S[:, a] - S[:, b], axis=2)  # [frames, pairs], NaN where one is missing
+    enough = np.isfinite(d).sum(0) >= min(params.min_frames, len(S))
+    a, b, d = a[enough], b[enough], d[:, enough]
+    med = _column_medians(d)
+    spread = _column_medians(np.abs(d - med))
+    keep = (spread <= params.max_spread) & (med <= params.max_distance)
+    a, b, med = a[keep], b[keep], med[keep]
+    pa, pb, pd = np.r_[a, b], np.r_[b, a], np.r_[med, med].astype(np.float32)
+    o = np.argsort(pa, kind="stable")
+    return pa[o], pb[o], pd[o]
+
+
+def _median_miss(x: np.ndarray, partners: np.ndarray, dist: np.ndarray, min_partners: int) -> np.ndarray:
+    """Upper median |distance to partner - rigid distance| per row (of two, the larger:
+    one partner agreeing by chance does not clear a point); NaN with fewer than
+    ``min_partners`` partners present. x [n, 3], partners [n, k, 3] (NaN absent)."""
+    miss = np.abs(np.linalg.norm(partners - x[:, None], axis=2) - dist)
+    count = np.isfinite(miss).sum(1)
+    miss = np.sort(np.where(np.isfinite(miss), miss, np.inf), axis=1)
+    mid = np.take_along_axis(miss, np.minimum(count // 2, miss.shape[1] - 1)[:, None], 1)[:, 0]
+    return np.where(count >= min_partners, mid, np.nan)
+
+
+def _partner_table(pa, pb, pd, N):
+    """Each label's partners as padded [N, k] tables: partner index (0 where padded),
+    rigid distance (NaN where padded)."""
+    starts = np.searchsorted(pa, np.arange(N + 1))
+    k = max(1, int(np.diff(starts).max()))
+    slot = np.arange(len(pa)) - starts[pa]
+    idx = np.zeros((N, k), np.int64)
+    dist = np.full((N, k), np.nan, np.float32)
+    idx[pa, slot] = pb
+    dist[pa, slot] = pd
+    return idx, dist
+
+
+def _partner_miss(X, idx, dist, min_partners):
+    """Per labelled sample the median miss over its present partners (NaN with
+    fewer than ``min_partners`` present), float32 [T, N]."""
+    T, N = X.shape[:2]
+    out = np.empty((T, N), np.float32)
+    for s in range(0, T, _CHUNK):
+        blk = X[s:s + _CHUNK]  # [t, N, 3]
+        out[s:s + len(blk)] = _median_miss(blk.reshape(-1, 3), blk[:, idx].reshape(-1, idx.shape[1], 3),
+                                           np.tile(dist, (len(blk), 1)), min_partners).reshape(len(blk), N)
+    return out
+
+
+def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
+                  params: Optional[RigidParams] = None, locked: Optional[np.ndarray] = None
+                  ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Labels corrected against the take's rigid pairs (see the module text).
+
+    positions float [T, P, 3] (NaN absent), labels int [T, P] (-1 null or absent),
+    ``locked`` bool [T, P]: samples never changed (user fixes). Returns new labels
+    int32 [T, P], a bool [T, P] of the samples whose label changed, and the cost
+    (m) of each sample matched by the pass (NaN elsewhere).
+    """
+    params = params or RigidParams()
+    params.check()
+    pos = np.asarray(positions, np.float32)
+    lab = np.asarray(labels).astype(np.int32, copy=True)
+    T, P = lab.shape
+    N = int(n_labels)
+    vis = np.isfinite(pos).all(2)
+    lab[~vis] = -1
+    locked = np.zeros((T, P), bool) if locked is None else np.asarray(locked, bool) & vis
+    cost_out = np.full((T, P), np.nan, np.float32)
+    X = label_positions(pos, lab, N)
+    pa, pb, pd = rigid_pairs(X, params)
+    if len(pa) == 0:
+        return lab, np.zeros((T, P), bool), cost_out
+    idx, dist = _partner_table(pa, pb, pd, N)
+    miss = _partner_miss(X, idx, dist, params.min_partners)
+    t_l, p_l = np.nonzero(lab >= 0)
+    l_l = lab[t_l, p_l]
+    bad = (miss[t_l, l_l] > params.release) & ~locked[t_l, p_l]  # NaN: too few partners, kept
+    # Released samples: their labels and points are open again, the rest is sure.
+    sure = X.copy()
+    sure[t_l[bad], l_l[bad]] = np.nan
+    label_open = ~np.isfinite(sure[..., 0])  # [T, N]: missing or released
+    point_open = vis & ~locked & (lab < 0)
+    point_open[t_l[bad], p_l[bad]] = True
+    cand_t, cand_p, cand_l, cand_c = [], [], [], []
+    usable = (~np.isnan(dist)).sum(1) >= params.min_partners  # labels with enough partners at all
+    for s in range(0, T, _CHUNK):
+        e = min(T, s + _CHUNK)
+        ot, op = np.nonzero(point_open[s:e])
+        ot += s
+        # every open point of a frame against every open label of it
+        lt, ll = np.nonzero(label_open[s:e] & usable)
+        lt += s
+        if len(ot) == 0 or len(lt) == 0:
+            continue
+        pf = np.searchsorted(ot, np.arange(s, e + 1))
+        n_pts = np.diff(pf)[lt - s]  # open points in each open label's frame
+        # label slot j pairs with points pf[t]..pf[t+1] of its frame
+        rep = np.repeat(np.arange(len(lt)), n_pts)
+        first = np.repeat(pf[lt - s], n_pts)
+        within = np.arange(len(rep)) - np.repeat(np.cumsum(n_pts) - n_pts, n_pts)
+        pi = first + within
+        tt, pp, col = ot[pi], op[pi], ll[rep]
+        ref = sure[tt[:, None], idx[col]]
+        # Too few sure partners (the release took most of a group): measure against
+        # the current labels instead, leaving out the point's own old label.
+        few = (np.isfinite(ref[..., 0]) & ~np.isnan(dist[col])).sum(1) < params.min_partners
+        if few.any():
+            alt = X[tt[few][:, None], idx[col[few]]]
+            alt[idx[col[few]] == lab[tt[few], pp[few]][:, None]] = np.nan
+            ref[few] = alt
+        c = _median_miss(pos[tt, pp], ref, dist[col], params.min_partners)
+        ok = c < params.accept
+        cand_t.append(tt[ok]); cand_p.append(pp[ok]); cand_l.append(col[ok].astype(np.int32)); cand_c.append(c[ok])
+    new = lab.copy()
+    new[t_l[bad], p_l[bad]] = -1
+    if cand_t:
+        ct, cp, cl, cc = (np.concatenate(v) for v in (cand_t, cand_p, cand_l, cand_c))
+        if len(ct):
+            left, li = np.unique(ct.astype(np.int64) * P + cp, return_inverse=True)
+            right, ri = np.unique(ct.astype(np.int64) * N + cl, return_inverse=True)
+            rank = np.empty(len(cc), np.int64)
+            rank[np.argsort(cc, kind="stable")] = np.arange(len(cc))
+            won = greedy_matching(li, ri, rank, len(left), len(right))
+            new[ct[won], cp[won]] = cl[won]
+            cost_out[ct[won], cp[won]] = cc[won]
+    # A released sample nothing better claimed keeps its label where that is still free.
+    back = new[t_l[bad], p_l[bad]] < 0
+    tb, pb_, lb = t_l[bad][back], p_l[bad][back], l_l[bad][back]
+    taken = np.zeros((T, N + 1), bool)
+    tn, pn = np.nonzero(new >= 0)
+    taken[tn, new[tn, pn]] = True
+    free = ~taken[tb, lb]
+    new[tb[free], pb_[free]] = lb[free]
+    return new, new != lab, cost_out

@@ -1,0 +1,93 @@
+"""Rigid check of labels: released off-distance labels, free labels taken by points that fit."""
+
+import numpy as np
+import pytest
+
+from romo_blender.errors import RomoError
+from romo_blender.rigid_relabel import RigidParams, rigid_pairs, label_positions, rigid_relabel
+
+# Two rigid bodies of four markers (labels 0-3 and 4-7), 40 cm apart, each turning on its own.
+BODY = np.array([[0, 0, 0], [0.06, 0, 0], [0, 0.08, 0], [0.02, 0.03, 0.07]], np.float32)
+
+
+def rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], np.float32)
+
+
+def take(frames=200, seed=0, jitter=0.0005):
+    """positions [T, 9, 3] (slot 8 a ghost drifting 20 cm off both bodies) and their true labels."""
+    rng = np.random.default_rng(seed)
+    pos = np.empty((frames, 9, 3), np.float32)
+    for t in range(frames):
+        for b, centre in enumerate(([0, 0, 1], [0.4, 0, 1])):
+            pos[t, 4 * b:4 * b + 4] = BODY @ rot_z(0.02 * t * (b + 1)).T + centre + [0.001 * t, 0, 0]
+    pos[:, 8] = [0.2, 0.2, 1.2]
+    pos[:, 8, 0] += 0.002 * np.arange(frames)
+    pos += rng.normal(0, jitter, pos.shape).astype(np.float32)
+    truth = np.tile(np.r_[np.arange(8), -1], (frames, 1)).astype(np.int32)
+    return pos, truth
+
+
+def test_rigid_pairs_are_the_bodies_own():
+    pos, truth = take()
+    a, b, d = rigid_pairs(label_positions(pos, truth, 8), RigidParams())
+    assert len(a) == 2 * 12  # 6 pairs per body, both directions
+    assert np.all(a // 4 == b // 4)
+    want = np.linalg.norm(BODY[a % 4] - BODY[b % 4], axis=1)
+    np.testing.assert_allclose(d, want, atol=0.002)
+
+
+def test_swap_into_a_missing_label_and_a_null_point_are_mended():
+    pos, truth = take()
+    labels = truth.copy()
+    # frames 50-89: label 1's point is called 2, label 2's point is left null
+    labels[50:90, 1] = 2
+    labels[50:90, 2] = -1
+    # frames 120-129: label 5 missing, its point null
+    labels[120:130, 5] = -1
+    new, changed, cost = rigid_relabel(pos, labels, 8)
+    np.testing.assert_array_equal(new, truth)
+    assert changed.sum() == 40 * 2 + 10
+    assert np.all(np.isfinite(cost[changed & (new >= 0)])) and np.nanmax(cost) < RigidParams().accept
+
+
+def test_ghost_near_nothing_stays_null_and_sound_labels_stay():
+    pos, truth = take()
+    labels = truth.copy()
+    labels[10:20, 3] = -1  # a missing label with only the ghost and its own point open
+    new, changed, _ = rigid_relabel(pos, labels, 8)
+    assert np.all(new[:, 8] == -1)
+    np.testing.assert_array_equal(new, truth)
+    assert not changed[:10].any()
+
+
+def test_locked_samples_are_never_moved():
+    pos, truth = take()
+    labels = truth.copy()
+    labels[50:60, 1], labels[50:60, 2] = 2, -1
+    locked = np.zeros(truth.shape, bool)
+    locked[50:60, 1] = True  # the artist fixed the wrong label: it stays
+    new, changed, _ = rigid_relabel(pos, labels, 8, locked=locked)
+    np.testing.assert_array_equal(new[50:60, 1], 2)
+    assert not changed[locked].any()
+
+
+def test_absent_points_and_no_rigid_pairs():
+    pos, truth = take(frames=30)
+    pos[5, 0] = np.nan
+    new, changed, _ = rigid_relabel(pos, truth, 8)
+    assert new[5, 0] == -1 and not changed[np.isfinite(pos[..., 0])].any()
+    loose = pos + np.random.default_rng(1).normal(0, 0.05, pos.shape).astype(np.float32)
+    labels = truth.copy()
+    labels[:, 2] = -1
+    new, changed, _ = rigid_relabel(loose, labels, 8)
+    np.testing.assert_array_equal(new, np.where(np.isfinite(loose[..., 0]), labels, -1))
+
+
+@pytest.mark.parametrize("field, value", [("release", 0.0), ("accept", -1.0), ("max_spread", np.nan),
+                                          ("min_partners", 0)])
+def test_bad_parameters_are_named(field, value):
+    pos, truth = take(frames=10)
+    with pytest.raises(RomoError, match=field):
+        rigid_relabel(pos, truth, 8, RigidParams(**{field: value}))
