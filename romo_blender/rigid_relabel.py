@@ -30,8 +30,9 @@ import numpy as np
 from .errors import RomoError
 from .tracklet_graph import greedy_matching
 
-_STAT_FRAMES = 4000  # frames sampled for the pair statistics: a take's distances don't need all
+_STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs
+MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
 
 
 @dataclass
@@ -39,8 +40,8 @@ class RigidParams:
     max_spread: float = 0.003  # m: median absolute deviation of a pair's distance
     max_distance: float = 0.35  # m: farther pairs say little about a point's place
     min_frames: int = 20  # frames both labels must share for a pair to count
-    release: float = 0.015  # m: a sample whose median miss is larger is released
-    accept: float = 0.008  # m: the largest cost at which an open point takes an open label
+    release: float = 0.01  # m: a sample whose median miss is larger is released
+    accept: float = 0.004  # m: the largest cost at which an open point takes an open label
     min_partners: int = 2
 
     def check(self):
@@ -70,8 +71,8 @@ def _column_medians(d: np.ndarray) -> np.ndarray:
     return np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
 
 
-def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(a, b, distance) of the rigid label pairs, both directions, sorted by a."""
+def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(a, b, distance, spread) of the rigid label pairs, a < b."""
     T, N = X.shape[:2]
     S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
     a, b = np.triu_indices(N, 1)
@@ -81,45 +82,57 @@ def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndar
     med = _column_medians(d)
     spread = _column_medians(np.abs(d - med))
     keep = (spread <= params.max_spread) & (med <= params.max_distance)
-    a, b, med = a[keep], b[keep], med[keep]
-    pa, pb, pd = np.r_[a, b], np.r_[b, a], np.r_[med, med].astype(np.float32)
-    o = np.argsort(pa, kind="stable")
-    return pa[o], pb[o], pd[o]
+    return a[keep], b[keep], med[keep].astype(np.float32), spread[keep].astype(np.float32)
 
 
-def _median_miss(x: np.ndarray, partners: np.ndarray, dist: np.ndarray, min_partners: int) -> np.ndarray:
-    """Upper median |distance to partner - rigid distance| per row (of two, the larger:
-    one partner agreeing by chance does not clear a point); NaN with fewer than
-    ``min_partners`` partners present. x [n, 3], partners [n, k, 3] (NaN absent)."""
-    miss = np.abs(np.linalg.norm(partners - x[:, None], axis=2) - dist)
-    count = np.isfinite(miss).sum(1)
-    miss = np.sort(np.where(np.isfinite(miss), miss, np.inf), axis=1)
-    mid = np.take_along_axis(miss, np.minimum(count // 2, miss.shape[1] - 1)[:, None], 1)[:, 0]
+def _upper_median(miss: np.ndarray, min_partners: int) -> np.ndarray:
+    """Upper median of the finite misses along the last axis (of two, the larger: one
+    partner agreeing by chance does not clear a point); NaN with fewer than
+    ``min_partners`` finite ones. np.sort puts NaN last."""
+    count = np.isfinite(miss).sum(-1)
+    srt = np.sort(miss, axis=-1)
+    mid = np.take_along_axis(srt, np.minimum(count // 2, miss.shape[-1] - 1)[..., None], -1)[..., 0]
     return np.where(count >= min_partners, mid, np.nan)
 
 
-def _partner_table(pa, pb, pd, N):
-    """Each label's partners as padded [N, k] tables: partner index (0 where padded),
-    rigid distance (NaN where padded)."""
-    starts = np.searchsorted(pa, np.arange(N + 1))
-    k = max(1, int(np.diff(starts).max()))
-    slot = np.arange(len(pa)) - starts[pa]
+def _median_miss(x: np.ndarray, partners: np.ndarray, dist: np.ndarray, min_partners: int) -> np.ndarray:
+    """Upper median |distance to partner - rigid distance| per row.
+    x [n, 3], partners [n, k, 3] (NaN absent), dist [n, k] (NaN padded)."""
+    return _upper_median(np.abs(np.linalg.norm(partners - x[:, None], axis=2) - dist), min_partners)
+
+
+def _partner_table(a, b, d, spread, N):
+    """Each label's steadiest partners (at most MAX_PARTNERS) as padded [N, k] tables:
+    partner label (0 where padded), pair index (len(a) where padded), distance (NaN)."""
+    lab = np.r_[a, b]
+    other = np.r_[b, a]
+    pair = np.r_[np.arange(len(a)), np.arange(len(a))]
+    o = np.lexsort((np.r_[spread, spread], lab))  # by label, steadiest first
+    lab, other, pair = lab[o], other[o], pair[o]
+    starts = np.searchsorted(lab, np.arange(N + 1))
+    slot = np.arange(len(lab)) - starts[lab]
+    use = slot < MAX_PARTNERS
+    k = max(1, min(MAX_PARTNERS, int(np.diff(starts).max(initial=0))))
     idx = np.zeros((N, k), np.int64)
+    pid = np.full((N, k), len(a), np.int64)
     dist = np.full((N, k), np.nan, np.float32)
-    idx[pa, slot] = pb
-    dist[pa, slot] = pd
-    return idx, dist
+    idx[lab[use], slot[use]] = other[use]
+    pid[lab[use], slot[use]] = pair[use]
+    dist[lab[use], slot[use]] = d[pair[use]]
+    return idx, pid, dist
 
 
-def _partner_miss(X, idx, dist, min_partners):
-    """Per labelled sample the median miss over its present partners (NaN with
-    fewer than ``min_partners`` present), float32 [T, N]."""
+def _partner_miss(X, a, b, d, pid, min_partners):
+    """Per labelled sample the upper median miss over its present partners (NaN with
+    fewer than ``min_partners`` present), float32 [T, N]: each pair's distance once."""
     T, N = X.shape[:2]
     out = np.empty((T, N), np.float32)
     for s in range(0, T, _CHUNK):
         blk = X[s:s + _CHUNK]  # [t, N, 3]
-        out[s:s + len(blk)] = _median_miss(blk.reshape(-1, 3), blk[:, idx].reshape(-1, idx.shape[1], 3),
-                                           np.tile(dist, (len(blk), 1)), min_partners).reshape(len(blk), N)
+        diff = blk[:, a] - blk[:, b]
+        miss = np.abs(np.sqrt(np.einsum("tpi,tpi->tp", diff, diff)) - d)
+        miss = np.concatenate([miss, np.full((len(blk), 1), np.nan, np.float32)], axis=1)  # pad column
+        out[s:s + len(blk)] = _upper_median(miss[:, pid], min_partners)
     return out
 
 
@@ -144,11 +157,11 @@ def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
     locked = np.zeros((T, P), bool) if locked is None else np.asarray(locked, bool) & vis
     cost_out = np.full((T, P), np.nan, np.float32)
     X = label_positions(pos, lab, N)
-    pa, pb, pd = rigid_pairs(X, params)
-    if len(pa) == 0:
+    a, b, d, spread = rigid_pairs(X, params)
+    if len(a) == 0:
         return lab, np.zeros((T, P), bool), cost_out
-    idx, dist = _partner_table(pa, pb, pd, N)
-    miss = _partner_miss(X, idx, dist, params.min_partners)
+    idx, pid, dist = _partner_table(a, b, d, spread, N)
+    miss = _partner_miss(X, a, b, d, pid, params.min_partners)
     t_l, p_l = np.nonzero(lab >= 0)
     l_l = lab[t_l, p_l]
     bad = (miss[t_l, l_l] > params.release) & ~locked[t_l, p_l]  # NaN: too few partners, kept

@@ -31,9 +31,9 @@ def take(frames=200, seed=0, jitter=0.0005):
 
 def test_rigid_pairs_are_the_bodies_own():
     pos, truth = take()
-    a, b, d = rigid_pairs(label_positions(pos, truth, 8), RigidParams())
-    assert len(a) == 2 * 12  # 6 pairs per body, both directions
-    assert np.all(a // 4 == b // 4)
+    a, b, d, spread = rigid_pairs(label_positions(pos, truth, 8), RigidParams())
+    assert len(a) == 2 * 6  # 6 pairs per body
+    assert np.all(a // 4 == b // 4) and np.all(spread < 0.002)
     want = np.linalg.norm(BODY[a % 4] - BODY[b % 4], axis=1)
     np.testing.assert_allclose(d, want, atol=0.002)
 
