@@ -19,7 +19,9 @@ The pass, per frame, over the labelled result:
    the sure partners present (at least ``min_partners``; with fewer, against
    the current labels but the point's own), where it is below
    ``accept``; a released sample left unmatched gets its label back if that is
-   still free. Locked samples (user fixes) are never released or moved.
+   still free, and so does one only just off its label (under MARGINAL x
+   ``release``) that took another label while leaving its own to nobody. Locked
+   samples (user fixes) are never released or moved.
 """
 
 from dataclasses import dataclass
@@ -33,6 +35,7 @@ from .tracklet_graph import greedy_matching
 _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs
 MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
+MARGINAL = 1.5  # a miss under this many times ``release`` is weak evidence against a label
 
 
 @dataclass
@@ -136,6 +139,14 @@ def _partner_miss(X, a, b, d, pid, min_partners):
     return out
 
 
+def _taken(labels, T, N):
+    """bool [T, N + 1]: which labels some point holds in each frame."""
+    taken = np.zeros((T, N + 1), bool)
+    t, p = np.nonzero(labels >= 0)
+    taken[t, labels[t, p]] = True
+    return taken
+
+
 def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
                   params: Optional[RigidParams] = None, locked: Optional[np.ndarray] = None
                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,12 +224,18 @@ def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
             won = greedy_matching(li, ri, rank, len(left), len(right))
             new[ct[won], cp[won]] = cl[won]
             cost_out[ct[won], cp[won]] = cc[won]
+    tr, pr, lr = t_l[bad], p_l[bad], l_l[bad]  # the released samples and their old labels
+    # A point only just off its label (MARGINAL) that took another one while its own went
+    # to nobody replaced two network labels by one geometric guess: undone. (CMU 85_02's
+    # take-off: the right wrist marker 1.1 cm off its partners, the left one 1.3 cm, and the
+    # left one fitting the right wrist's partners within 4 mm by chance.)
+    taken = _taken(new, T, N)
+    steal = (new[tr, pr] >= 0) & (new[tr, pr] != lr) & ~taken[tr, lr] & (miss[tr, lr] < MARGINAL * params.release)
+    new[tr[steal], pr[steal]] = lr[steal]
+    cost_out[tr[steal], pr[steal]] = np.nan
     # A released sample nothing better claimed keeps its label where that is still free.
-    back = new[t_l[bad], p_l[bad]] < 0
-    tb, pb_, lb = t_l[bad][back], p_l[bad][back], l_l[bad][back]
-    taken = np.zeros((T, N + 1), bool)
-    tn, pn = np.nonzero(new >= 0)
-    taken[tn, new[tn, pn]] = True
-    free = ~taken[tb, lb]
+    back = new[tr, pr] < 0
+    tb, pb_, lb = tr[back], pr[back], lr[back]
+    free = ~_taken(new, T, N)[tb, lb]
     new[tb[free], pb_[free]] = lb[free]
     return new, new != lab, cost_out

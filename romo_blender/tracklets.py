@@ -324,8 +324,8 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     labels[flat] = np.where(lab == null, -1, lab)
     out_conf = np.full(T * P, np.nan, np.float32)
     out_conf[flat] = conf
-    if params.rigid:
-        labels, out_conf = _rigid_check(positions, labels, out_conf, null, params, fixes)
     ids = np.full(T * P, -1, np.int32)
     ids[flat] = trk
+    if params.rigid:
+        labels, out_conf = _rigid_check(positions, labels, out_conf, null, params, fixes)
     return labels.reshape(T, P), ids.reshape(T, P), out_conf.reshape(T, P)

@@ -119,6 +119,10 @@ def test_sidebar_and_settings_are_registered(scene):
     assert params.th_pos == pytest.approx(settings.th_pos) and params.motion == settings.motion
     settings.motion = False
     assert not settings.tracklet_params().motion
+    assert params.rigid and params.rigid_accept == pytest.approx(settings.rigid_accept)
+    settings.rigid, settings.rigid_release = False, 0.02
+    got = settings.tracklet_params()
+    assert not got.rigid and got.rigid_release == pytest.approx(0.02)
     settings.layout = "CUSTOM"
     with pytest.raises(Exception, match="no layout file"):
         settings.layout_name()

@@ -336,8 +336,12 @@ def test_cli_arguments_round_trip():
     got = tracklet_params_from_args(parser.parse_args(["--lambda-fet", "0", "--q", "0", "--no-motion"]))
     assert got.lambda_fet == 0 and got.q == 0 and not got.motion
     assert tracklet_params_from_args(parser.parse_args(["--motion"]), TrackletParams(motion=False)).motion
+    got = tracklet_params_from_args(parser.parse_args(["--no-rigid", "--rigid-accept", "0.006"]))
+    assert not got.rigid and got.rigid_accept == 0.006 and got.rigid_release == TrackletParams().rigid_release
     with pytest.raises(RomoError):
         tracklet_params_from_args(parser.parse_args(["--window", "0"]))
+    with pytest.raises(RomoError, match="release"):
+        tracklet_params_from_args(parser.parse_args(["--rigid-release", "-0.01"]))
     # flags left out come from the layout's defaults, given ones win
     base = TrackletParams(th_fet=0.5, window=2)
     got = tracklet_params_from_args(parser.parse_args(["--window", "6"]), base)
@@ -366,7 +370,8 @@ def test_sweep_writes_the_best_point_as_defaults(tmp_path):
     from romo_blender.evaluation.sweep import GRID, write_defaults
     from romo_blender.labelling import tracklet_defaults
     args = SimpleNamespace(models=str(tmp_path), noise="grab", seeds="2000-2001", frames=100, acro=0.2, **GRID)
-    best = {"lambda_fet": 0.4, "th_pos": 0.08, "th_fet": 1.0, "q": 1.0, "window": 4, "objective": 99.0}
+    best = {"lambda_fet": 0.4, "th_pos": 0.08, "th_fet": 1.0, "q": 1.0, "window": 4, "rigid_release": 0.01,
+            "rigid_accept": 0.004, "objective": 99.0}
     write_defaults("cmu41", args, best, None)
     got = tracklet_defaults("cmu41", str(tmp_path))
     assert (got.lambda_fet, got.th_fet) == (0.4, 1.0)
@@ -379,3 +384,29 @@ def test_more_candidates_than_labels():
     conf = np.tile(np.array([0.8, 0.12, 0.08], np.float32), (10, 2, 1))
     labels, _, _ = label_tracklets(pos, None, conf, 120.0, TrackletParams(candidates=9))
     assert sorted(labels[0].tolist()) == [0, 1]
+
+
+def test_rigid_check_only_where_asked():
+    """With the rigid check off, the tracklet labels are the network's; on, a point that fits
+    a missing label's rigid partners takes it (a marker cluster turning as one)."""
+    rng = np.random.default_rng(4)
+    T, n = 120, 5
+    shape = rng.uniform(-0.05, 0.05, (n, 3)).astype(np.float32)
+    ang = np.linspace(0, 2, T)
+    rot = np.stack([np.cos(ang), -np.sin(ang), 0 * ang, np.sin(ang), np.cos(ang), 0 * ang,
+                    0 * ang, 0 * ang, 1 + 0 * ang], 1).reshape(T, 3, 3).astype(np.float32)
+    pos = np.einsum("tij,pj->tpi", rot, shape) + np.array([0, 0, 1], np.float32)
+    conf = np.zeros((T, n, n + 1), np.float32)
+    conf[:, np.arange(n), np.arange(n)] = 0.9
+    conf[..., n] = 0.1
+    conf[:, 4] = 0
+    conf[:, 4, n] = 1.0  # the network leaves marker 4 null throughout
+    # its partner distances come from frames where it was labelled: the first 40, then
+    # it is hidden for 10 frames (a new tracklet after), where the network drops it
+    conf[:40, 4, 4], conf[:40, 4, n] = 0.9, 0.1
+    pos[40:50, 4] = np.nan
+    off, _, _ = label_tracklets(pos, None, conf, 120.0, TrackletParams(rigid=False))
+    assert np.all(off[:40, 4] == 4) and np.all(off[40:, 4] == -1)
+    on, _, tconf = label_tracklets(pos, None, conf, 120.0)
+    assert np.all(on[50:] == np.arange(n)) and np.all(on[:40] == np.arange(n))
+    assert np.all(tconf[50:, 4] >= 0.5)

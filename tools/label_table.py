@@ -2,8 +2,8 @@
 
     python tools/label_table.py [--seeds 1000-1019] [--frames 300] [--only synth|real] [--json OUT.json]
 
-Each source is one ``eval label --compare`` run (rows: per frame, tracklets on
-positions only, full tracklets), plus the single-network baseline per frame where its
+Each source is one ``eval label --compare`` run (rows: per frame, per frame with the
+rigid check, tracklets on positions only, tracklets without and with the rigid check), plus the single-network baseline per frame where its
 model exists. Real takes come from ../shared/data/c3d/real and are skipped when absent.
 """
 
@@ -19,8 +19,9 @@ from romo_blender.evaluation import label as ev  # noqa: E402
 from romo_blender.labelling import SINGLE, model_paths  # noqa: E402
 
 REAL = os.path.join(os.path.dirname(ROOT), "shared", "data", "c3d", "real")
-ROWS = (("per_frame", "per frame"), ("positions_only", "tracklets, positions only (lambda_fet 0)"),
-        ("tracklets", "tracklets (RoMo)"))
+ROWS = (("per_frame", "per frame"), ("per_frame_rigid", "per frame + rigid check (no tracklets)"),
+        ("positions_only", "tracklets, positions only (lambda_fet 0)"),
+        ("tracklets_no_rigid", "tracklets without the rigid check"), ("tracklets", "tracklets + rigid check (default)"))
 
 
 def run(argv):

@@ -18,8 +18,9 @@ Metrics (percent), over every present point sample:
   labelled null.
 
 Hand keys are null for a layout without hands. Default: through tracklets;
-``--per-frame``: the per-frame network labels only; ``--compare``: the three rows of the
-labelling table (per frame, tracklets on positions only, full tracklets) under ``rows``.
+``--per-frame``: the per-frame network labels only; ``--compare``: the rows of the
+labelling table under ``rows``: per frame, tracklets on positions only, full tracklets, and
+the rigid check's ablations (tracklets without it, per frame with it and no tracklets).
 """
 
 import time
@@ -48,7 +49,8 @@ def add_arguments(p):
                    help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
     p.add_argument("--compare", action="store_true",
-                   help="rows per_frame, positions_only (lambda_fet 0) and tracklets from one network pass")
+                   help="rows per_frame, positions_only (lambda_fet 0), tracklets, tracklets_no_rigid and "
+                        "per_frame_rigid from one network pass")
     p.add_argument("--models", default=None, help="model folder (default models/)")
     p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
     p.add_argument("--headings", type=int, default=None,
@@ -187,6 +189,13 @@ def through_tracklets(case, result, params):
     return relabel(case.capture, result, params).labels
 
 
+def rigid_checked(case, result, params):
+    """Per-frame labels [T, P] after the rigid check alone (no tracklets), for the ablation rows."""
+    from ..rigid_relabel import rigid_relabel
+    return rigid_relabel(case.capture.positions, result.labels, result.scores.shape[2] - 1,
+                         params.rigid_params())[0]
+
+
 def as_one(truth, alias, pred):
     """Predictions with each duplicate point and its marker's point scored as one: where the
     label went to the duplicate and not to the marker's point, the two swap."""
@@ -229,8 +238,10 @@ def run(args) -> dict:
     per_frame = score(cases, [r.labels for r in results], layout)
     if args.compare:  # the labelling table's rows from one network pass
         rows = {"per_frame": per_frame}
-        for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params)):
+        for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params),
+                        ("tracklets_no_rigid", replace(params, rigid=False))):
             rows[name] = score(cases, [through_tracklets(c, r, p) for c, r in zip(cases, results)], layout)
+        rows["per_frame_rigid"] = score(cases, [rigid_checked(c, r, params) for c, r in zip(cases, results)], layout)
         return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
     if args.per_frame:
         out = {**per_frame, "per_frame": True, "tracklets": None}

@@ -19,10 +19,11 @@ from ..errors import RomoError
 from ..labelling import tracklet_defaults
 from .label import label_cases, load_cases, score, through_tracklets
 
-HELP = "sweep lambda_fet, th_pos, th_fet, q, window on synthetic validation takes (chooses the defaults)"
+HELP = ("sweep lambda_fet, th_pos, th_fet, q, window and the rigid check's thresholds on synthetic "
+        "validation takes (chooses the defaults)")
 
 GRID = {"lambda_fet": "0,0.1,0.2,0.4", "th_pos": "0.05,0.08,0.12", "th_fet": "0.3,0.5,1.0",
-        "q": "0,1", "window": "1,4,8"}
+        "q": "0,1", "window": "1,4,8", "rigid_release": "0.01", "rigid_accept": "0.004"}
 
 
 def add_arguments(p):
