@@ -248,14 +248,15 @@ def per_frame_labels(positions, conf_rows, fixes=None, node_label=None, nodes=No
 
 def _rigid_check(positions, labels, conf, n_labels, params, fixes):
     """Labels and confidences (flat) after ``rigid_relabel``; a label it gave has
-    confidence 1 - cost / (2 * accept): 0.5 at the largest cost it takes."""
+    confidence 1 - cost / (2 * accept): 0.5 at the largest cost it takes (and where a
+    later pass handed a label back)."""
     T, P = positions.shape[:2]
     new, changed, cost = rigid_relabel(positions, labels.reshape(T, P), n_labels,
                                        params.rigid_params(), locked=(fixes != FIX_NONE).reshape(T, P))
     new, changed, cost = new.ravel(), changed.ravel(), cost.ravel()
     conf = conf.copy()
     moved = changed & (new >= 0)
-    conf[moved] = 1.0 - cost[moved] / (2.0 * params.rigid_accept)
+    conf[moved] = np.nan_to_num(1.0 - cost[moved] / (2.0 * params.rigid_accept), nan=0.5)
     return new, conf
 
 

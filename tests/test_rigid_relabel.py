@@ -86,7 +86,7 @@ def test_absent_points_and_no_rigid_pairs():
 
 
 @pytest.mark.parametrize("field, value", [("release", 0.0), ("accept", -1.0), ("max_spread", np.nan),
-                                          ("min_partners", 0)])
+                                          ("min_partners", 0), ("passes", 0)])
 def test_bad_parameters_are_named(field, value):
     pos, truth = take(frames=10)
     with pytest.raises(RomoError, match=field):
