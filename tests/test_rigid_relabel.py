@@ -91,3 +91,13 @@ def test_bad_parameters_are_named(field, value):
     pos, truth = take(frames=10)
     with pytest.raises(RomoError, match=field):
         rigid_relabel(pos, truth, 8, RigidParams(**{field: value}))
+
+
+@pytest.mark.parametrize("frames", [1, 2])
+def test_tiny_and_empty_takes(frames):
+    pos, truth = take(frames=frames)
+    new, changed, _ = rigid_relabel(pos, truth, 8)
+    np.testing.assert_array_equal(new, truth)
+    empty = np.full_like(pos, np.nan)
+    new, changed, cost = rigid_relabel(empty, truth, 8)
+    assert np.all(new == -1) and not np.isfinite(cost).any()
