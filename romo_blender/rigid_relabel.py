@@ -11,7 +11,7 @@ plain: the point is centimetres off every partner's distance.
 The pass, per frame, over the labelled result:
 1. rigid pairs: labels whose distance varies by at most ``max_spread`` (median
    absolute deviation) over the labelled frames, closer than ``max_distance``;
-2. a labelled sample whose median miss of its present partners' distances exceeds
+2. a labelled sample whose upper-median miss of its present partners' distances exceeds
    ``release`` (with at least ``min_partners`` present) is released: its point
    and label are open again; unreleased samples are sure;
 3. open points (released and null ones) and open labels (released and missing
@@ -46,7 +46,7 @@ class RigidParams:
     release: float = 0.01  # m: a sample whose median miss is larger is released
     accept: float = 0.004  # m: the largest cost at which an open point takes an open label
     min_partners: int = 2
-    passes: int = 2  # a second pass mends 10 % more (synthetic grab hands 1370 -> 1225 errors)
+    passes: int = 2  # the second mends more (held-out grab hand F1 98.49 -> 98.63)
 
     def check(self):
         for name in ("max_spread", "max_distance", "release", "accept"):

@@ -75,9 +75,9 @@ class TrackletParams:
         (``rigid_relabel``): a sample off its partners' distances by more than
         rigid_release metres (median) is released, and open points take open
         labels whose partners they fit within rigid_accept metres. It mends the
-        body / hand border errors the networks make (synthetic seeds 1000-1019,
-        300 frames, tracklet errors: production body 1741 -> 440 samples, hand
-        805 -> 481; grab body 2733 -> 1243, hand 2547 -> 1347).
+        body / hand border errors the networks make (held-out seeds 1000-1019,
+        tracklet F1: production body 99.62 -> 99.91, hand 99.46 -> 99.72; grab
+        99.15 -> 99.56, 97.45 -> 98.63; HDM05 95.64 -> 96.31).
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
