@@ -92,8 +92,8 @@ class TrackletParams:
     candidates: int = 4
     motion: bool = True
     rigid: bool = True
-    rigid_release: float = 0.01
-    rigid_accept: float = 0.004
+    rigid_release: float = RigidParams.release  # one source for the check's defaults
+    rigid_accept: float = RigidParams.accept
 
     def check(self):
         if self.th_pos <= 0:

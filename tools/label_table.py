@@ -3,8 +3,8 @@
     python tools/label_table.py [--seeds 1000-1019] [--frames 300] [--only synth|real] [--json OUT.json]
 
 Each source is one ``eval label --compare`` run (rows: per frame, per frame with the
-rigid check, tracklets on positions only, tracklets without and with the rigid check), plus the single-network baseline per frame where its
-model exists. Real takes come from ../shared/data/c3d/real and are skipped when absent.
+rigid check, tracklets on positions only, tracklets without and with the rigid check),
+plus the single-network baseline per frame where its model exists. Real takes come from ../shared/data/c3d/real and are skipped when absent.
 """
 
 import argparse
