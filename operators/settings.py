@@ -98,6 +98,10 @@ class StepSettings:
         name="Repair Flips", default=True,
         description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
                     "2400 deg/s and back within 0.35 s) by interpolating their neighbours, then fit to the markers")
+    finger_hinges: BoolProperty(
+        name="Finger Hinges", default=True,
+        description="Finger joints turn only as hands do: knuckles bend and spread without turning about "
+                    "the bone, the middle and end joints are hinges (off: every axis free)")
 
     def layout_name(self) -> str:
         if self.layout == "CUSTOM":
@@ -111,7 +115,7 @@ class StepSettings:
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept")
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + \
-    ("null_threshold", "max_fill_gap", "repair_flips", "outlier_distance")
+    ("null_threshold", "max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")
 
 
 class RomoSettings(StepSettings, bpy.types.PropertyGroup):

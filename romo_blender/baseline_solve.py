@@ -20,7 +20,7 @@ from .blas import single_thread_blas
 from .hybrid_ik import kabsch
 from .layouts import Layout, load_layout
 from .rotations import rotvec_to_matrix, skew
-from .skeleton import N_BODY, Skeleton, attach, forward_kinematics
+from .skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
 
 
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
@@ -56,12 +56,14 @@ def _initial_root(X, vis, layout, skel, mo):
 
 
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
-              joint_weight=0.0, free=None, fix_root=False):
+              joint_weight=0.0, free=None, fix_root=False, dof=None):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
     root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
     ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
     put them). ``free`` [J] bool: the joints that may turn (default all); ``fix_root``
-    keeps the root translation. Returns (root, L, rms marker residual)."""
+    keeps the root translation; ``dof`` [J, 3] bool: the local axes each joint turns
+    about (default all; joints with fewer are kept on them, e.g. finger hinges).
+    Returns (root, L, rms marker residual)."""
     T, M = X.shape[:2]
     J = skel.n_joints
     parents = np.asarray(skel.parents)
@@ -81,8 +83,12 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     jsel = sel[n_mark:] - len(rows) + J if joint_targets is not None else None
     used = A.any(0) & (True if free is None else np.asarray(free, bool))  # joints that move a residual
     ju = np.flatnonzero(used)
+    dof = np.ones((J, 3), bool) if dof is None else np.asarray(dof, bool)
+    axes = [np.flatnonzero(dof[j]) for j in ju]  # each joint's unknowns: its free axes
+    col = np.cumsum([0] + [len(a) for a in axes])
+    constrained = [j for j in ju if not dof[j].all()]
     r0 = 0 if fix_root else 3
-    n = r0 + 3 * len(ju)
+    n = r0 + int(col[-1])
     M = X.shape[1]
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
@@ -97,8 +103,8 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
         for k, j in enumerate(ju):
             ms = np.flatnonzero(A[:, j])
             d = x[:, ms] - P[:, j][:, None]  # [T, m, 3]
-            blk = -skew(d) @ G[:, j][:, None]  # [T, m, 3, 3]
-            Jac[:, ms, :, r0 + 3 * k:r0 + 3 + 3 * k] = blk * W[:, ms, None, None]
+            blk = (-skew(d) @ G[:, j][:, None])[..., axes[k]]  # [T, m, 3, free axes]
+            Jac[:, ms, :, r0 + col[k]:r0 + col[k + 1]] = blk * W[:, ms, None, None]
         Jf = Jac.reshape(T, M * 3, n)
         H = np.swapaxes(Jf, 1, 2) @ Jf
         g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1).astype(np.float32))[..., 0]
@@ -106,9 +112,13 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
         delta = -np.linalg.solve(H.astype(np.float64), g[..., None].astype(np.float64))[..., 0]
         if not fix_root:
             root = root + delta[:, :3]
-        dR = rotvec_to_matrix(delta[:, r0:].reshape(T, len(ju), 3))
+        step = np.zeros((T, len(ju), 3))
+        for k, a in enumerate(axes):
+            step[:, k, a] = delta[:, r0 + col[k]:r0 + col[k + 1]]
         L = L.copy()
-        L[:, ju] = L[:, ju] @ dR
+        L[:, ju] = L[:, ju] @ rotvec_to_matrix(step)
+        for j in constrained:  # a step about free axes leaves a second-order turn about the others
+            L[:, j] = project_joint(L[:, j], dof[j])
     G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
     x = attach(G, P, joints, mo)
     m0 = x.shape[1]
@@ -119,23 +129,28 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=256, finger_iters=None):
+           joint_weight=0.3, iters=4, chunk=256, finger_iters=None, dof=None):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
-    (``finger_iters`` for the fingers' pass; default ``iters``)."""
+    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
     W = meas.astype(np.float64)
     joints = np.asarray(layout.joints)
     root, L = np.array(root, dtype=np.float64), np.array(local_rot, dtype=np.float64)
-    # body first (hand markers and finger priors left out), then the fingers with the body
-    # fixed: two small block problems instead of one large one (5x less work with hands)
+    # body first (hand markers and finger priors left out), then the hands with the rest of
+    # the body fixed: two small block problems instead of one large one (5x less work with
+    # hands). The wrists turn in both: the finger markers see the hand's roll best, and
+    # fingers that cannot turn about their bones must not absorb a wrist error.
     fingers = np.zeros(skel.n_joints, bool)
     fingers[N_BODY:] = True
+    hands = fingers.copy()
+    hands[np.asarray(skel.parents)[N_BODY:]] = True
     hand_m = np.array([p != "body" for p in layout.parts])
+    hand_pass_m = hand_m | hands[joints]
     passes = [(~fingers, ~hand_m, False, iters)] + \
-        ([(fingers, hand_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
+        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
     spans = [(a, min(len(X), a + chunk)) for a in range(0, len(X), chunk)]
     with single_thread_blas(), ThreadPoolExecutor(max(1, min(REFINE_THREADS, len(spans)))) as pool:
         for free, mk, fix, n_iter in passes:
@@ -148,7 +163,7 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
                 a, b = span
                 return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
-                                 free=free, fix_root=fix)
+                                 free=free, fix_root=fix, dof=dof)
 
             # chunks are independent (no warm start across them): same result on any thread count
             for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):

@@ -33,7 +33,7 @@ import numpy as np
 from .errors import RomoError
 from .rotations import rotation_between
 from .skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
-                       twist_matrix)
+                       project_joint, twist_matrix)
 
 
 @dataclass
@@ -73,7 +73,8 @@ def children_of(parents=PARENTS) -> List[List[int]]:
 def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = None,
              end_positions: Optional[np.ndarray] = None, fk_correction: bool = True,
              active: Optional[np.ndarray] = None, active_ends: Optional[np.ndarray] = None,
-             rebase: Sequence[int] = (), limits: bool = False) -> IKResult:
+             rebase: Sequence[int] = (), limits: bool = False,
+             dof: Optional[np.ndarray] = None) -> IKResult:
     """Hybrid IK (see the module docstring).
 
     joints [T, J, 3] estimated global joint positions; skel: the take's skeleton (its
@@ -87,6 +88,9 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
     (a hand estimated in its own frame) without the chain's offset bending short bones.
     limits: clamp each joint into the skeleton's limit boxes as it is solved, so its
     children are FK-corrected against the clamped pose (stops flips on bad estimates).
+    dof: [J, 3] bool, the axes each joint turns about (e.g. skeleton.JOINT_DOF): a joint
+    with fewer than three is projected onto them as it is solved (finger hinges), so its
+    children are FK-corrected against the projected pose.
     """
     P = np.array(joints, dtype=np.float64)  # a copy: rebasing moves estimates
     if P.ndim != 3 or P.shape[1:] != (skel.n_joints, 3):
@@ -138,6 +142,8 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
                 L[:, j] = R_tw
         if limits and p >= 0:
             L[:, j] = clamp_rotations(L[:, j], skel.limit_lo[j], skel.limit_hi[j])
+        if dof is not None and not dof[j].all():
+            L[:, j] = project_joint(L[:, j], dof[j])
         G[:, j] = L[:, j] if p < 0 else Gp @ L[:, j]
     return IKResult(root_pos=P[:, 0].copy(), local_rot=L, global_rot=G, joint_pos=Pf)
 

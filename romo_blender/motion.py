@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import RomoError
 from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
-from .skeleton import (JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
+from .skeleton import (JOINT_DOF, JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
                        clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
 
 ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
@@ -289,6 +289,7 @@ def act_random(t, dur, rng):
     rv = ((hi - lo) / 2 * frac)[None] * smooth_noise(t, (N_JOINTS, 3), rng, fmax=rng.uniform(0.4, 1.2))
     rv += ((hi + lo) / 2 * frac)[None]
     rv[:, J["pelvis"]] *= 0.3
+    rv[:, LEFT_HAND + RIGHT_HAND] = 0.0  # fingers follow the hand timeline (tendon-coupled)
     rv *= envelope(t, dur, 0.5)[:, None, None]
     return rv, np.zeros(n), 0.3 * smooth_noise(t, 1, rng, fmax=0.4)[:, 0], np.zeros(n)
 
@@ -568,7 +569,9 @@ def procedural_motion(n_frames: int, rng: np.random.Generator, rate: float = 120
     if hands:
         hand_idx = LEFT_HAND + RIGHT_HAND + [J["left_wrist"], J["right_wrist"]]
         rv[:, hand_idx] += finger_motion(ts, rng)[:, hand_idx]
-    rv = clamp_rotvec(rv)
+    # every joint turns in its anatomical axes only (finger hinges, knuckles without a turn
+    # about the bone), as in the solved skeletons studio ground truth comes from
+    rv = clamp_rotvec(rv * JOINT_DOF)
     root = _root_path(times, speed, yaw_rate, rng)
     heading = root[:, 3]
     pelvis = rotvec_to_matrix(rv[:, 0])

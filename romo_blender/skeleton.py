@@ -167,6 +167,26 @@ def _limits() -> Tuple[np.ndarray, np.ndarray]:
 LIMIT_LO, LIMIT_HI = _limits()
 
 
+def _dof() -> np.ndarray:
+    """bool [J, 3]: the rest-frame axes (X, Y, Z) each joint turns about. Anatomy, as the
+    solved skeletons of studio ground truth have it: a finger's middle and end joints are
+    hinges (flexion about Y), its knuckle flexes and spreads but does not turn about the
+    bone (no X), the thumb flexes (Z) with some opposition (X) at its middle joint and is
+    a hinge about Z at its end joint; the rest is free. Mirrored hands keep the same axes
+    (mirroring negates Y and Z, not the axes)."""
+    dof = np.ones((N_JOINTS, 3), dtype=bool)
+    for side in ("left", "right"):
+        for f in ("index", "middle", "ring", "pinky"):
+            dof[JOINT_INDEX[f"{side}_{f}1"]] = (False, True, True)
+            dof[[JOINT_INDEX[f"{side}_{f}2"], JOINT_INDEX[f"{side}_{f}3"]]] = (False, True, False)
+        dof[JOINT_INDEX[f"{side}_thumb2"]] = (True, False, True)
+        dof[JOINT_INDEX[f"{side}_thumb3"]] = (False, False, True)
+    return dof
+
+
+JOINT_DOF = _dof()
+
+
 @dataclass
 class Skeleton:
     """A subject's template skeleton. Arrays are float64 and indexed like JOINT_NAMES."""
@@ -365,6 +385,28 @@ def twist_angle(twist: np.ndarray, bone_dir: np.ndarray) -> np.ndarray:
     sin = 0.5 * np.sum(w * d, -1)
     cos = 0.5 * (np.trace(twist, axis1=-2, axis2=-1) - 1.0)
     return np.arctan2(sin, cos)
+
+
+def project_joint(R: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The nearest rotation R [..., 3, 3] of a joint that turns only about its ``free``
+    rest axes [3] bool: one axis, R's twist about it (a hinge); two, R's swing of the
+    third axis (no turn about it); three, R itself."""
+    free = np.asarray(free, bool)
+    axis = np.eye(3)[np.argmax(free if free.sum() == 1 else ~free)]
+    if free.sum() == 1:
+        return twist_matrix(swing_twist(R, axis)[1], axis)
+    if free.sum() == 2:
+        return swing_twist(R, axis)[0]
+    return np.asarray(R, dtype=np.float64)
+
+
+def project_dof(local_rot: np.ndarray, dof: np.ndarray = JOINT_DOF) -> np.ndarray:
+    """Local rotations [..., J, 3, 3] with every joint projected onto its degrees of
+    freedom (``project_joint``; ``dof`` [J, 3] bool, default the anatomical JOINT_DOF)."""
+    out = np.array(local_rot, dtype=np.float64)
+    for j in np.flatnonzero(~np.asarray(dof, bool).all(1)):
+        out[..., j, :, :] = project_joint(out[..., j, :, :], dof[j])
+    return out
 
 
 def twist_matrix(angle: np.ndarray, bone_dir: np.ndarray) -> np.ndarray:

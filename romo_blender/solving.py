@@ -31,7 +31,7 @@ from .flip_repair import angle_deg, find_spikes, limit_turns, repair_spikes, uno
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                         skeleton_from_offsets, solve_ik)
 from .layouts import Layout, load_layout
-from .skeleton import (BODY_JOINTS, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
+from .skeleton import (BODY_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
                        Skeleton, forward_kinematics, make_skeleton)
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
@@ -314,7 +314,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
                   measured: Optional[np.ndarray] = None, progress=None,
-                  repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None) -> SolveResult:
+                  repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
+                  anatomical: bool = True) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -326,7 +327,9 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     the refinement (flip_repair; the count is ``metrics["repaired_frames"]``), and joints
     with no marker on or below them turn no faster than joints do (``limit_turns``).
     ``marker_offsets`` [M, 3]: calibrated marker offsets for the refinement (default:
-    calibrated on these frames). ``progress(done, total)`` is called
+    calibrated on these frames). ``anatomical``: joints turn only about their anatomical
+    axes (skeleton.JOINT_DOF: finger hinges, knuckles without a turn about the bone) in
+    the IK and the refinement. ``progress(done, total)`` is called
     between the stages (networks, IK, refinement), where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
@@ -348,13 +351,14 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         Jest, E = smooth_time(Jest, sig), smooth_time(E, sig)
         tw = np.arctan2(smooth_time(np.sin(tw), sig), smooth_time(np.cos(tw), sig))
     skel = skeleton_from_offsets(off_t if offsets is None else offsets)
+    dof = JOINT_DOF if anatomical else None
     missing_end = ~np.isfinite(E).all(-1).all(0)
     E = np.where(np.isfinite(E), E, 0.0)
     with single_thread_blas():
         # hands are estimated in their wrist frames: FK-correct within the hand only
         rebase = [JOINT_INDEX[f"{p.split('_')[0]}_wrist"] for p in pred if p.endswith("_hand")] if rebase_hands else []
         ik = solve_ik(Jest, skel, tw, E, fk_correction=fk_correction, active=active, active_ends=~missing_end,
-                      rebase=rebase, limits=limits)
+                      rebase=rebase, limits=limits, dof=dof)
     Jest = np.where(active[None, :, None], Jest, np.nan)  # joints without an estimate
     root, L, G, Pj = ik.root_pos, ik.local_rot, ik.global_rot, ik.joint_pos
     spikes = np.zeros((T, 1), bool)
@@ -373,7 +377,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         draft = SolveResult(root, None, skel, Pj, frame_rate, L, G)
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, REFINE_JOINT_WEIGHT, refine_iters,
-                         finger_iters=min(refine_iters, REFINE_FINGER_ITERS))
+                         finger_iters=min(refine_iters, REFINE_FINGER_ITERS), dof=dof)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     unseen = unobserved_joints(skel.parents, layout.joints)
@@ -395,13 +399,14 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
                   smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
                   repair_flips: bool = True, outlier_m: float = OUTLIER_M,
-                  outlier_passes: int = OUTLIER_PASSES) -> SolveResult:
+                  outlier_passes: int = OUTLIER_PASSES, anatomical: bool = True) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
     stay flagged in ``SolveResult.filled``. Measured markers more than ``outlier_m`` from
     the solve's re-created ones (mislabels) are dropped, filled like gaps, and their frames
     solved again, up to ``outlier_passes`` times (``outlier_m`` 0: never);
-    ``SolveResult.outliers`` flags them. ``progress(done, total)``: see solve_markers."""
+    ``SolveResult.outliers`` flags them. ``progress(done, total)`` and ``anatomical`` (finger
+    hinges): see solve_markers."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     if not (outlier_m >= 0 and outlier_passes >= 0):
         raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {outlier_m}")
@@ -420,7 +425,8 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
     if progress is not None:
         progress(1, 4)
     opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=fk_correction,
-                frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters, repair_flips=repair_flips)
+                frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters, repair_flips=repair_flips,
+                anatomical=anatomical)
     res = solve_markers(X, np.isfinite(X).all(-1), layout, measured=measured, progress=progress, **opts)
     outliers = np.zeros_like(measured)
     margin = max(1, int(round(OUTLIER_MARGIN_S * capture.frame_rate)))

@@ -141,3 +141,23 @@ def test_bad_skeleton_parameters():
         make_skeleton(1.7, {"tail": 1.2})
     with pytest.raises(RomoError, match="height"):
         make_skeleton(5.0)
+
+
+def test_joint_dof_projection_keeps_anatomical_rotations_and_drops_the_rest():
+    from romo_blender.skeleton import JOINT_DOF, project_dof, project_joint
+    rng = np.random.default_rng(3)
+    hinge, knuckle = J["left_index2"], J["right_middle1"]
+    assert JOINT_DOF[hinge].tolist() == [False, True, False] and JOINT_DOF[knuckle].tolist() == [False, True, True]
+    assert JOINT_DOF[:22].all()  # the body is free
+    assert (JOINT_DOF[J["left_index1"]:J["left_thumb3"] + 1] == JOINT_DOF[J["right_index1"]:]).all()
+    # rotations inside the degrees of freedom are kept exactly
+    rv = rng.normal(0, 0.6, (50, N_JOINTS, 3)) * JOINT_DOF
+    R = rotvec_to_matrix(rv)
+    assert np.abs(project_dof(R) - R).max() < 1e-9
+    # a hinge keeps the angle about its axis, a knuckle loses its turn about X (the bone)
+    assert np.allclose(project_joint(_ry(0.7) @ _rx(0.2), [False, True, False]), _ry(0.7), atol=0.03)
+    out = project_joint(_rz(0.4) @ _rx(0.3), [False, True, True])
+    assert abs(twist_angle(swing_twist(out, [1.0, 0, 0])[0], [1.0, 0, 0])) < 1e-9
+    assert np.allclose(out @ [1.0, 0, 0], _rz(0.4) @ [1.0, 0, 0])  # the bone still points the same way
+    free = rotvec_to_matrix(rng.normal(0, 0.5, (4, 3)))
+    assert np.allclose(project_joint(free, [True, True, True]), free)

@@ -111,6 +111,10 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert e[:, :22].mean() < 3.0 and e[:, 22:].mean() < 3.0
     assert np.nanmean(marker_residuals(res, L)) < 0.02
     assert flip_frames(res) < T * 0.02
+    from romo_blender.skeleton import project_dof
+    assert np.abs(project_dof(res.local_rot) - res.local_rot).max() < 1e-6  # finger hinges by default
+    free = solve_capture(cap, L, anatomical=False)
+    assert np.abs(project_dof(free.local_rot) - free.local_rot).max() > 1e-3
 
 
 def test_mislabelled_markers_are_left_out_of_the_solve():
@@ -192,3 +196,57 @@ def test_frames_without_markers_hold_the_nearest_pose():
     refined = solve_markers(np.where(vis[..., None], X, np.nan), vis, L)
     assert np.isfinite(refined.rotations).all()
     assert np.abs(refined.joint_positions[:10] - res.joint_positions[:10]).max() < 0.01  # the prior holds them
+
+
+def test_refinement_keeps_finger_hinges_and_fits_the_markers(take):
+    from romo_blender.baseline_solve import refine
+    from romo_blender.skeleton import JOINT_DOF, N_BODY, attach, project_dof
+    tr, skel, R, G, P = take
+    L = load_layout("production")
+    X, n = tr["markers"][:40].astype(np.float64), 40
+    rng = np.random.default_rng(0)
+    start = R[:n].copy()  # fingers (and wrists) knocked off by a few degrees, inside their axes
+    start[:, N_BODY:] = start[:, N_BODY:] @ rotvec_to_matrix(rng.normal(0, 0.05, (n, 30, 3)) * JOINT_DOF[N_BODY:])
+    start[:, 20:22] = start[:, 20:22] @ rotvec_to_matrix(rng.normal(0, 0.03, (n, 2, 3)))
+    root = tr["joint_positions"][:n, 0].astype(np.float64)
+
+    def residual(Lr):
+        Gr, Pr = forward_kinematics(Lr, skel.offsets, root)
+        return np.linalg.norm(attach(Gr, Pr, np.asarray(L.joints), tr["marker_offsets"]) - X, axis=-1).mean()
+
+    _, out = refine(X, np.ones(X.shape[:2], bool), L, skel, root, start, tr["marker_offsets"], iters=8, dof=JOINT_DOF)
+    assert np.abs(project_dof(out) - out).max() < 1e-6  # still hinges
+    assert residual(out) < 0.2 * residual(start)
+    assert rotation_error_deg(out[:, 20:22], R[:n, 20:22]).mean() < rotation_error_deg(start[:, 20:22], R[:n, 20:22]).mean()
+
+
+def test_ik_projects_fingers_onto_their_axes(take):
+    from romo_blender.hybrid_ik import solve_ik
+    from romo_blender.skeleton import JOINT_DOF, project_dof
+    tr, skel, R, G, P = take
+    noisy = P + np.random.default_rng(1).normal(0, 0.002, P.shape)  # off-hinge joint estimates
+    free = solve_ik(noisy, skel, tr["twist_angles"].astype(np.float64), end_site_positions(skel, G, P))
+    hinged = solve_ik(noisy, skel, tr["twist_angles"].astype(np.float64), end_site_positions(skel, G, P), dof=JOINT_DOF)
+    assert np.abs(project_dof(free.local_rot) - free.local_rot).max() > 1e-3
+    assert np.abs(project_dof(hinged.local_rot) - hinged.local_rot).max() < 1e-6
+    assert rotation_error_deg(hinged.local_rot[:, 22:], R[:, 22:]).mean() < \
+        rotation_error_deg(free.local_rot[:, 22:], R[:, 22:]).mean()
+
+
+@needs_model
+def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_unless_freed(tmp_path, capsys):
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.cli import main
+    from romo_blender.skeleton import project_dof
+    L = load_layout("production")
+    tr = generate_take("production", n_frames=120, seed=79, noise="production").truth
+    src = tmp_path / "labelled.c3d"
+    write_c3d(Capture(positions=tr["markers"], labels=list(L.names), frame_rate=120.0), str(src))
+    off_hinge = {}
+    for flags in ([], ["--free-fingers"]):
+        out, npz = tmp_path / f"take{len(flags)}.bvh", tmp_path / f"take{len(flags)}.npz"
+        assert main(["solve", str(src), "-o", str(out), "--npz", str(npz)] + flags) == 0
+        assert out.is_file() and "flip frames" in capsys.readouterr().out
+        R = quaternion_to_matrix(np.load(npz)["rotations_wxyz"].astype(np.float64))
+        off_hinge[bool(flags)] = np.abs(project_dof(R) - R).max()
+    assert off_hinge[False] < 1e-4 < off_hinge[True]

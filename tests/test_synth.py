@@ -226,3 +226,12 @@ def test_acrobatics_turn_the_body_over_and_stay_on_the_floor():
         acro_weights(1.0)
     with pytest.raises(RomoError, match="all zero"):
         procedural_motion(10, np.random.default_rng(0), weights=dict.fromkeys(DEFAULT_WEIGHTS, 0))
+
+
+def test_fingers_move_in_their_anatomical_axes_only():
+    from romo_blender.motion import ACTIVITIES, procedural_motion
+    from romo_blender.skeleton import JOINT_DOF
+    for seed in range(3):  # every activity, the random one included, leaves the hinges hinges
+        m = procedural_motion(600, np.random.default_rng(seed), activities=ACTIVITIES[:-1])
+        assert np.abs(m.rotvec[:, ~JOINT_DOF]).max() == 0.0
+        assert np.abs(m.rotvec[:, JOINT_DOF.all(1)]).max() > 0.1

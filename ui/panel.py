@@ -134,6 +134,7 @@ class ROMO_PT_solve(RomoPanel, bpy.types.Panel):
     def draw(self, context):
         self.layout.prop(context.scene.romo, "max_fill_gap")
         self.layout.prop(context.scene.romo, "repair_flips")
+        self.layout.prop(context.scene.romo, "finger_hinges")
         self.layout.prop(context.scene.romo, "outlier_distance")
         step_button(self.layout, "romo.solve", "Solve", "ARMATURE_DATA")
 
