@@ -250,3 +250,16 @@ def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_unless_freed(tmp_path, 
         R = quaternion_to_matrix(np.load(npz)["rotations_wxyz"].astype(np.float64))
         off_hinge[bool(flags)] = np.abs(project_dof(R) - R).max()
     assert off_hinge[False] < 1e-4 < off_hinge[True]
+
+
+@needs_model
+def test_eval_solve_reports_acrobatic_takes_and_rejects_a_bad_share(capsys):
+    import json
+    from romo_blender.cli import main
+    args = ["eval", "solve", "--takes", "1", "--frames", "240", "--no-jitter", "--no-baseline", "--real", "none",
+            "--json", "--acro"]
+    assert main(args + ["0.5"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert 0 < out["acro_body_mpjpe_cm"] < 5 and out["acro_flip_frames_per_take"] >= 0
+    assert main(args + ["1.5"]) == 2
+    assert "--acro must be between 0 and 1" in capsys.readouterr().err

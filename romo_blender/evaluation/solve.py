@@ -47,6 +47,9 @@ def add_arguments(p):
     p.add_argument("--c3d", default=None, metavar="RAW.c3d",
                    help="run the whole chain (label, tracklets, fill, solve) on a raw file with --real-layout")
     p.add_argument("--models", default=None, help="model folder (default: the repository's models/)")
+    p.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="also solve takes whose motion is this share acrobatics (flips, cartwheels; acro_* "
+                        "keys with their flip frames per take; default 0 = off)")
 
 
 # ---------------------------------------------------------------- synthetic
@@ -118,6 +121,26 @@ def solve_take(take, layout, model, methods=METHODS):
             _, P = forward_kinematics(L, skel.offsets, root)
             out[m] = pose_errors(L, P, take.truth) + (time.perf_counter() - t0,)
     return out
+
+
+def acrobatic(layout, model, share, n_takes, frames, seed):
+    """The default solve on production-noise takes with ``share`` acrobatics: pose errors
+    and flip frames per take (turning the body over is where a body frame can fail)."""
+    from ..gap_fill import fill_markers
+    from ..motion import acro_weights
+    from ..solving import flip_frames, solve_markers
+    from ..synth import generate_take
+    errors, flips = ([], [], []), []
+    for k in range(n_takes):
+        take = generate_take(layout, frames, seed=seed + k, noise="production", weights=acro_weights(share))
+        X = labelled_truth_markers(take)
+        meas = np.isfinite(X).all(-1)
+        Xf, _, _ = fill_markers(X, layout, measured=meas)
+        r = solve_markers(Xf, np.isfinite(Xf).all(-1), layout, model, frame_rate=take.capture.frame_rate, measured=meas)
+        for a, e in zip(errors, pose_errors(r.local_rot, r.joint_positions, take.truth)):
+            a.append(e)
+        flips.append(flip_frames(r))
+    return {**_summary(*(np.concatenate(a) for a in errors)), "flip_frames_per_take": float(np.mean(flips))}
 
 
 def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
@@ -214,6 +237,11 @@ def run(args) -> dict:
                 out[f"jitter_{lvl}_{m}_body_mpjpe_cm"] = res[m]["body_mpjpe_cm"]
             out[f"jitter_{lvl}_hybrid_beats_no_fk_and_baseline"] = bool(all(
                 res["hybrid"]["body_mpjpe_cm"] < res[m]["body_mpjpe_cm"] for m in methods[2:]))
+    if args.acro:
+        if not 0 < args.acro < 1:
+            raise RomoError(f"--acro must be between 0 and 1, got {args.acro}")
+        for k, v in acrobatic(layout, model, args.acro, args.takes, args.frames, args.seed + 200).items():
+            out[f"acro_{k}"] = v
     real = None if (args.real or "").lower() == "none" else (args.real or (REAL_C3D if os.path.isfile(REAL_C3D) else None))
     out["marker_residual_cm"], out["flip_frames"] = None, None
     if real:
