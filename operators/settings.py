@@ -99,9 +99,10 @@ class StepSettings:
         description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
                     "2400 deg/s and back within 0.35 s) by interpolating their neighbours, then fit to the markers")
     finger_hinges: BoolProperty(
-        name="Finger Hinges", default=True,
+        name="Finger Hinges", default=False,
         description="Finger joints turn only as hands do: knuckles bend and spread without turning about "
-                    "the bone, the middle and end joints are hinges (off: every axis free)")
+                    "the bone, the middle and end joints are hinges (for clean hand data: on noisy hands "
+                    "the hinged fingers jump more often)")
 
     def layout_name(self) -> str:
         if self.layout == "CUSTOM":

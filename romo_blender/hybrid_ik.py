@@ -31,7 +31,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 from .errors import RomoError
-from .rotations import rotation_between
+from .rotations import rotation_between, rotvec_to_matrix
 from .skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
                        project_joint, twist_matrix)
 
@@ -143,9 +143,23 @@ def solve_ik(joints: np.ndarray, skel: Skeleton, twist: Optional[np.ndarray] = N
         if limits and p >= 0:
             L[:, j] = clamp_rotations(L[:, j], skel.limit_lo[j], skel.limit_hi[j])
         if dof is not None and not dof[j].all():
-            L[:, j] = project_joint(L[:, j], dof[j])
+            if dof[j].sum() == 1 and len(targets) == 1:  # a hinge aims its bone in its own plane
+                L[:, j] = hinge_towards(axes[j], d[0], np.eye(3)[np.argmax(dof[j])])
+            else:
+                L[:, j] = project_joint(L[:, j], dof[j])
         G[:, j] = L[:, j] if p < 0 else Gp @ L[:, j]
     return IKResult(root_pos=P[:, 0].copy(), local_rot=L, global_rot=G, joint_pos=Pf)
+
+
+def hinge_towards(axis: np.ndarray, target: np.ndarray, hinge: np.ndarray) -> np.ndarray:
+    """Rotations [T, 3, 3] about ``hinge`` [3] turning the rest bone ``axis`` [3] towards
+    ``target`` [T, 3] as far as the hinge allows: both projected onto the plane the hinge
+    turns in, the angle between them (a target off that plane no longer tilts the twist)."""
+    h = hinge / np.linalg.norm(hinge)
+    a = axis - (axis @ h) * h
+    t = target - (target @ h)[:, None] * h
+    ang = np.arctan2(np.cross(a, t) @ h, t @ a)
+    return rotvec_to_matrix(ang[:, None] * h)
 
 
 def _descendants(parents, j) -> np.ndarray:

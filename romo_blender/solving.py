@@ -315,7 +315,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
                   measured: Optional[np.ndarray] = None, progress=None,
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
-                  anatomical: bool = True) -> SolveResult:
+                  anatomical: bool = False) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -329,7 +329,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     ``marker_offsets`` [M, 3]: calibrated marker offsets for the refinement (default:
     calibrated on these frames). ``anatomical``: joints turn only about their anatomical
     axes (skeleton.JOINT_DOF: finger hinges, knuckles without a turn about the bone) in
-    the IK and the refinement. ``progress(done, total)`` is called
+    the IK and the refinement (off by default: on takes through the labeller the hinges
+    jump more in noisy hand sections, see the README's solving section). ``progress(done, total)`` is called
     between the stages (networks, IK, refinement), where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
@@ -399,7 +400,7 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
                   max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
                   smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
                   repair_flips: bool = True, outlier_m: float = OUTLIER_M,
-                  outlier_passes: int = OUTLIER_PASSES, anatomical: bool = True) -> SolveResult:
+                  outlier_passes: int = OUTLIER_PASSES, anatomical: bool = False) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps). Gap-filled samples feed the networks like measured ones but
     stay flagged in ``SolveResult.filled``. Measured markers more than ``outlier_m`` from

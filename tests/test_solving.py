@@ -112,9 +112,9 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert np.nanmean(marker_residuals(res, L)) < 0.02
     assert flip_frames(res) < T * 0.02
     from romo_blender.skeleton import project_dof
-    assert np.abs(project_dof(res.local_rot) - res.local_rot).max() < 1e-6  # finger hinges by default
-    free = solve_capture(cap, L, anatomical=False)
-    assert np.abs(project_dof(free.local_rot) - free.local_rot).max() > 1e-3
+    assert np.abs(project_dof(res.local_rot) - res.local_rot).max() > 1e-3  # free fingers by default
+    hinged = solve_capture(cap, L, anatomical=True)
+    assert np.abs(project_dof(hinged.local_rot) - hinged.local_rot).max() < 1e-6
 
 
 def test_mislabelled_markers_are_left_out_of_the_solve():
@@ -234,7 +234,7 @@ def test_ik_projects_fingers_onto_their_axes(take):
 
 
 @needs_model
-def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_unless_freed(tmp_path, capsys):
+def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_when_asked(tmp_path, capsys):
     from romo_blender.c3d_io import write_c3d
     from romo_blender.cli import main
     from romo_blender.skeleton import project_dof
@@ -243,13 +243,13 @@ def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_unless_freed(tmp_path, 
     src = tmp_path / "labelled.c3d"
     write_c3d(Capture(positions=tr["markers"], labels=list(L.names), frame_rate=120.0), str(src))
     off_hinge = {}
-    for flags in ([], ["--free-fingers"]):
+    for flags in ([], ["--finger-hinges"]):
         out, npz = tmp_path / f"take{len(flags)}.bvh", tmp_path / f"take{len(flags)}.npz"
         assert main(["solve", str(src), "-o", str(out), "--npz", str(npz)] + flags) == 0
         assert out.is_file() and "flip frames" in capsys.readouterr().out
         R = quaternion_to_matrix(np.load(npz)["rotations_wxyz"].astype(np.float64))
         off_hinge[bool(flags)] = np.abs(project_dof(R) - R).max()
-    assert off_hinge[False] < 1e-4 < off_hinge[True]
+    assert off_hinge[True] < 1e-4 < off_hinge[False]
 
 
 @needs_model

@@ -34,8 +34,8 @@ def add_arguments(p):
                    help="labels less confident than this (0-1) are left unlabelled")
     p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
     p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
-    p.add_argument("--free-fingers", action="store_true",
-                   help="finger joints turn about all three axes (default: anatomical hinges)")
+    p.add_argument("--finger-hinges", action="store_true",
+                   help="finger joints turn only in their anatomical axes (default: every axis free)")
     p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
                    help=f"labelled markers further than this (m) from the solve are left out as mislabels "
                         f"(default {OUTLIER_M}; 0 = off)")
@@ -86,7 +86,7 @@ def label_and_solve(path, outdir, options):
         t = time.perf_counter()
         res = solve_capture(markers, layout, max_gap=options["max_fill_gap"],
                             repair_flips=options.get("repair_flips", True),
-                            anatomical=options.get("finger_hinges", True),
+                            anatomical=options.get("finger_hinges", False),
                             outlier_m=options.get("outlier_m", OUTLIER_M))
         timings["solve_s"] = time.perf_counter() - t
         out_bvh = os.path.join(outdir, f"{name}.bvh")
@@ -158,7 +158,7 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
         p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
     settings.null_threshold, settings.max_fill_gap = options["null_threshold"], options["max_fill_gap"]
     settings.repair_flips = options.get("repair_flips", True)
-    settings.finger_hinges = options.get("finger_hinges", True)
+    settings.finger_hinges = options.get("finger_hinges", False)
     settings.outlier_distance = options.get("outlier_m", OUTLIER_M)
     state = label_state.LabelState(take, layout, raw, labels, confidence, None, tracklet_ids)
     state.rebuild(bpy.context)
@@ -223,7 +223,7 @@ def run(args) -> int:
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "max_fill_gap": args.max_fill_gap,
                "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair,
-               "finger_hinges": not args.free_fingers,
+               "finger_hinges": args.finger_hinges,
                "outlier_m": args.outlier_distance}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0

@@ -20,9 +20,9 @@ def add_arguments(p):
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
     p.add_argument("--no-flip-repair", action="store_true",
                    help="keep short rotation flips of the per-frame solve (default: repaired, see flip_repair)")
-    p.add_argument("--free-fingers", action="store_true",
-                   help="let every finger joint turn about all three axes (default: knuckles without a turn "
-                        "about the bone, the other finger joints hinges, as hands move)")
+    p.add_argument("--finger-hinges", action="store_true",
+                   help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
+                        "other finger joints hinges (default: every axis free)")
     p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
                    help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
                         f"left out and its frames solved again (default {OUTLIER_M}; 0 = off)")
@@ -57,7 +57,7 @@ def run(args) -> int:
     res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
                         fk_correction=not args.no_fk_correction, model_dir=args.models,
                         repair_flips=not args.no_flip_repair, outlier_m=args.outlier_distance,
-                        anatomical=not args.free_fingers)
+                        anatomical=args.finger_hinges)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:
         save_npz(args.npz, res)
