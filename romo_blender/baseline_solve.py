@@ -142,7 +142,7 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     # body first (hand markers and finger priors left out), then the hands with the rest of
     # the body fixed: two small block problems instead of one large one (5x less work with
     # hands). The wrists turn in both: the finger markers see the hand's roll best, and
-    # fingers that cannot turn about their bones must not absorb a wrist error.
+    # hinged fingers (dof), which cannot turn about their bones, must not absorb a wrist error.
     fingers = np.zeros(skel.n_joints, bool)
     fingers[N_BODY:] = True
     hands = fingers.copy()
