@@ -330,8 +330,9 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     calibrated on these frames). ``anatomical``: joints turn only about their anatomical
     axes (skeleton.JOINT_DOF: finger hinges, knuckles without a turn about the bone) in
     the IK and the refinement (off by default: on takes through the labeller the hinges
-    jump more in noisy hand sections, see the README's solving section). ``progress(done, total)`` is called
-    between the stages (networks, IK, refinement), where a cancel can stop the solve."""
+    jump more in noisy hand sections, see the README's solving section).
+    ``progress(done, total)`` is called between the stages (networks, IK, refinement),
+    where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
     model = model or SolverModel(layout, model_dir)

@@ -20,30 +20,23 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from romo_blender.evaluation.solve import labelled_truth_markers, pose_errors  # noqa: E402
-from romo_blender.gap_fill import fill_markers  # noqa: E402
+from romo_blender.evaluation.solve import CALIBRATED, solve_take  # noqa: E402
 from romo_blender.layouts import load_layout  # noqa: E402
 from romo_blender.rotations import rotvec_to_matrix  # noqa: E402
 from romo_blender.skeleton import JOINT_INDEX, N_BODY, PARENTS, attach, forward_kinematics  # noqa: E402
-from romo_blender.solving import SolverModel, solve_markers  # noqa: E402
+from romo_blender.solving import SolverModel  # noqa: E402
 from romo_blender.synth import generate_take  # noqa: E402
 
 
 def solve_rows(layout, model, takes):
-    """{(noise, method): (body cm, body deg, hand cm, hand deg)} over the takes."""
+    """{(noise, method): (body cm, body deg, hand cm, hand deg)} over the takes; "oracle" is
+    the evaluation's calibrated solve (true skeleton and marker placement)."""
     out = {}
     for noise, tks in takes.items():
-        for method in ("solve", "oracle"):
-            acc = []
-            for take in tks:
-                X = labelled_truth_markers(take)
-                meas = np.isfinite(X).all(-1)
-                Xf, _, _ = fill_markers(X, layout, measured=meas)
-                kw = dict(offsets=take.truth["bone_offsets"], marker_offsets=take.truth["marker_offsets"]) \
-                    if method == "oracle" else {}
-                r = solve_markers(Xf, np.isfinite(Xf).all(-1), layout, model, measured=meas, **kw)
-                ep, er, _ = pose_errors(r.local_rot, r.joint_positions, take.truth)
-                acc.append((ep[:, :N_BODY].mean(), er[:, :N_BODY].mean(), ep[:, N_BODY:].mean(), er[:, N_BODY:].mean()))
+        per_take = [solve_take(take, layout, model, ("solve", CALIBRATED)) for take in tks]
+        for method, key in (("solve", "solve"), ("oracle", CALIBRATED)):
+            acc = [(ep[:, :N_BODY].mean(), er[:, :N_BODY].mean(), ep[:, N_BODY:].mean(), er[:, N_BODY:].mean())
+                   for ep, er, _, _ in (r[key] for r in per_take)]
             out[(noise, method)] = np.mean(acc, 0)
     return out
 

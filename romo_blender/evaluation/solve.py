@@ -94,16 +94,23 @@ def _summary(e_pos, e_rot, e_rel):
             "hand_wrist_relative_mpjpe_cm": float(e_rel[:, N_BODY:].mean())}
 
 
+def filled_truth_markers(take, layout):
+    """What every solve of a synthetic take starts from: (X [T, M, 3] its perfectly labelled
+    measured markers, NaN = missing; measured [T, M]; X gap-filled; visible [T, M] after
+    the fill)."""
+    from ..gap_fill import fill_markers
+    X = labelled_truth_markers(take)
+    meas = np.isfinite(X).all(-1)
+    Xf, _, _ = fill_markers(X, layout, measured=meas)
+    return X, meas, Xf, np.isfinite(Xf).all(-1)
+
+
 def solve_take(take, layout, model, methods=METHODS):
     """Errors of each method on one synthetic take: {method: (e_pos, e_rot, seconds)}."""
     from ..baseline_solve import fit_take
-    from ..gap_fill import fill_markers
     from ..skeleton import forward_kinematics
     from ..solving import REFINE_ITERS, solve_markers
-    X = labelled_truth_markers(take)
-    meas = np.isfinite(X).all(-1)
-    Xf, method, _ = fill_markers(X, layout, measured=meas)
-    vis = np.isfinite(Xf).all(-1)
+    X, meas, Xf, vis = filled_truth_markers(take, layout)
     out = {}
     res = None
     for m in methods:
@@ -126,17 +133,14 @@ def solve_take(take, layout, model, methods=METHODS):
 def acrobatic(layout, model, share, n_takes, frames, seed):
     """The default solve on production-noise takes with ``share`` acrobatics: pose errors
     and flip frames per take (turning the body over is where a body frame can fail)."""
-    from ..gap_fill import fill_markers
     from ..motion import acro_weights
     from ..solving import flip_frames, solve_markers
     from ..synth import generate_take
     errors, flips = ([], [], []), []
     for k in range(n_takes):
         take = generate_take(layout, frames, seed=seed + k, noise="production", weights=acro_weights(share))
-        X = labelled_truth_markers(take)
-        meas = np.isfinite(X).all(-1)
-        Xf, _, _ = fill_markers(X, layout, measured=meas)
-        r = solve_markers(Xf, np.isfinite(Xf).all(-1), layout, model, frame_rate=take.capture.frame_rate, measured=meas)
+        _, meas, Xf, vis = filled_truth_markers(take, layout)
+        r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas)
         for a, e in zip(errors, pose_errors(r.local_rot, r.joint_positions, take.truth)):
             a.append(e)
         flips.append(flip_frames(r))
