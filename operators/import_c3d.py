@@ -67,6 +67,9 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
         ("Y", "Y Up", "The lab's Y axis is up")])
     keep_model_outputs: BoolProperty(name="Keep Model Outputs", default=False,
                                      description="Also import Vicon angles, forces, moments, powers and bone points")
+    allow_truncated: BoolProperty(name="Allow Truncated Files", default=False,
+                                  description="Import a file that holds fewer frames than its header declares "
+                                              "(a cut-off copy): the frames that are there, with a warning")
 
     def paths(self):
         if self.files and self.directory:
@@ -77,10 +80,11 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         wm = context.window_manager
-        imported, failed, doubles = [], [], []
+        imported, failed, doubles, truncated = [], [], [], []
         for path in self.paths():
             try:
-                capture = read_c3d(path, keep_model_outputs=self.keep_model_outputs, up_axis=self.up_axis)
+                capture = read_c3d(path, keep_model_outputs=self.keep_model_outputs, up_axis=self.up_axis,
+                                   allow_truncated=self.allow_truncated)
                 wm.progress_begin(0, max(capture.n_points, 1))
                 try:
                     coll = import_capture(context, capture, path, self.global_scale,
@@ -88,6 +92,9 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
                 finally:
                     wm.progress_end()
                 imported.append(coll.name)
+                if capture.truncated:
+                    truncated.append(f"{path}: truncated: header declares {capture.frames_declared} frames, "
+                                     f"the file holds {capture.n_frames}; imported what is there")
                 names = capture.full_labels()
                 doubles += [f"{coll.name}: {names[c]} repeats {names[k]}" for c, k, _ in duplicate_columns(capture)]
             except RomoError as exc:
@@ -97,7 +104,7 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
                 self.report({"ERROR"}, msg)
             return {"CANCELLED"}
         # Partial success is a warning, so a script importing a folder is not stopped by one bad file.
-        for msg in failed:
+        for msg in failed + truncated:
             self.report({"WARNING"}, msg)
         if doubles:  # one label can go to only one of two coinciding points
             self.report({"WARNING"}, "Points exported twice (same position in nearly every frame): " + "; ".join(doubles))

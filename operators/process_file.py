@@ -33,6 +33,8 @@ class ROMO_OT_process_file(bpy.types.Operator):
     save_blend: BoolProperty(name="Save .blend", default=True)
     export_bvh: BoolProperty(name="Export BVH", default=True)
     export_fbx: BoolProperty(name="Export FBX", default=False)
+    allow_truncated: BoolProperty(name="Allow Truncated Files", default=False,
+                                  description="Process a file holding fewer frames than its header declares")
 
     def run_step(self, name, call):
         try:
@@ -49,7 +51,8 @@ class ROMO_OT_process_file(bpy.types.Operator):
             os.makedirs(out, exist_ok=True)
             name = os.path.splitext(os.path.basename(path))[0]
             before = set(bpy.data.collections.keys())
-            self.run_step("import", lambda: bpy.ops.romo.import_c3d(filepath=path))
+            self.run_step("import", lambda: bpy.ops.romo.import_c3d(filepath=path,
+                                                                         allow_truncated=self.allow_truncated))
             new = [c for c in bpy.data.collections if c.name not in before and "romo_source" in c]
             if not new:
                 raise RomoError("the import created no take")

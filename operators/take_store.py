@@ -86,6 +86,8 @@ def store_capture(collection, capture, source_path, up_axis):
     collection["romo_cache"] = path
     collection["romo_source"] = os.path.abspath(source_path)
     collection["romo_up_axis"] = up_axis
+    if capture.truncated:  # re-reading the source must accept the same cut-off file
+        collection["romo_frames_declared"] = capture.frames_declared
 
 
 def store_array(take, key: str, array):
@@ -120,7 +122,8 @@ def capture_for_collection(collection):
     wait_for_cache(cache)
     if cache and os.path.isfile(cache):
         return load_capture(cache)
-    return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"))
+    return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"),
+                    allow_truncated="romo_frames_declared" in collection)
 
 
 def take_frames(take, n_frames):

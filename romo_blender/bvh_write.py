@@ -13,6 +13,7 @@ from typing import List, Optional
 
 import numpy as np
 
+from .atomic_files import atomic_open
 from .bvh import Y_UP_TO_Z_UP
 from .errors import RomoError
 from .skeleton import Skeleton
@@ -92,7 +93,7 @@ def write_bvh(path, skel: Skeleton, root_translation: np.ndarray, local_rot: np.
     data = np.concatenate([pos, eul.reshape(T, -1)], 1)
     lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / frame_rate:.8f}"]
     fmt = f"%.{precision}f"
-    with open(path, "w") as f:
+    with atomic_open(path, "w") as f:  # a failed write leaves no half BVH under the name
         f.write("\n".join(lines) + "\n")
         np.savetxt(f, data, fmt=fmt, delimiter=" ")
 

@@ -1,24 +1,26 @@
 """C3D read and write.
 
-Two readers produce the same ``RawC3D`` (source units and axes, exactly as
-stored): ezc3d first, then the pure-Python ``c3d`` package for the flavours
-ezc3d refuses (MIPS/SGI floats, odd parameter sections). One conversion turns
-that into a ``Capture`` in metres, Blender Z up.
+The readers produce the same ``RawC3D`` (source units and axes, exactly as
+stored): the project's own checked reader (c3d_numpy) first, then ezc3d and the
+pure-Python ``c3d`` package in a child process (c3d_native) for structures it
+does not understand. One conversion turns that into a ``Capture`` in metres,
+Blender Z up.
 """
 
 import os
 import re
-import warnings
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
 import numpy as np
 
 from .capture import Capture
+from .c3d_native import MODEL_OUTPUT_GROUPS, short_reason
 from .errors import RomoError
 
 UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "in": 0.0254}
-MODEL_OUTPUT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "REACTIONS", "SCALARS")
+# Spelled-out and cut-off units as writers store them ("mete" is "meters" in 4 chars).
+_UNIT_PREFIXES = (("milli", "mm"), ("centi", "cm"), ("deci", "dm"), ("met", "m"), ("inch", "in"))
 # Plug-in Gait segment axes (origin/anterior/lateral/proximal) and centre-of-mass points.
 _BONE_POINT = re.compile(r"^(HED|TRX|PEL|[LR](CL|FE|FO|HN|HU|RA|TI|TO))[OALP]$|^CentreOfMass")
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
@@ -35,17 +37,25 @@ class RawC3D:
     y_screen: Optional[str] = None
     first_frame: int = 1
     groups: Dict[str, List[str]] = field(default_factory=dict)  # model-output groups
+    frames_declared: Optional[int] = None  # what the header says
+    frames_read: Optional[int] = None  # what the file holds (fewer only with allow_truncated)
 
 
 # ---------------------------------------------------------------- axes
 
 
+def _shown(text: str, width: int = 24) -> str:
+    """A file's string for an error line: quoted, and cut where a damaged file runs on."""
+    return repr(text if len(text) <= width else text[:width] + "...")
+
+
 def _axis_vector(spec: str) -> np.ndarray:
+    shown = _shown(spec)
     spec = spec.strip().upper()
     if len(spec) == 1:
         spec = "+" + spec
     if len(spec) != 2 or spec[0] not in "+-" or spec[1] not in _AXIS:
-        raise RomoError(f"unknown axis {spec!r} in POINT:X_SCREEN/Y_SCREEN")
+        raise RomoError(f"unknown axis {shown} in POINT:X_SCREEN/Y_SCREEN")
     v = np.zeros(3)
     v[_AXIS[spec[1]]] = 1.0 if spec[0] == "+" else -1.0
     return v
@@ -55,7 +65,7 @@ def axes_matrix(x_screen: str, y_screen: str) -> np.ndarray:
     """Rotation taking source coordinates to Blender's: screen X -> +X, screen up -> +Z."""
     bx, bz = _axis_vector(x_screen), _axis_vector(y_screen)
     if abs(bx @ bz) > 0.5:
-        raise RomoError(f"X_SCREEN {x_screen} and Y_SCREEN {y_screen} name the same axis")
+        raise RomoError(f"X_SCREEN {_shown(x_screen)} and Y_SCREEN {_shown(y_screen)} name the same axis")
     by = np.cross(bz, bx)
     return np.stack([bx, by, bz])  # rows: Blender axes in source coordinates
 
@@ -76,48 +86,14 @@ def _check_path(path: str):
         raise RomoError("file is truncated (shorter than one C3D block)", path)
 
 
-def _param(group: dict, name: str, default=None):
-    entry = group.get(name)
-    if entry is None:
-        return default
-    value = entry.get("value")
-    if value is None or len(value) == 0:
-        return default
-    return value
-
-
-def _read_ezc3d(path: str) -> RawC3D:
-    import ezc3d
-
-    c = ezc3d.c3d(path, extract_forceplat_data=False)
-    P = c["parameters"].get("POINT", {})
-    pts = np.asarray(c["data"]["points"], dtype=np.float64)  # [4, points, frames]
-    res = c["data"]["meta_points"]["residuals"] if pts.shape[1] else np.zeros((1, 0, pts.shape[2]))
-    res = np.asarray(res, dtype=np.float64)[0].T
-    labels = [str(s).strip() for s in (_param(P, "LABELS", []) or [])]
-    xs, ys = _param(P, "X_SCREEN"), _param(P, "Y_SCREEN")
-    groups = {g: [str(s).strip() for s in _param(P, g, [])] for g in MODEL_OUTPUT_GROUPS}
-    return RawC3D(
-        points=pts[:3].transpose(2, 1, 0),
-        residuals=res,
-        labels=labels,
-        rate=float(c["header"]["points"]["frame_rate"] or (_param(P, "RATE", [0])[0])),
-        units=str((_param(P, "UNITS", ["mm"]))[0]).strip(),
-        x_screen=None if xs is None else str(xs[0]),
-        y_screen=None if ys is None else str(ys[0]),
-        first_frame=int(c["header"]["points"]["first_frame"]) + 1,
-        groups=groups,
-    )
-
-
-def _read_numpy(path: str) -> RawC3D:
+def _read_numpy(path: str, allow_truncated: bool = False) -> RawC3D:
     from .c3d_numpy import read_points
 
-    xyz, res, params, header = read_points(path)
+    xyz, res, params, header = read_points(path, allow_truncated)
     P = params.get("POINT", {})
     labels = []
     for key in ["LABELS"] + [f"LABELS{i}" for i in range(2, 100)]:
-        if key not in P:
+        if key not in P or not isinstance(P[key], list):
             break
         labels += P[key]
     labels = labels[: xyz.shape[1]]
@@ -128,67 +104,74 @@ def _read_numpy(path: str) -> RawC3D:
 
     return RawC3D(xyz, res, labels, header["rate"], first("UNITS") or "mm",
                   first("X_SCREEN"), first("Y_SCREEN"), header["first_frame"],
-                  {g: list(P[g]) for g in MODEL_OUTPUT_GROUPS if isinstance(P.get(g), list)})
+                  {g: list(P[g]) for g in MODEL_OUTPUT_GROUPS if isinstance(P.get(g), list)},
+                  header["frames_declared"], header["frames_read"])
 
 
-def _read_pyc3d(path: str) -> RawC3D:
-    import c3d  # pure Python fallback
+def _read_fallback(path: str, allow_truncated: bool, own_reason: str) -> RawC3D:
+    """ezc3d, then the ``c3d`` package, each in a child process (c3d_native); the
+    header's frame count still has to agree with what they return."""
+    from .c3d_native import READERS, ChildReadError, read_in_child
+    from .c3d_numpy import declared_frames
 
-    def text(reader, key):
-        p = reader.get(key)
-        if p is None:
-            return None
+    reasons = []
+    for reader in READERS:
         try:
-            vals = p.string_array if p.dimensions and len(p.dimensions) > 1 else [p.string_value]
-        except Exception:
-            return None
-        return [str(v).strip() for v in np.asarray(vals).ravel()]
-
-    with open(path, "rb") as fh, warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        reader = c3d.Reader(fh)
-        frames = [p[:, :4].copy() for _, p, _ in reader.read_frames(copy=True)]
-        labels = [str(s).strip() for s in reader.point_labels]
-        units = (text(reader, "POINT:UNITS") or ["mm"])[0] or "mm"
-        xs, ys = text(reader, "POINT:X_SCREEN"), text(reader, "POINT:Y_SCREEN")
-        groups = {g: text(reader, f"POINT:{g}") or [] for g in MODEL_OUTPUT_GROUPS}
-        rate, first = float(reader.point_rate), int(reader.first_frame)
-    data = np.stack(frames) if frames else np.zeros((0, len(labels), 4))
-    res = data[..., 3].copy()
-    return RawC3D(data[..., :3], res, labels, rate, units,
-                  None if not xs else xs[0], None if not ys else ys[0], first, groups)
+            raw = RawC3D(**read_in_child(path, reader))
+        except ChildReadError as exc:
+            reasons.append(f"{reader}: {exc}")
+            continue
+        declared = declared_frames(path)
+        held = raw.points.shape[0]
+        if declared and held < declared:
+            if not allow_truncated:
+                raise RomoError(f"truncated: header declares {declared} frames, the file holds {held}", path)
+        raw.frames_declared, raw.frames_read = declared or held, held
+        return raw
+    raise RomoError(f"cannot read C3D ({own_reason}; {'; '.join(reasons)})", path)
 
 
-def _short_reason(exc: Exception) -> str:
-    msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    msg = msg.replace(": iostream error", "")
-    if msg.startswith("The format is not standard"):
-        msg = "non-standard parameter section"
-    return msg.rstrip(". ")
+def read_raw(path, allow_truncated: bool = False) -> RawC3D:
+    """Read a C3D as stored; one clear error (RomoError naming the file) if it cannot be.
 
+    The project's reader (c3d_numpy) reads every file it can check; a file it finds
+    damaged (truncated, pointers outside the file, impossible counts) is refused
+    outright. Only a structure it does not understand goes to the native readers,
+    which run in a child process so that a crash there cannot reach this one.
+    ``allow_truncated`` reads the frames that are there (frames_declared /
+    frames_read tell the difference).
+    """
+    from .c3d_numpy import C3DDamaged
 
-def read_raw(path) -> RawC3D:
-    """Read a C3D as stored, trying each reader in turn; one clear error if none can."""
     path = os.fspath(path)
     _check_path(path)
-    errors = []
-    # ezc3d's tolerant mode is not tried: it crashes the process on some broken
-    # parameter sections (c3d.org sample18), which no except clause can catch.
-    for reader in (lambda: _read_numpy(path), lambda: _read_ezc3d(path), lambda: _read_pyc3d(path)):
-        try:
-            raw = reader()
-        except Exception as exc:  # readers fail in many ways on broken files
-            errors.append(_short_reason(exc))
-            continue
-        if raw.points.shape[1] != len(raw.labels):
-            # Some writers leave LABELS short; name the rest rather than refuse the file.
-            raw.labels = (raw.labels + [f"*{i}" for i in range(len(raw.labels), raw.points.shape[1])])[: raw.points.shape[1]]
-        return raw
-    # ezc3d's message is the most specific of the three.
-    raise RomoError(f"cannot read C3D ({errors[1]})", path)
+    try:
+        raw = _read_numpy(path, allow_truncated)
+    except C3DDamaged as exc:
+        raise RomoError(str(exc), path) from None
+    except OSError as exc:
+        raise RomoError(f"cannot read ({exc.strerror})", path) from None
+    except Exception as exc:  # C3DFormatError, or a layout this reader has never met
+        raw = _read_fallback(path, allow_truncated, short_reason(exc))
+    if raw.points.shape[1] != len(raw.labels):
+        # Some writers leave LABELS short; name the rest rather than refuse the file.
+        raw.labels = (raw.labels + [f"*{i}" for i in range(len(raw.labels), raw.points.shape[1])])[: raw.points.shape[1]]
+    return raw
 
 
 # ---------------------------------------------------------------- Capture
+
+
+def canonical_units(text: str) -> str:
+    """POINT:UNITS as a key of UNIT_SCALE: padding stripped, spelled-out and cut-off
+    names understood ("millimeters", "mete"), empty = mm; anything else is an error."""
+    units = text.replace("\x00", " ").strip().lower() or "mm"
+    if units in UNIT_SCALE:
+        return units
+    for prefix, unit in _UNIT_PREFIXES:
+        if units.startswith(prefix) or (len(units) >= 3 and prefix.startswith(units)):
+            return unit
+    raise RomoError(f"unknown POINT:UNITS {_shown(text)} (expected one of {', '.join(UNIT_SCALE)})")
 
 
 def _unique(labels: List[str]) -> List[str]:
@@ -232,9 +215,7 @@ def raw_to_capture(raw: RawC3D, name: str = "", keep_model_outputs: bool = False
                    up_axis: str = "auto") -> Capture:
     if raw.points.shape[1] == 0:
         raise RomoError("no marker points in this file (analog or force-plate data only)")
-    units = raw.units.strip().lower() or "mm"
-    if units not in UNIT_SCALE:
-        raise RomoError(f"unknown POINT:UNITS {raw.units!r} (expected one of {', '.join(UNIT_SCALE)})")
+    units = canonical_units(raw.units)
     if not np.isfinite(raw.rate) or raw.rate <= 0:
         raise RomoError(f"POINT:RATE is {raw.rate}, not a positive frame rate")
     if up_axis == "auto":
@@ -275,16 +256,20 @@ def raw_to_capture(raw: RawC3D, name: str = "", keep_model_outputs: bool = False
     return Capture(positions=out, labels=labels, frame_rate=raw.rate,
                    subjects=subjects, residuals=res,
                    first_frame=raw.first_frame, source_units=units, source_axes=(xs, ys),
-                   name=name)
+                   name=name, frames_declared=raw.frames_declared)
 
 
 def take_name(path) -> str:
     return os.path.splitext(os.path.basename(os.fspath(path)))[0]
 
 
-def read_c3d(path, keep_model_outputs: bool = False, up_axis: str = "auto") -> Capture:
-    """Read any C3D into a Capture (metres, Z up), or raise RomoError naming the file."""
-    raw = read_raw(path)
+def read_c3d(path, keep_model_outputs: bool = False, up_axis: str = "auto",
+             allow_truncated: bool = False) -> Capture:
+    """Read any C3D into a Capture (metres, Z up), or raise RomoError naming the file.
+
+    A file holding fewer frames than its header declares is refused unless
+    ``allow_truncated``; then ``Capture.frames_declared`` keeps the header's count."""
+    raw = read_raw(path, allow_truncated)
     try:
         return raw_to_capture(raw, take_name(path), keep_model_outputs, up_axis)
     except RomoError as exc:
@@ -345,5 +330,5 @@ def write_c3d(capture: Capture, path, units: Optional[str] = None) -> None:
     except OSError as exc:
         if os.path.exists(tmp):
             os.remove(tmp)
-        reason = exc.strerror or _short_reason(exc)
+        reason = exc.strerror or short_reason(exc)
         raise RomoError(f"cannot write ({reason})", path) from None

@@ -39,6 +39,7 @@ class Capture:
     source_units: str = "m"
     source_axes: Tuple[str, str] = ("+X", "+Z")  # POINT:X_SCREEN, POINT:Y_SCREEN as read
     name: str = ""
+    frames_declared: Optional[int] = None  # the file header's frame count, when read from a file
 
     def __post_init__(self):
         pos = np.asarray(self.positions, dtype=np.float32)
@@ -77,6 +78,11 @@ class Capture:
     def visible(self) -> np.ndarray:
         """bool [frames, points]: the sample was measured (or filled)."""
         return ~np.isnan(self.positions[..., 0])
+
+    @property
+    def truncated(self) -> bool:
+        """The file held fewer frames than its header declared (read with allow_truncated)."""
+        return self.frames_declared is not None and self.frames_declared > self.n_frames
 
     @property
     def duration_s(self) -> float:

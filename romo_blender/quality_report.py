@@ -12,6 +12,8 @@ from typing import List, Optional
 
 import numpy as np
 
+from .atomic_files import atomic_open
+
 COLOURS = {
     "measured": (60, 170, 75),
     "filled": (60, 110, 220),
@@ -35,7 +37,7 @@ def write_png(path, rgb: np.ndarray) -> None:
 
     png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
     png += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    with open(path, "wb") as fh:
+    with atomic_open(path, "wb") as fh:
         fh.write(png)
 
 

@@ -28,8 +28,8 @@ def bad_files(tmp_path):
     cases = {
         "empty.c3d": (b"", "empty"),
         "truncated.c3d": (good[:300], "truncated"),
-        "halfway.c3d": (good[:1100], "cannot read"),
-        "garbage.c3d": (os.urandom(4096), "cannot read"),
+        "halfway.c3d": (good[:1100], "truncated|outside the file"),
+        "garbage.c3d": (os.urandom(4096), "not a C3D file|cannot read|outside the file"),
         "notes.txt": (good, "not a .c3d"),
     }
     for name, (data, _) in cases.items():
@@ -101,3 +101,104 @@ def test_cli_inspect_every_shared_file(shared_data):
     assert "Traceback" not in proc.stderr
     errors = [l for l in proc.stderr.splitlines() if l.startswith("error: ")]
     assert len(errors) + proc.stdout.count("\n  frames ") == len(files)
+
+
+def take_300(tmp_path):
+    pts = np.random.default_rng(1).uniform(0, 1000, (300, 4, 3))
+    return write_raw_c3d(tmp_path / "take300.c3d", pts, list("ABCD"))
+
+
+def cut(src, dst, n_bytes):
+    dst.write_bytes(open(src, "rb").read()[:n_bytes])
+    return dst
+
+
+def test_truncated_take_is_refused_with_both_counts(tmp_path):
+    short = cut(take_300(tmp_path), tmp_path / "short.c3d", 3000)
+    with pytest.raises(RomoError) as info:
+        read_c3d(short)
+    msg = str(info.value)
+    assert msg.startswith(str(short)) and "truncated: header declares 300 frames, the file holds" in msg
+    held = int(msg.rsplit(" ", 1)[1])
+    assert 0 <= held < 300
+    cap = read_c3d(short, allow_truncated=True) if held else None
+    if cap is not None:
+        assert cap.n_frames == held and cap.frames_declared == 300 and cap.truncated
+
+
+def test_whole_file_is_not_truncated(tmp_path):
+    cap = read_c3d(take_300(tmp_path))
+    assert cap.n_frames == cap.frames_declared == 300 and not cap.truncated
+
+
+def _set_word(path, word, value, dst):
+    data = bytearray(open(path, "rb").read())
+    data[2 * word:2 * word + 2] = (value % 65536).to_bytes(2, "little")
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize("word, value, why", [
+    (0, 0x5000, "parameter section points outside the file"),  # parameter block 0
+    (0, 0x50FF, "parameter section points outside the file"),  # block 255 of a short file
+    (0, 0x4102, "not a C3D file"),  # header key
+    (4, 5000, "truncated: header declares 5000 frames"),  # last frame far past the data
+    (8, 0, "data section points outside the file"),  # data start block 0
+])
+def test_impossible_header_values_are_named(tmp_path, word, value, why):
+    src = take_300(tmp_path)
+    bad = _set_word(src, word, value, tmp_path / "bad.c3d")
+    # The header alone must decide: POINT:DATA_START / FRAMES would otherwise correct it.
+    if word in (4, 8):
+        data = bytearray(open(bad, "rb").read())
+        for name in (b"DATA_START", b"FRAMES"):
+            i = data.find(name)
+            if i > 0:
+                data[i:i + len(name)] = b"X" * len(name)  # the parameter gets another name
+        bad.write_bytes(bytes(data))
+    with pytest.raises(RomoError, match=why):
+        read_c3d(bad)
+
+
+def test_scale_zero_and_bad_rate_are_named(tmp_path):
+    src = take_300(tmp_path)
+    data = bytearray(open(src, "rb").read())
+    for name, value, why in ((b"SCALE", 0.0, "POINT:SCALE is 0"), (b"RATE", float("nan"), "POINT:RATE is nan"),
+                             (b"RATE", -25.0, "POINT:RATE is -25")):
+        d = bytearray(data)
+        i = d.find(name)
+        # name, then the 2-byte offset, type, dims count (0: a scalar), value
+        at = i + len(name) + 4
+        assert d[at - 2] == 4 and d[at - 1] == 0
+        d[at:at + 4] = np.float32(value).tobytes()
+        bad = tmp_path / f"bad_{name.decode()}.c3d"
+        bad.write_bytes(bytes(d))
+        with pytest.raises(RomoError, match=why):
+            read_c3d(bad)
+
+
+def test_cli_truncated_take_exit_2_then_allowed(tmp_path):
+    short = cut(take_300(tmp_path), tmp_path / "short.c3d", 4000)
+    proc = run_cli("inspect", short)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"error: {short}: truncated: header declares 300 frames, the file holds" in proc.stderr
+    proc = run_cli("inspect", "--allow-truncated", short)
+    assert proc.returncode == 0 and "warning:" in proc.stderr and "header declares 300" in proc.stdout
+
+
+def test_fuzzed_small_take_reads_or_raises_the_project_error(tmp_path):
+    """Mutants of every kind, each read in a child process: none may crash, hang or raise
+    anything but a one-line RomoError naming the file."""
+    import random
+
+    from romo_blender.c3d_fuzz import KINDS, mutate, run_mutant
+    data = open(take_300(tmp_path), "rb").read()
+    outcomes = {}
+    for i in range(48):
+        kind = KINDS[i % len(KINDS)]
+        path = tmp_path / f"m{i}_{kind}.c3d"
+        path.write_bytes(mutate(data, kind, random.Random(i)))
+        outcome, detail, _ = run_mutant(path, timeout=60)
+        assert outcome in ("ok", "error"), (kind, outcome, detail)
+        outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    assert outcomes.get("error", 0) > 0  # the damage is real: some mutants must be refused

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import write_raw_c3d
-from romo_blender.c3d_io import axes_matrix, read_c3d, read_raw, write_c3d
+from romo_blender.c3d_io import UNIT_SCALE, axes_matrix, read_c3d, read_raw, write_c3d
 from romo_blender.capture import Capture
 from romo_blender.errors import RomoError
 
@@ -90,16 +90,31 @@ def test_write_keeps_the_input_untouched(tmp_path):
     assert open(src, "rb").read() == before
 
 
-def test_numpy_reader_matches_ezc3d(tmp_path):
-    from romo_blender.c3d_io import _read_ezc3d, _read_numpy
+def test_own_reader_matches_ezc3d_in_its_child_process(tmp_path):
+    from romo_blender.c3d_native import read_in_child
     pts = walk(points=5)
     pts[3:7, 2] = np.nan
     path = str(write_raw_c3d(tmp_path / "n.c3d", pts, list("ABCDE"), x_screen="+Y", y_screen="+Z"))
-    a, b = _read_numpy(path), _read_ezc3d(path)
+    a, b = read_raw(path), read_in_child(path, "ezc3d")
     np.testing.assert_allclose(np.where(np.isnan(a.residuals)[..., None], 0, a.points),
-                               np.where((b.residuals < 0)[..., None], 0, b.points), atol=1e-4)
-    assert (np.isnan(a.residuals) == (b.residuals < 0)).all()
-    assert a.labels == b.labels and a.rate == b.rate and a.x_screen == b.x_screen
+                               np.where((b["residuals"] < 0)[..., None], 0, b["points"]), atol=1e-4)
+    assert (np.isnan(a.residuals) == (b["residuals"] < 0)).all()
+    assert a.labels == b["labels"] and a.rate == b["rate"] and a.x_screen == b["x_screen"]
+    assert a.frames_declared == a.frames_read == len(pts)
+
+
+@pytest.mark.parametrize("stored, unit", [("mm\x00\x00", "mm"), ("mete", "m"), ("millimeters", "mm"),
+                                          (" cm ", "cm"), ("METRES", "m"), ("", "mm")])
+def test_units_read_as_other_readers_read_them(tmp_path, stored, unit):
+    path = write_raw_c3d(tmp_path / "u.c3d", walk(), list("ABCD"), units=stored or " ")
+    cap = read_c3d(path)
+    assert cap.source_units == unit
+    np.testing.assert_allclose(cap.positions, walk().astype(np.float32) * UNIT_SCALE[unit], rtol=1e-5)
+
+
+def test_unknown_units_name_the_value(tmp_path):
+    with pytest.raises(RomoError, match="unknown POINT:UNITS 'parsec'"):
+        read_c3d(write_raw_c3d(tmp_path / "u.c3d", walk(), list("ABCD"), units="parsec"))
 
 
 @pytest.mark.shared

@@ -12,6 +12,8 @@ HELP = "summarise C3D files: frames, rate, points, units, missing %%, labels"
 def add_arguments(p):
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--all-labels", action="store_true", help="list every label, not a summary")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="read a file holding fewer frames than its header declares (warns)")
 
 
 def summary(capture, all_labels=False) -> str:
@@ -19,7 +21,8 @@ def summary(capture, all_labels=False) -> str:
     subjects = sorted({s for s in capture.subjects if s})
     shown = labelled if all_labels or len(labelled) <= 12 else labelled[:12] + ["..."]
     lines = [
-        f"  frames   {capture.n_frames} ({capture.duration_s:.2f} s, first frame {capture.first_frame})",
+        f"  frames   {capture.n_frames} ({capture.duration_s:.2f} s, first frame {capture.first_frame})"
+        + (f", header declares {capture.frames_declared}" if capture.truncated else ""),
         f"  rate     {capture.frame_rate:g} Hz",
         f"  points   {capture.n_points} ({len(labelled)} labelled, {capture.n_points - len(labelled)} unlabelled)",
         f"  units    {capture.source_units} (read into metres), screen axes X={capture.source_axes[0]} Y={capture.source_axes[1]}",
@@ -38,11 +41,14 @@ def run(args) -> int:
     failed = 0
     for path in args.files:
         try:
-            cap = read_c3d(path)
+            cap = read_c3d(path, allow_truncated=args.allow_truncated)
         except RomoError as exc:
             print(f"error: {exc}", file=sys.stderr)
             failed += 1
             continue
         print(path)
         print(summary(cap, args.all_labels))
+        if cap.truncated:
+            print(f"warning: {path}: truncated: header declares {cap.frames_declared} frames, "
+                  f"the file holds {cap.n_frames}", file=sys.stderr)
     return 2 if failed else 0

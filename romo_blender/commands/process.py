@@ -28,6 +28,9 @@ def add_arguments(p):
     p.add_argument("--no-solve", action="store_true", help="stop after labelling")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     p.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="process a file holding fewer frames than its header declares (warns; the report "
+                        "records frames_declared and frames_read)")
     from ..tracklets import add_tracklet_arguments
     add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
@@ -45,9 +48,12 @@ def take_name(path):
     return os.path.splitext(os.path.basename(path))[0]
 
 
-def label_and_solve(path, outdir, options):
+def label_and_solve(path, outdir, options, outputs=None):
     """The Blender-free pipeline for one take; returns its report and the results
-    (layout, labels, confidence, tracklet ids, solve or None) for the .blend."""
+    (layout, labels, confidence, tracklet ids, solve or None) for the .blend.
+    Files are written to ``outputs.path(final)`` (atomic_files.StagedOutputs)."""
+    from ..atomic_files import StagedOutputs
+    outputs = outputs or StagedOutputs([path])
     import numpy as np
 
     from ..c3d_io import read_c3d, write_c3d
@@ -58,7 +64,7 @@ def label_and_solve(path, outdir, options):
     name = take_name(path)
     timings = {}
     t = time.perf_counter()
-    raw = read_c3d(path)
+    raw = read_c3d(path, allow_truncated=options.get("allow_truncated", False))
     timings["read_s"] = time.perf_counter() - t
     layout = load_layout(options["layout"])
     t = time.perf_counter()
@@ -69,11 +75,13 @@ def label_and_solve(path, outdir, options):
     out_c3d = os.path.join(outdir, f"{name}.labelled.c3d")
     markers = take.markers
     markers.name = name
-    write_c3d(with_unlabelled(markers, take.unlabelled), out_c3d)
+    write_c3d(with_unlabelled(markers, take.unlabelled), outputs.path(out_c3d))
     present = np.isfinite(markers.positions[..., 0])
     res = None
     report = {
         "take": name, "input": path, "frames": raw.n_frames, "frame_rate": raw.frame_rate,
+        "frames_declared": raw.frames_declared if raw.frames_declared is not None else raw.n_frames,
+        "frames_read": raw.n_frames,
         "raw_points": raw.n_points, "layout": layout.name,
         "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
         "markers_present_percent": round(100 * float(present.mean()), 3),
@@ -90,7 +98,7 @@ def label_and_solve(path, outdir, options):
                             outlier_m=options.get("outlier_m", OUTLIER_M))
         timings["solve_s"] = time.perf_counter() - t
         out_bvh = os.path.join(outdir, f"{name}.bvh")
-        write_bvh(out_bvh, res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
+        write_bvh(outputs.path(out_bvh), res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
         resid = marker_residuals(res, layout)
         report.update({
             "bvh": out_bvh,
@@ -103,8 +111,9 @@ def label_and_solve(path, outdir, options):
     filled = res.filled if res is not None else None
     shown = present if filled is None else present | filled
     report["quality"] = take_report(layout.names, shown, filled, take.confidence, frame_rate=raw.frame_rate)
-    report["quality_png"] = write_report_png(os.path.join(outdir, f"{name}.quality.png"),
-                                             shown, filled, take.confidence)
+    png = os.path.join(outdir, f"{name}.quality.png")
+    write_report_png(outputs.path(png), shown, filled, take.confidence)
+    report["quality_png"] = png
     truth_path = os.path.splitext(path)[0] + ".truth.npz"
     if os.path.isfile(truth_path):  # a synthetic take: score against its ground truth
         report["truth_metrics"] = truth_metrics(truth_path, raw, labels, layout, res)
@@ -144,7 +153,8 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
     # The add-on has its own copy of the core: hand it names and arrays, not our objects.
     layout = addon_module("romo_blender.layouts").load_layout(options["layout"])
     empty_scene()
-    if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path)) != {"FINISHED"}:
+    if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path),
+                               allow_truncated=options.get("allow_truncated", False)) != {"FINISHED"}:
         raise RomoError("Blender import did not finish", path)
     take = take_store.take_collection(bpy.context)
     raw = take_store.capture_for_collection(take)
@@ -175,27 +185,35 @@ def _builtin_layouts():
 
 
 def process_one(path, outdir, options) -> dict:
+    from ..atomic_files import StagedOutputs
+    outputs = StagedOutputs([path])  # the take's files appear together when it is done
     try:
         if not os.path.isfile(path):
             raise RomoError("file not found", path)
         if os.path.abspath(os.path.dirname(path)) == os.path.abspath(outdir) and path.endswith(".labelled.c3d"):
             raise RomoError("this is an output of process; pick the original take", path)
-        report, results = label_and_solve(path, outdir, options)
+        report, results = label_and_solve(path, outdir, options, outputs)
+        if report["frames_read"] < report["frames_declared"]:
+            report["warnings"] = [f"{path}: truncated: header declares {report['frames_declared']} frames, "
+                                  f"the file holds {report['frames_read']}; processed what is there"]
         if options["blend"]:
             with stdout_to_stderr():  # Blender's report lines stay off the JSON output
                 report.update(build_blend(path, outdir, options, *results))
-        with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
+        with open(outputs.path(os.path.join(outdir, f"{take_name(path)}.report.json")), "w") as fh:
             json.dump(report, fh, indent=2)
+        outputs.commit()
         stale = os.path.join(outdir, f"{take_name(path)}.error.txt")
         if os.path.exists(stale):  # from an earlier failed run of this take
             os.remove(stale)
         return report
     except RomoError as exc:
+        outputs.discard()
         if exc.path is None:
             exc.path = path
         return {"error": str(exc)}
     except Exception as exc:  # a bug must not stop the batch: one line here, details in a file
         import traceback
+        outputs.discard()
         log = os.path.join(outdir, f"{take_name(path)}.error.txt")
         with open(log, "w") as fh:
             fh.write(traceback.format_exc())
@@ -223,7 +241,7 @@ def run(args) -> int:
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "max_fill_gap": args.max_fill_gap,
                "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair,
-               "finger_hinges": args.finger_hinges,
+               "finger_hinges": args.finger_hinges, "allow_truncated": args.allow_truncated,
                "outlier_m": args.outlier_distance}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
@@ -236,6 +254,8 @@ def run(args) -> int:
             failed += 1
             print(f"error: {report['error']}", file=sys.stderr)
         else:
+            for line in report.get("warnings", []):
+                print(f"warning: {line}", file=sys.stderr)
             print(json.dumps(report))
         print(f"[{done}/{len(inputs)}] {os.path.basename(path)} {'FAILED' if 'error' in report else 'ok'}",
               file=sys.stderr)

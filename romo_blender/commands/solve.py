@@ -1,6 +1,7 @@
 """``solve labelled.c3d --layout L -o take.bvh``: gap fill, solver networks, hybrid IK, BVH."""
 
 import os
+import sys
 
 import numpy as np
 
@@ -15,6 +16,8 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True, metavar="TAKE.bvh", help="BVH file to write")
     p.add_argument("--layout", default="production", help="marker layout name or .toml (default production)")
     p.add_argument("--max-gap", type=int, default=200, help="longest gap (frames) to fill (default 200)")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="solve a file holding fewer frames than its header declares (warns)")
     p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
     p.add_argument("--no-fk-correction", action="store_true",
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
@@ -53,7 +56,10 @@ def run(args) -> int:
     if not out.lower().endswith(".bvh"):
         raise RomoError("output must end in .bvh", out)
     layout = load_layout(args.layout)
-    cap = read_c3d(args.input)
+    cap = read_c3d(args.input, allow_truncated=args.allow_truncated)
+    if cap.truncated:
+        print(f"warning: {args.input}: truncated: header declares {cap.frames_declared} frames, "
+              f"the file holds {cap.n_frames}", file=sys.stderr)
     res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
                         fk_correction=not args.no_fk_correction, model_dir=args.models,
                         repair_flips=not args.no_flip_repair, outlier_m=args.outlier_distance,
