@@ -51,7 +51,9 @@ class ROMO_OT_export_c3d(bpy.types.Operator, ExportHelper):
             take = take_collection(context)
             capture = export_capture(take, self.which, self.include_unlabelled)
             source = os.path.abspath(take.get("romo_source", ""))
-            if os.path.abspath(self.filepath) == source:
+            if os.path.abspath(self.filepath) == source or (
+                    os.path.exists(self.filepath) and os.path.exists(source)
+                    and os.path.samefile(self.filepath, source)):  # a link to the source too
                 raise RomoError("refusing to overwrite the imported source file; choose another name",
                                 self.filepath)
             write_c3d(capture, self.filepath)

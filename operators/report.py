@@ -6,6 +6,7 @@ import os
 
 import bpy
 
+from ..romo_blender.atomic_files import atomic_open
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelled_take import assemble
 from ..romo_blender.quality_report import take_report, write_report_png
@@ -40,7 +41,7 @@ class ROMO_OT_show_report(bpy.types.Operator):
         write_report_png(png, shown, filled, labelled.confidence, LOW_CONFIDENCE)
         report = take_report(state.layout.names, shown, filled, labelled.confidence, LOW_CONFIDENCE,
                              state.raw.frame_rate)
-        with open(png[:-4] + ".json", "w") as fh:
+        with atomic_open(png[:-4] + ".json", "w") as fh:
             json.dump(report, fh, indent=2)
         name = f"RoMo quality {take.name}"
         old = bpy.data.images.get(name)

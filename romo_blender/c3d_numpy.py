@@ -100,14 +100,15 @@ def _parse_parameters(data: bytes, start: int, end: int, proc: int) -> dict:
             if p + 4 > limit:
                 break
             dtype, ndim = _s8(data[p + 2]), data[p + 3]
-            if dtype not in _TYPE_SIZE:
-                raise C3DFormatError(f"parameter {name[:24]!r} has unknown type {dtype}")
             dims = list(data[p + 4:p + 4 + ndim])
             q = p + 4 + ndim
-            size = _TYPE_SIZE[dtype] * math.prod(dims)  # exact integers: no overflow
-            if q + size > limit:
-                raise C3DDamaged(f"parameter {name[:24]!r} runs past the end of the file: truncated or damaged")
-            params.append((gid, name, dtype, dims, data[q:q + size]))
+            # No writer stores another type: a damaged byte. The parameter is left out
+            # (a POINT value then comes from the header) and the walk goes on by its offset.
+            if dtype in _TYPE_SIZE:
+                size = _TYPE_SIZE[dtype] * math.prod(dims)  # exact integers: no overflow
+                if q + size > limit:
+                    raise C3DDamaged(f"parameter {name[:24]!r} runs past the end of the file: truncated or damaged")
+                params.append((gid, name, dtype, dims, data[q:q + size]))
         if offset <= 0:
             break
         pos = p + offset

@@ -129,7 +129,8 @@ def duplicate_columns(capture: Capture, radius: float = 1e-4, share: float = 0.9
     x = pos[rows]
     out = []
     for c in range(1, capture.n_points):
-        d = np.linalg.norm(x[:, :c] - x[:, c:c + 1], axis=-1)  # [F, c]
+        with np.errstate(over="ignore", invalid="ignore"):  # a damaged file's huge values
+            d = np.linalg.norm(x[:, :c] - x[:, c:c + 1], axis=-1)  # [F, c]
         seen = np.isfinite(d)
         both = seen.sum(0)
         same = ((d < radius) & seen).sum(0) / np.maximum(both, 1)

@@ -202,3 +202,22 @@ def test_fuzzed_small_take_reads_or_raises_the_project_error(tmp_path):
         assert outcome in ("ok", "error"), (kind, outcome, detail)
         outcomes[outcome] = outcomes.get(outcome, 0) + 1
     assert outcomes.get("error", 0) > 0  # the damage is real: some mutants must be refused
+
+
+def test_a_reader_that_hangs_is_stopped_in_its_child_process(tmp_path):
+    """ezc3d 1.7.2 loops forever on this parameter-section mutant (found by the fuzz): in
+    its child process that is one error after the time limit; the project's reader reads it."""
+    import random
+    import time
+
+    from romo_blender.c3d_fuzz import mutate
+    from romo_blender.c3d_native import ChildReadError, read_in_child
+    pts = np.random.default_rng(0).uniform(0, 1000, (60, 8, 3))
+    good = write_raw_c3d(tmp_path / "good.c3d", pts, [f"M{i}" for i in range(8)])
+    bad = tmp_path / "hang.c3d"
+    bad.write_bytes(mutate(open(good, "rb").read(), "params", random.Random(9)))
+    t = time.perf_counter()
+    with pytest.raises(ChildReadError, match="ezc3d gave no answer in 3 s"):
+        read_in_child(str(bad), "ezc3d", timeout=3)
+    assert time.perf_counter() - t < 30
+    assert read_c3d(bad).n_frames == 60

@@ -56,3 +56,66 @@ def test_bad_arguments_fail_clearly(tmp_path):
     assert proc.returncode == 2 and "-j" in proc.stderr
     proc = run_cli("process", "x.c3d", "-o", tmp_path, "--outlier-distance", "-0.1")
     assert proc.returncode == 2 and "outlier-distance" in proc.stderr
+
+
+def _truncated_take(tmp_path):
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.synth import generate_take
+    whole = tmp_path / "whole.c3d"
+    write_c3d(generate_take("production", n_frames=300, seed=3).capture, whole)
+    data = whole.read_bytes()
+    short = tmp_path / "short.c3d"
+    short.write_bytes(data[:len(data) * 2 // 3])  # two thirds of the frames
+    return short
+
+
+def test_truncated_take_is_refused_then_processed_when_allowed(tmp_path, models):
+    short = _truncated_take(tmp_path)
+    out = tmp_path / "out"
+    proc = run_cli("process", short, "-o", out, "--no-solve")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"error: {short}: truncated: header declares 300 frames, the file holds" in proc.stderr
+    assert not list(out.glob("short*"))  # nothing written for a refused take
+    proc = run_cli("process", short, "-o", out, "--no-solve", "--allow-truncated")
+    assert proc.returncode == 0, proc.stderr
+    assert "warning:" in proc.stderr and "header declares 300 frames" in proc.stderr
+    report = json.loads((out / "short.report.json").read_text())
+    assert report["frames_declared"] == 300 and 150 < report["frames_read"] < 300 == report["frames_declared"]
+    assert report["frames"] == report["frames_read"]
+
+
+def test_failure_half_way_leaves_no_output_under_its_final_name(tmp_path, models, monkeypatch):
+    """A take whose BVH write fails (disk full, here an injected OSError after half the
+    file): neither its labelled C3D nor a half BVH appears, and no temporary file stays."""
+    from romo_blender import bvh_write
+    from romo_blender.commands import process
+    from romo_blender.c3d_io import write_c3d
+    from romo_blender.synth import generate_take
+    from romo_blender.tracklets import TrackletParams
+    take = tmp_path / "t.c3d"
+    write_c3d(generate_take("production", n_frames=120, seed=4).capture, take)
+    real_open = bvh_write.atomic_open
+
+    def failing_open(path, mode="w"):
+        class Half:
+            def __enter__(self):
+                self.cm = real_open(path, mode)
+                self.fh = self.cm.__enter__()
+                return self
+
+            def write(self, text):
+                self.fh.write(text[:len(text) // 2])
+                raise OSError(28, "No space left on device")
+
+            def __exit__(self, *exc):
+                return self.cm.__exit__(*exc)
+        return Half()
+
+    monkeypatch.setattr(bvh_write, "atomic_open", failing_open)
+    out = tmp_path / "out"
+    out.mkdir()
+    options = {"layout": "production", "per_frame": False, "no_solve": False, "blend": False,
+               "params": TrackletParams(), "max_fill_gap": 60, "null_threshold": 0.5}
+    report = process.process_one(str(take), str(out), options)
+    assert "cannot write its outputs (No space left on device)" in report["error"]
+    assert os.listdir(out) == []

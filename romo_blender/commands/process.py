@@ -211,6 +211,9 @@ def process_one(path, outdir, options) -> dict:
         if exc.path is None:
             exc.path = path
         return {"error": str(exc)}
+    except OSError as exc:  # disk full, folder gone: the take's staged files are removed
+        outputs.discard()
+        return {"error": f"{path}: cannot write its outputs ({exc.strerror or exc})"}
     except Exception as exc:  # a bug must not stop the batch: one line here, details in a file
         import traceback
         outputs.discard()
