@@ -1,8 +1,8 @@
 """Damaged copies of C3D files, and what reading each one does.
 
 Artists' files come from network shares, USB sticks and half-finished copies. A
-mutant is a seed file with one kind of damage; ``run_mutant`` reads it in a forked
-child (as ``inspect`` does: read, convert, summarise) so that a crash or a hang is
+mutant is a seed file with one kind of damage; ``run_mutant`` reads it in a child
+process (as ``inspect`` does: read, convert, summarise) so that a crash or a hang is
 an outcome to count, not the end of the run. Outcomes: ``ok`` (it reads), ``error``
 (one ``FILE: reason`` line), ``crash`` (killed by a signal), ``hang`` (past the time
 limit) and ``traceback`` (any other exception, or an error message that is not one
@@ -94,9 +94,20 @@ def _read_like_inspect(path, conn, reader_timeout):
     conn.close()
 
 
+def _context():
+    """Children forked from a single-threaded server with the readers already imported:
+    a plain fork from this process (whose threads run the other mutants) could copy a
+    lock another thread holds, and the child would wait for it forever (one 'hang' in
+    10,000 mutants, on a file that reads in 0.1 s)."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["romo_blender.c3d_io", "romo_blender.commands.inspect",
+                                "romo_blender.c3d_fuzz"])
+    return ctx
+
+
 def run_mutant(path, timeout: float = 20.0):
-    """(outcome, detail, seconds) of reading one file in a forked child."""
-    ctx = multiprocessing.get_context("fork")
+    """(outcome, detail, seconds) of reading one file in a child process."""
+    ctx = _context()
     parent, child = ctx.Pipe(duplex=False)
     t = time.perf_counter()
     proc = ctx.Process(target=_read_like_inspect, args=(os.fspath(path), child, timeout / 4))
@@ -127,11 +138,6 @@ def fuzz(seed_dir, n: int, seed: int = 0, timeout: float = 20.0, workdir=None, k
     import shutil
     import tempfile
     from concurrent.futures import ThreadPoolExecutor
-
-    # Import in this thread what the forked children use: a fork while another
-    # thread holds the import lock would leave the child waiting for it forever.
-    from . import c3d_io, c3d_native, c3d_numpy  # noqa: F401
-    from .commands import inspect  # noqa: F401
 
     seeds = seed_files(seed_dir)
     if not seeds:
