@@ -146,7 +146,8 @@ def read_raw(path, allow_truncated: bool = False) -> RawC3D:
     path = os.fspath(path)
     _check_path(path)
     try:
-        raw = _read_numpy(path, allow_truncated)
+        with np.errstate(all="ignore"):  # a damaged file's garbage floats are data, not a warning line
+            raw = _read_numpy(path, allow_truncated)
     except C3DDamaged as exc:
         raise RomoError(str(exc), path) from None
     except OSError as exc:
@@ -271,7 +272,8 @@ def read_c3d(path, keep_model_outputs: bool = False, up_axis: str = "auto",
     ``allow_truncated``; then ``Capture.frames_declared`` keeps the header's count."""
     raw = read_raw(path, allow_truncated)
     try:
-        return raw_to_capture(raw, take_name(path), keep_model_outputs, up_axis)
+        with np.errstate(all="ignore"):
+            return raw_to_capture(raw, take_name(path), keep_model_outputs, up_axis)
     except RomoError as exc:
         raise RomoError(str(exc), path) from None
 
