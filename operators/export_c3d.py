@@ -6,9 +6,9 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from ..romo_blender.c3d_io import write_c3d
+from ..romo_blender.io.c3d_io import write_c3d
 from ..romo_blender.errors import RomoError
-from ..romo_blender.labelled_take import with_unlabelled
+from ..romo_blender.labelling.labelled_take import with_unlabelled
 from .read_back import capture_from_objects
 from .take_store import capture_for_collection, stage_collection, take_collection, take_frames
 

@@ -4,7 +4,7 @@
 import bpy
 import numpy as np
 
-from ..romo_blender.keyframes import interleave
+from ..romo_blender.io.keyframes import interleave
 
 INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 

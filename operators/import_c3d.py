@@ -11,10 +11,10 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ..romo_blender.c3d_io import read_c3d
-from ..romo_blender.capture import duplicate_columns
+from ..romo_blender.io.c3d_io import read_c3d
+from ..romo_blender.io.capture import duplicate_columns
 from ..romo_blender.errors import RomoError
-from ..romo_blender.keyframes import rate_to_fps, scene_frames
+from ..romo_blender.io.keyframes import rate_to_fps, scene_frames
 from .markers import create_markers, ensure_collection
 from .take_store import stage_collection, store_capture
 

@@ -8,7 +8,7 @@ right hand / unlabelled apart without touching the user's shading settings.
 import bpy
 import numpy as np
 
-from ..romo_blender.keyframes import point_keys, positions_by_point
+from ..romo_blender.io.keyframes import point_keys, positions_by_point
 from .fcurves import new_action_channels, write_fcurve
 
 MARKER_SIZE = 0.0125  # metres: a 25 mm marker, visible without hiding the body

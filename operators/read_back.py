@@ -8,7 +8,7 @@ linearly, as the importer writes them.
 
 import numpy as np
 
-from ..romo_blender.capture import Capture
+from ..romo_blender.io.capture import Capture
 
 
 def _keys(fcurve):

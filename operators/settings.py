@@ -6,10 +6,10 @@ from bl_operators.presets import AddPresetBase
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ..romo_blender.errors import RomoError
-from ..romo_blender.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..romo_blender.layouts import available_layouts
-from ..romo_blender.solving import OUTLIER_M
-from ..romo_blender.tracklets import TrackletParams
+from ..romo_blender.labelling.labelled_take import DEFAULT_NULL_THRESHOLD
+from ..romo_blender.body.layouts import available_layouts
+from ..romo_blender.solving.solve import OUTLIER_M
+from ..romo_blender.tracking.tracklets import TrackletParams
 
 _DEFAULTS = TrackletParams()
 
@@ -32,7 +32,7 @@ class RomoLabelItem(bpy.types.PropertyGroup):
 
 def _layout_changed(self, _context):
     """A layout's models come with their own tracklet thresholds: load them on a change."""
-    from ..romo_blender.labelling import tracklet_defaults
+    from ..romo_blender.labelling.networks import tracklet_defaults
     try:
         p = tracklet_defaults(self.layout_name())
     except RomoError:

@@ -13,9 +13,9 @@ import uuid
 
 import bpy
 
-from ..romo_blender.c3d_io import read_c3d
+from ..romo_blender.io.c3d_io import read_c3d
 from ..romo_blender.errors import RomoError
-from ..romo_blender.take_cache import load_capture, save_capture
+from ..romo_blender.io.take_cache import load_capture, save_capture
 
 
 def cache_dir(blend_path=None) -> str:

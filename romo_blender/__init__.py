@@ -8,6 +8,6 @@ use so that importing a submodule (the C3D reader, say) does not load onnxruntim
 
 def __getattr__(name):
     if name == "label":
-        from .labelling import label
+        from .labelling.networks import label
         return label
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

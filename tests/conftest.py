@@ -92,8 +92,8 @@ def import_synthetic_take(tmp_path, name, frames, seed):
     """A generated production take written as C3D and imported; returns (take collection,
     true labels [T, P]: marker index, -1 for ghosts and empty slots)."""
     import bpy
-    from romo_blender.c3d_io import write_c3d
-    from romo_blender.synth import generate_take
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
     take = generate_take("production", n_frames=frames, seed=seed, noise="production")
     path = tmp_path / f"{name}.c3d"
     write_c3d(take.capture, path)
@@ -117,7 +117,7 @@ def label_models():
 def labelled_take(scene, tmp_path):
     """A take imported from C3D whose labels are the generator's truth (no network needed)."""
     import bpy
-    from romo_blender.layouts import load_layout
+    from romo_blender.body.layouts import load_layout
     coll, truth = import_synthetic_take(tmp_path, "truth", 240, 11)
     raw = addon_module("take_store").capture_for_collection(coll)
     truth[~raw.visible] = -1

@@ -26,7 +26,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .errors import RomoError
+from ..errors import RomoError
 from .rotations import matrix_to_rotvec, rotation_between, rotvec_to_matrix
 
 BODY_JOINTS = [

@@ -5,14 +5,15 @@ import json
 
 HELP = "evaluate a stage against ground truth or real captures"
 
-# Each name is a module in romo_blender.evaluation.
-TARGETS = ["synth", "label", "sweep", "solve"]
+# Each target and its module in romo_blender.evaluation (``eval synth`` measures the
+# generator's realism).
+TARGETS = {"synth": "realism", "label": "label", "sweep": "sweep", "solve": "solve"}
 
 
 def add_arguments(p):
     sub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
-    for name in TARGETS:
-        mod = importlib.import_module(f"..evaluation.{name}", __package__)
+    for name, module in TARGETS.items():
+        mod = importlib.import_module(f"..evaluation.{module}", __package__)
         t = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         t.add_argument("--json", action="store_true", help="print one JSON object")
         mod.add_arguments(t)

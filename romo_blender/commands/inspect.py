@@ -2,8 +2,8 @@
 
 import sys
 
-from ..c3d_io import read_c3d
-from ..capture import duplicate_columns, is_unlabelled
+from ..io.c3d_io import read_c3d
+from ..io.capture import duplicate_columns, is_unlabelled
 from ..errors import RomoError
 
 HELP = "summarise C3D files: frames, rate, points, units, missing %%, labels"

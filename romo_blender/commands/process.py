@@ -14,8 +14,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from ..errors import RomoError, stdout_to_stderr
-from ..labelled_take import DEFAULT_NULL_THRESHOLD
-from ..solving import OUTLIER_M
+from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
+from ..solving.solve import OUTLIER_M
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
 
@@ -28,7 +28,7 @@ def add_arguments(p):
     p.add_argument("--no-solve", action="store_true", help="stop after labelling")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     p.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
-    from ..tracklets import add_tracklet_arguments
+    from ..tracking.tracklets import add_tracklet_arguments
     add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
                    help="labels less confident than this (0-1) are left unlabelled")
@@ -50,10 +50,10 @@ def label_and_solve(path, outdir, options):
     (layout, labels, confidence, tracklet ids, solve or None) for the .blend."""
     import numpy as np
 
-    from ..c3d_io import read_c3d, write_c3d
-    from ..labelled_take import assemble, drop_unsure, with_unlabelled
-    from ..labelling import label_capture
-    from ..layouts import load_layout
+    from ..io.c3d_io import read_c3d, write_c3d
+    from ..labelling.labelled_take import assemble, drop_unsure, with_unlabelled
+    from ..labelling.networks import label_capture
+    from ..body.layouts import load_layout
 
     name = take_name(path)
     timings = {}
@@ -81,8 +81,8 @@ def label_and_solve(path, outdir, options):
         "unlabelled_trajectories": take.unlabelled.n_points,
     }
     if not options["no_solve"]:
-        from ..bvh_write import write_bvh
-        from ..solving import flip_frames, marker_residuals, solve_capture
+        from ..io.bvh_write import write_bvh
+        from ..solving.solve import flip_frames, marker_residuals, solve_capture
         t = time.perf_counter()
         res = solve_capture(markers, layout, max_gap=options["max_fill_gap"],
                             repair_flips=options.get("repair_flips", True),
@@ -99,7 +99,7 @@ def label_and_solve(path, outdir, options):
             "flip_frames": flip_frames(res),
             "outlier_samples": int(res.outliers.sum()),
         })
-    from ..quality_report import take_report, write_report_png
+    from ..io.quality_report import take_report, write_report_png
     filled = res.filled if res is not None else None
     shown = present if filled is None else present | filled
     report["quality"] = take_report(layout.names, shown, filled, take.confidence, frame_rate=raw.frame_rate)
@@ -170,7 +170,7 @@ def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids,
 
 
 def _builtin_layouts():
-    from ..layouts import available_layouts
+    from ..body.layouts import available_layouts
     return available_layouts()
 
 
@@ -215,9 +215,9 @@ def run(args) -> int:
         raise RomoError(f"--null-threshold must be in 0..1, got {args.null_threshold}")
     if not args.outlier_distance >= 0:
         raise RomoError(f"--outlier-distance must be >= 0 metres (0 = off), got {args.outlier_distance}")
-    from ..labelling import tracklet_defaults
-    from ..layouts import load_layout
-    from ..tracklets import tracklet_params_from_args
+    from ..labelling.networks import tracklet_defaults
+    from ..body.layouts import load_layout
+    from ..tracking.tracklets import tracklet_params_from_args
     layout = load_layout(args.layout)  # a bad layout is one error up front, not one per take
     params = tracklet_params_from_args(args, tracklet_defaults(layout))
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,

@@ -5,7 +5,7 @@ import os
 import numpy as np
 
 from ..errors import RomoError
-from ..solving import OUTLIER_M
+from ..solving.solve import OUTLIER_M
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -44,10 +44,10 @@ def save_npz(path, res):
 
 
 def run(args) -> int:
-    from ..bvh_write import write_result_bvh
-    from ..c3d_io import read_c3d
-    from ..layouts import load_layout
-    from ..solving import flip_frames, marker_residuals, solve_capture
+    from ..io.bvh_write import write_result_bvh
+    from ..io.c3d_io import read_c3d
+    from ..body.layouts import load_layout
+    from ..solving.solve import flip_frames, marker_residuals, solve_capture
 
     out = os.fspath(args.output)
     if not out.lower().endswith(".bvh"):

@@ -4,11 +4,11 @@ import os
 
 import numpy as np
 
-from ..c3d_io import write_c3d
+from ..io.c3d_io import write_c3d
 from ..errors import RomoError
-from ..layouts import available_layouts, load_layout
-from ..motion import ACTIVITIES, procedural_motion
-from ..synth import NOISE_PRESETS, generate_take, sample_subject
+from ..body.layouts import available_layouts, load_layout
+from ..synth.motion import ACTIVITIES, procedural_motion
+from ..synth.takes import NOISE_PRESETS, generate_take, sample_subject
 
 HELP = "generate a synthetic unlabelled C3D take and its ground truth (.truth.npz)"
 
@@ -46,7 +46,7 @@ def run(args) -> int:
     rng = np.random.default_rng(args.seed)
     subject = sample_subject(layout, rng, height=args.height)
     if args.bvh:
-        from ..bvh import load_bvh, retarget
+        from ..synth.bvh_motion import load_bvh, retarget
         motion = retarget(load_bvh(args.bvh), subject.skeleton, rng=rng, fingers=not args.no_hands,
                           max_frames=args.frames)
         rate = motion.rate

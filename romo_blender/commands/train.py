@@ -70,9 +70,9 @@ def run_label(args) -> int:
         import torch  # only the training command needs it
     except ImportError:
         raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
-    from ..labelling import SINGLE, stages
-    from ..layouts import load_layout
-    from ..motion import acro_weights
+    from ..labelling.networks import SINGLE, stages
+    from ..body.layouts import load_layout
+    from ..synth.motion import acro_weights
     from ..training.label import train_stage
 
     torch.set_num_threads(max(1, args.threads))

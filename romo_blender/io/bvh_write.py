@@ -13,9 +13,9 @@ from typing import List, Optional
 
 import numpy as np
 
-from .bvh import Y_UP_TO_Z_UP
-from .errors import RomoError
-from .skeleton import Skeleton
+from ..synth.bvh_motion import Y_UP_TO_Z_UP
+from ..errors import RomoError
+from ..body.skeleton import Skeleton
 
 UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
 

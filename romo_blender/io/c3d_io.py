@@ -15,7 +15,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .capture import Capture
-from .errors import RomoError
+from ..errors import RomoError
 
 UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "in": 0.0254}
 MODEL_OUTPUT_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "REACTIONS", "SCALARS")

@@ -9,7 +9,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .errors import RomoError
+from ..errors import RomoError
 
 UNLABELLED_PREFIX = "*"
 

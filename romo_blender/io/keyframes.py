@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .capture import Capture
-from .errors import RomoError
+from ..errors import RomoError
 
 
 @dataclass

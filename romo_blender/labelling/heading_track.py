@@ -11,8 +11,8 @@ network's labelling fits clearly better (``labelling.label_capture``).
 
 import numpy as np
 
-from .flip_repair import aligned_in_time, angle_deg, median_rotations, unit
-from .hybrid_ik import matrix_to_quaternion, quaternion_to_matrix
+from ..solving.flip_repair import aligned_in_time, angle_deg, median_rotations, unit
+from ..solving.hybrid_ik import matrix_to_quaternion, quaternion_to_matrix
 
 WINDOW_S = 0.3  # median window: runs of wrong frames up to ~0.15 s are outvoted
 # a frame's relabelling with the median keeps its labels unless it fits this much worse than

@@ -13,8 +13,8 @@ from typing import List
 
 import numpy as np
 
-from .errors import RomoError
-from .tracklets import FIX_NONE
+from ..errors import RomoError
+from ..tracking.tracklets import FIX_NONE
 
 NULL = -1
 

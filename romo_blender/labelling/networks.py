@@ -28,9 +28,9 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from .errors import RomoError
+from ..errors import RomoError
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
-from .layouts import Layout, load_layout
+from ..body.layouts import Layout, load_layout
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
@@ -202,7 +202,7 @@ def tracklet_defaults(layout, model_dir: Optional[str] = None):
     the fields of ``models/<layout>_tracklets.json`` ("params"), where there is one.
     The features are the models', so a retrained labeller may need other thresholds;
     the file says how they were chosen."""
-    from .tracklets import TrackletParams
+    from ..tracking.tracklets import TrackletParams
     name = layout.name if isinstance(layout, Layout) else load_layout(layout).name
     path = model_paths(name, "tracklets", model_dir)[1]
     if not os.path.isfile(path):
@@ -513,7 +513,7 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     new LabelResult; the per-frame one is left as it is (evaluation compares both)."""
     from dataclasses import replace
 
-    from .tracklets import label_tracklets
+    from ..tracking.tracklets import label_tracklets
     pos = np.asarray(capture.positions, dtype=np.float32)
     vis = np.isfinite(pos).all(2)
     positions = np.where(vis[..., None], pos, np.nan)

@@ -25,11 +25,11 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .capture import Capture
-from .errors import RomoError
+from ..io.capture import Capture
+from ..errors import RomoError
 from .hybrid_ik import kabsch
-from .layouts import Layout, load_layout
-from .skeleton import PARENTS
+from ..body.layouts import Layout, load_layout
+from ..body.skeleton import PARENTS
 
 METHODS = ("measured", "rigid", "spline", "relational", "pattern")
 RIGID, SPLINE, RELATIONAL, PATTERN = 1, 2, 3, 4

@@ -30,9 +30,9 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
-from .errors import RomoError
-from .rotations import rotation_between, rotvec_to_matrix
-from .skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
+from ..errors import RomoError
+from ..body.rotations import rotation_between, rotvec_to_matrix
+from ..body.skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
                        project_joint, twist_matrix)
 
 
@@ -254,7 +254,7 @@ def rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
 
 def truth_skeleton(truth: dict) -> Skeleton:
     """The subject's skeleton (end sites included) from a synthetic take's truth dict."""
-    from .skeleton import SEGMENTS
+    from ..body.skeleton import SEGMENTS
     scales = {k: float(truth[f"subject_scale_{k}"]) for k in SEGMENTS if f"subject_scale_{k}" in truth}
     skel = make_skeleton(float(truth["subject_height"]), scales)
     skel.offsets = np.asarray(truth["bone_offsets"], dtype=np.float64).copy()

@@ -23,15 +23,15 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from .blas import single_thread_blas
-from .capture import Capture
-from .errors import RomoError
+from ..blas import single_thread_blas
+from ..io.capture import Capture
+from ..errors import RomoError
 from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
 from .flip_repair import angle_deg, find_spikes, limit_turns, repair_spikes, unobserved_joints
 from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                         skeleton_from_offsets, solve_ik)
-from .layouts import Layout, load_layout
-from .skeleton import (BODY_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
+from ..body.layouts import Layout, load_layout
+from ..body.skeleton import (BODY_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
                        Skeleton, forward_kinematics, make_skeleton)
 
 MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
@@ -89,7 +89,7 @@ class PartSpec:
 
 
 def _rest_markers(layout: Layout) -> np.ndarray:
-    from .synth import reference_subject
+    from ..synth.takes import reference_subject
     sub = reference_subject(layout)
     return sub.skeleton.rest_positions()[layout.joints] + sub.marker_offsets
 
@@ -373,7 +373,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     progress(3, 4)
     t_ref = time.perf_counter()
     if refine_iters > 0:
-        from .baseline_solve import refine
+        from .baseline import refine
         X = np.asarray(markers, dtype=np.float64)
         meas = np.asarray(visible if measured is None else measured, bool) & np.isfinite(X).all(-1)
         draft = SolveResult(root, None, skel, Pj, frame_rate, L, G)

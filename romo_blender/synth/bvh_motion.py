@@ -14,10 +14,10 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from .errors import RomoError
+from ..errors import RomoError
 from .motion import _FOOT_DEPTH, _FOOT_POINTS, Motion, finger_motion
-from .rotations import euler_to_matrix, matrix_to_rotvec, rotation_between
-from .skeleton import JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics, make_skeleton
+from ..body.rotations import euler_to_matrix, matrix_to_rotvec, rotation_between
+from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics, make_skeleton
 
 # BVH (Y up, subject facing +Z, left +X) -> Blender (Z up, facing -Y, left +X).
 Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])

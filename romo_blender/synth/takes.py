@@ -28,12 +28,12 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .capture import Capture
-from .errors import RomoError
-from .layouts import PARTS, Layout, load_layout
+from ..io.capture import Capture
+from ..errors import RomoError
+from ..body.layouts import PARTS, Layout, load_layout
 from .motion import Motion, procedural_motion
-from .rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
-from .skeleton import (JOINT_NAMES, PARENTS, SEGMENTS, Skeleton, attach, bone_axes,
+from ..body.rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
+from ..body.skeleton import (JOINT_NAMES, PARENTS, SEGMENTS, Skeleton, attach, bone_axes,
                        forward_kinematics, make_skeleton, twist_angles)
 
 # ---------------------------------------------------------------- subjects
@@ -655,6 +655,6 @@ def _sample_chunk(layout, cfg, R, rng, max_points, frames_per_subject, with_twis
     batch = FrameBatch(points=pts, mask=mask, labels=labels, markers=markers,
                        visible=vis_out, joints=np.ascontiguousarray(P), local_rot=R, offsets=offsets)
     if with_twist:
-        from .skeleton import swing_twist
+        from ..body.skeleton import swing_twist
         batch.twist = swing_twist(R, bone_axes(subs[0].skeleton))[1].astype(np.float32)
     return batch

@@ -29,8 +29,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .errors import RomoError
-from .tracklet_graph import greedy_matching
+from ..errors import RomoError
+from .graph import greedy_matching
 
 _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs

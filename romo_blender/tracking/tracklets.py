@@ -25,11 +25,11 @@ from typing import Mapping, Optional, Tuple, Union
 
 import numpy as np
 
-from .errors import RomoError
-from .rigid_relabel import RigidParams, rigid_relabel
-from .tracklet_graph import (REFERENCE_RATE, FeatureCosine, chain_ids, flatten_nodes,
+from ..errors import RomoError
+from .rigid_check import RigidParams, rigid_relabel
+from .graph import (REFERENCE_RATE, FeatureCosine, chain_ids, flatten_nodes,
                              link_chains)
-from .tracklet_labels import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
+from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
                               resolve_conflicts, split_cuts, tracklet_scores)
 
 Fixes = Union[None, np.ndarray, Mapping[Tuple[int, int], int]]

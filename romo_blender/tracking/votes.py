@@ -8,7 +8,7 @@ index N (the last confidence column) is null; outputs use -1 for null.
 
 import numpy as np
 
-from .tracklet_graph import greedy_matching
+from .graph import greedy_matching
 
 FIX_NONE = -2  # "no fix" in a fix array; -1 fixes a sample to null
 

@@ -14,10 +14,10 @@ import time
 import numpy as np
 import torch
 
-from .. import labelling as L
-from ..layouts import load_layout
-from ..motion import ACRO_KINDS, acro_weights
-from ..synth import MotionPool, noise_config, sample_frames
+from ..labelling import networks as L
+from ..body.layouts import load_layout
+from ..synth.motion import ACRO_KINDS, acro_weights
+from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 

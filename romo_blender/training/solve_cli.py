@@ -31,9 +31,9 @@ def run(args) -> int:
         import torch
     except ImportError:
         raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
-    from ..layouts import load_layout
-    from ..motion import acro_weights
-    from ..solving import part_specs
+    from ..body.layouts import load_layout
+    from ..synth.motion import acro_weights
+    from ..solving.solve import part_specs
     from .solve_train import train_solver
 
     torch.set_num_threads(max(1, args.threads))

@@ -15,11 +15,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from .. import solving as S
-from ..layouts import load_layout
-from ..skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
-from ..motion import acro_weights
-from ..synth import MotionPool, noise_config, sample_frames
+from ..solving import solve as S
+from ..body.layouts import load_layout
+from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
+from ..synth.motion import acro_weights
+from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}

@@ -5,15 +5,15 @@ import importlib
 import numpy as np
 import pytest
 
-from romo_blender.rig import pose_channels, rig_from_skeleton
-from romo_blender.rotations import rotvec_to_matrix
-from romo_blender.skeleton import forward_kinematics, make_skeleton
+from romo_blender.body.rig import pose_channels, rig_from_skeleton
+from romo_blender.body.rotations import rotvec_to_matrix
+from romo_blender.body.skeleton import forward_kinematics, make_skeleton
 
 pytestmark = pytest.mark.blender
 
 
 def ground_truth(frames=30):
-    from romo_blender.synth import generate_take
+    from romo_blender.synth.takes import generate_take
     take = generate_take("production", n_frames=frames, seed=3, noise="clean")
     t = take.truth
     skel = make_skeleton(float(t["subject_height"]))

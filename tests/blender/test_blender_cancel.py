@@ -65,7 +65,7 @@ def test_escape_during_label_changes_nothing(label_models, scene, tmp_path):
 
 def test_escape_during_solve_changes_nothing(scene, tmp_path):
     import bpy
-    from romo_blender.layouts import load_layout
+    from romo_blender.body.layouts import load_layout
     coll, truth = import_synthetic_take(tmp_path, "esc", 1500, 22)
     raw = addon_module("take_store").capture_for_collection(coll)
     truth[~raw.visible] = -1

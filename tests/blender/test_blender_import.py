@@ -130,7 +130,7 @@ def test_sidebar_and_settings_are_registered(scene):
 
 def test_raw_export_reads_back_what_blender_holds(scene, tmp_path):
     import bpy
-    from romo_blender.c3d_io import read_c3d
+    from romo_blender.io.c3d_io import read_c3d
     path, pts = take_file(tmp_path)
     bpy.ops.romo.import_c3d(filepath=path)
     out = tmp_path / "out.c3d"
@@ -184,7 +184,7 @@ def test_preferences_reset_and_presets(scene, tmp_path):
 
 def test_choosing_a_layout_loads_its_tracklet_thresholds(scene):
     import importlib
-    labelling = importlib.import_module("bl_ext.user_default.romo.romo_blender.labelling")
+    labelling = importlib.import_module("bl_ext.user_default.romo.romo_blender.labelling.networks")
     settings = scene.romo
     settings.layout = "production"
     settings.th_fet, settings.window = 1.7, 9  # an artist's tuning for the old layout

@@ -59,8 +59,8 @@ def test_label_swap_and_relabel(label_models, synthetic_take):
 
 def test_process_file_operator_writes_everything(label_models, scene, tmp_path):
     import bpy
-    from romo_blender.c3d_io import read_c3d, write_c3d
-    from romo_blender.synth import generate_take
+    from romo_blender.io.c3d_io import read_c3d, write_c3d
+    from romo_blender.synth.takes import generate_take
     src = tmp_path / "take.c3d"
     write_c3d(generate_take("production", n_frames=120, seed=7).capture, src)
     out = tmp_path / "out"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from romo_blender.errors import RomoError
-from romo_blender.layouts import available_layouts, load_layout
+from romo_blender.body.layouts import available_layouts, load_layout
 
 SHARED_CMU = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "c3d", "real", "cmu_85_02.c3d")
 CMU41 = ("LFWT RFWT LBWT RBWT LTHI LKNE LSHN LANK LHEE LMT5 LTOE RTHI RKNE RSHN RANK RHEE RMT5 RTOE "
@@ -30,8 +30,8 @@ def test_bundled_layouts():
 
 
 def test_markers_sit_where_their_names_say():
-    from romo_blender.synth import reference_subject
-    from romo_blender.skeleton import forward_kinematics, attach
+    from romo_blender.synth.takes import reference_subject
+    from romo_blender.body.skeleton import forward_kinematics, attach
     lay = load_layout("production")
     sub = reference_subject(lay)
     R = np.broadcast_to(np.eye(3), (1, 52, 3, 3))
@@ -96,10 +96,10 @@ def test_unknown_layout_name_and_missing_file(tmp_path):
 @pytest.mark.shared
 @pytest.mark.skipif(not os.path.exists(SHARED_CMU), reason="needs ../shared/data (CMU take 85_02)")
 def test_cmu41_matches_real_take_labels_and_distances():
-    from romo_blender.c3d_io import read_c3d
-    from romo_blender.synth import reference_subject, pose_markers
-    from romo_blender.motion import neutral_pose
-    from romo_blender.rotations import rotvec_to_matrix
+    from romo_blender.io.c3d_io import read_c3d
+    from romo_blender.synth.takes import reference_subject, pose_markers
+    from romo_blender.synth.motion import neutral_pose
+    from romo_blender.body.rotations import rotvec_to_matrix
     cap = read_c3d(SHARED_CMU)
     lay = load_layout("cmu41")
     assert set(cap.labels) == set(lay.names)
@@ -116,8 +116,8 @@ def test_cmu41_matches_real_take_labels_and_distances():
 
 
 def test_lab_placement_moves_mid_bone_markers_only():
-    from romo_blender.skeleton import make_skeleton
-    from romo_blender.synth import lab_placement
+    from romo_blender.body.skeleton import make_skeleton
+    from romo_blender.synth.takes import lab_placement
     cmu = load_layout("cmu41")
     assert cmu.placement["probability"] == 0.5 and load_layout("production").placement == {}
     skel = make_skeleton(1.75)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from romo_blender.errors import RomoError
-from romo_blender.rotations import matrix_to_rotvec, rotation_between, rotvec_to_matrix
-from romo_blender.skeleton import (JOINT_INDEX as J, JOINT_NAMES, LIMIT_HI, LIMIT_LO, N_JOINTS, PARENTS,
+from romo_blender.body.rotations import matrix_to_rotvec, rotation_between, rotvec_to_matrix
+from romo_blender.body.skeleton import (JOINT_INDEX as J, JOINT_NAMES, LIMIT_HI, LIMIT_LO, N_JOINTS, PARENTS,
                                    clamp_rotations, clamp_rotvec, end_site_positions, forward_kinematics,
                                    make_skeleton, mirror_rotvec, swing_twist, twist_angle, twist_matrix,
                                    within_limits)
@@ -144,7 +144,7 @@ def test_bad_skeleton_parameters():
 
 
 def test_joint_dof_projection_keeps_anatomical_rotations_and_drops_the_rest():
-    from romo_blender.skeleton import JOINT_DOF, project_dof, project_joint
+    from romo_blender.body.skeleton import JOINT_DOF, project_dof, project_joint
     rng = np.random.default_rng(3)
     hinge, knuckle = J["left_index2"], J["right_middle1"]
     assert JOINT_DOF[hinge].tolist() == [False, True, False] and JOINT_DOF[knuckle].tolist() == [False, True, True]

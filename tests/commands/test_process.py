@@ -28,8 +28,8 @@ def run_cli(*args):
 
 
 def test_batch_with_a_corrupt_take(tmp_path, models):
-    from romo_blender.c3d_io import write_c3d
-    from romo_blender.synth import generate_take
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
     takes = tmp_path / "takes"
     takes.mkdir()
     for seed in (1, 2):

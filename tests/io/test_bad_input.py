@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, write_raw_c3d
-from romo_blender.c3d_io import read_c3d, write_c3d
-from romo_blender.capture import Capture
+from romo_blender.io.c3d_io import read_c3d, write_c3d
+from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
 
 
@@ -58,7 +58,7 @@ def test_zero_points_and_nan(tmp_path):
 
 def test_bad_parameters():
     with pytest.raises(RomoError, match="up_axis"):
-        from romo_blender.c3d_io import RawC3D, raw_to_capture
+        from romo_blender.io.c3d_io import RawC3D, raw_to_capture
         raw_to_capture(RawC3D(np.zeros((2, 1, 3)), np.zeros((2, 1)), ["A"], 100.0), up_axis="W")
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from conftest import write_raw_c3d
-from romo_blender.c3d_io import axes_matrix, read_c3d, read_raw, write_c3d
-from romo_blender.capture import Capture
+from romo_blender.io.c3d_io import axes_matrix, read_c3d, read_raw, write_c3d
+from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
 
 
@@ -91,7 +91,7 @@ def test_write_keeps_the_input_untouched(tmp_path):
 
 
 def test_numpy_reader_matches_ezc3d(tmp_path):
-    from romo_blender.c3d_io import _read_ezc3d, _read_numpy
+    from romo_blender.io.c3d_io import _read_ezc3d, _read_numpy
     pts = walk(points=5)
     pts[3:7, 2] = np.nan
     path = str(write_raw_c3d(tmp_path / "n.c3d", pts, list("ABCDE"), x_screen="+Y", y_screen="+Z"))

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from romo_blender.capture import Capture, is_unlabelled
+from romo_blender.io.capture import Capture, is_unlabelled
 from romo_blender.errors import RomoError
-from romo_blender.take_cache import load_capture, save_capture
+from romo_blender.io.take_cache import load_capture, save_capture
 
 
 def small_capture():
@@ -71,7 +71,7 @@ def test_cache_errors(tmp_path):
 
 
 def test_duplicate_columns_found():
-    from romo_blender.capture import Capture, duplicate_columns
+    from romo_blender.io.capture import Capture, duplicate_columns
     rng = np.random.default_rng(0)
     pos = rng.normal(size=(50, 4, 3))
     pos[:, 3] = pos[:, 1]  # a marker exported twice

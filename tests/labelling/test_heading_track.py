@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.heading_track import alignment_outliers
+from romo_blender.labelling.heading_track import alignment_outliers
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SAMPLE = os.path.join(ROOT, "samples", "sample_production.c3d")
@@ -41,9 +41,9 @@ def test_fast_real_turns_and_empty_frames_are_not_outliers():
 
 @pytest.mark.skipif(not os.path.isfile(SAMPLE), reason="bundled sample missing")
 def test_the_samples_misaligned_frames_are_labelled_again():
-    from romo_blender.c3d_io import read_c3d
-    from romo_blender.labelling import label_capture
-    from romo_blender.capture import Capture
+    from romo_blender.io.c3d_io import read_c3d
+    from romo_blender.labelling.networks import label_capture
+    from romo_blender.io.capture import Capture
     raw = read_c3d(SAMPLE)
     crop = Capture(positions=raw.positions[60:140], labels=list(raw.labels), frame_rate=raw.frame_rate)
     truth = np.load(SAMPLE.replace(".c3d", ".truth.npz"))["point_marker"][60:140]

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from romo_blender.errors import RomoError
-from romo_blender.label_edits import (assign, column_of, label_stats, new_fixes, next_problem, span,
+from romo_blender.labelling.label_edits import (assign, column_of, label_stats, new_fixes, next_problem, span,
                                       swap, visible_run)
-from romo_blender.tracklets import FIX_NONE
+from romo_blender.tracking.tracklets import FIX_NONE
 
 
 def setup():

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from romo_blender.capture import Capture
+from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
-from romo_blender.labelled_take import assemble
+from romo_blender.labelling.labelled_take import assemble
 
 
 def raw_take():

@@ -7,10 +7,10 @@ import shutil
 import numpy as np
 import pytest
 
-from romo_blender import labelling as L
+from romo_blender.labelling import networks as L
 from romo_blender.errors import RomoError
-from romo_blender.layouts import load_layout
-from romo_blender.synth import MotionPool, sample_frames
+from romo_blender.body.layouts import load_layout
+from romo_blender.synth.takes import MotionPool, sample_frames
 
 PROD = load_layout("production")
 
@@ -175,7 +175,7 @@ def test_label_frames_padding_and_order_invariant():
 
 @needs_models
 def test_label_capture_deterministic_and_shapes():
-    from romo_blender.synth import generate_take
+    from romo_blender.synth.takes import generate_take
     take = generate_take(PROD, n_frames=24, seed=8, noise="production")
     a = L.label_capture(take.capture, PROD, per_frame=True, chunk=10)
     b = L.label_capture(take.capture, PROD, per_frame=True, chunk=24)
@@ -197,7 +197,7 @@ def test_label_capture_deterministic_and_shapes():
 @needs_models
 def test_package_label_entry_point_uses_tracklets():
     import romo_blender
-    from romo_blender.synth import generate_take
+    from romo_blender.synth.takes import generate_take
     take = generate_take(PROD, n_frames=12, seed=9, noise="production")
     r = romo_blender.label(take.capture, PROD)
     assert not r.per_frame and r.tracklet_ids is not None
@@ -291,7 +291,7 @@ def test_heading_guard_only_reruns_poor_frames():
 
 
 def _take_capture():
-    from romo_blender.synth import generate_take
+    from romo_blender.synth.takes import generate_take
     return generate_take(PROD, n_frames=8, seed=8).capture
 
 

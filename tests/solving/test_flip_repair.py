@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from romo_blender.flip_repair import find_spikes, limit_turns, repair_spikes, slerp, unobserved_joints
+from romo_blender.solving.flip_repair import find_spikes, limit_turns, repair_spikes, slerp, unobserved_joints
 
 
 def about_z(deg):

@@ -6,17 +6,17 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.bvh import Y_UP_TO_Z_UP, bvh_global, load_bvh
-from romo_blender.bvh_write import write_result_bvh
-from romo_blender.capture import Capture
+from romo_blender.synth.bvh_motion import Y_UP_TO_Z_UP, bvh_global, load_bvh
+from romo_blender.io.bvh_write import write_result_bvh
+from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
-from romo_blender.hybrid_ik import quaternion_to_matrix, rotation_error_deg, truth_skeleton
-from romo_blender.layouts import load_layout
-from romo_blender.rotations import rotvec_to_matrix, yaw_matrix
-from romo_blender.skeleton import JOINT_INDEX, end_site_positions, forward_kinematics
-from romo_blender.solving import (END_NAMES, body_frame, flip_frames, hand_frame, marker_residuals, model_path,
+from romo_blender.solving.hybrid_ik import quaternion_to_matrix, rotation_error_deg, truth_skeleton
+from romo_blender.body.layouts import load_layout
+from romo_blender.body.rotations import rotvec_to_matrix, yaw_matrix
+from romo_blender.body.skeleton import JOINT_INDEX, end_site_positions, forward_kinematics
+from romo_blender.solving.solve import (END_NAMES, body_frame, flip_frames, hand_frame, marker_residuals, model_path,
                                   part_specs, solve_capture, solve_markers)
-from romo_blender.synth import generate_take
+from romo_blender.synth.takes import generate_take
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +111,7 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert e[:, :22].mean() < 3.0 and e[:, 22:].mean() < 3.0
     assert np.nanmean(marker_residuals(res, L)) < 0.02
     assert flip_frames(res) < T * 0.02
-    from romo_blender.skeleton import project_dof
+    from romo_blender.body.skeleton import project_dof
     assert np.abs(project_dof(res.local_rot) - res.local_rot).max() > 1e-3  # free fingers by default
     hinged = solve_capture(cap, L, anatomical=True)
     assert np.abs(project_dof(hinged.local_rot) - hinged.local_rot).max() < 1e-6
@@ -155,8 +155,8 @@ def test_pose_errors_wrist_relative_hand_error():
     """Moving the left wrist and its fingers together costs hand MPJPE but no wrist-relative
     hand error; bending one finger costs both."""
     from romo_blender.evaluation.solve import _summary, pose_errors
-    from romo_blender.rotations import rotvec_to_matrix
-    from romo_blender.skeleton import JOINT_NAMES
+    from romo_blender.body.rotations import rotvec_to_matrix
+    from romo_blender.body.skeleton import JOINT_NAMES
     tk = generate_take("production", n_frames=60, seed=5, noise="clean")
     tr = tk.truth
     R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
@@ -170,7 +170,7 @@ def test_pose_errors_wrist_relative_hand_error():
 
 
 def test_baseline_fits_markers_on_the_true_skeleton():
-    from romo_blender.baseline_solve import fit_take
+    from romo_blender.solving.baseline import fit_take
     L = load_layout("cmu41")
     tr = generate_take("cmu41", n_frames=60, seed=4, noise="clean").truth
     skel = truth_skeleton(tr)
@@ -199,8 +199,8 @@ def test_frames_without_markers_hold_the_nearest_pose():
 
 
 def test_refinement_keeps_finger_hinges_and_fits_the_markers(take):
-    from romo_blender.baseline_solve import refine
-    from romo_blender.skeleton import JOINT_DOF, N_BODY, attach, project_dof
+    from romo_blender.solving.baseline import refine
+    from romo_blender.body.skeleton import JOINT_DOF, N_BODY, attach, project_dof
     tr, skel, R, G, P = take
     L = load_layout("production")
     X, n = tr["markers"][:40].astype(np.float64), 40
@@ -221,8 +221,8 @@ def test_refinement_keeps_finger_hinges_and_fits_the_markers(take):
 
 
 def test_ik_projects_fingers_onto_their_axes(take):
-    from romo_blender.hybrid_ik import solve_ik
-    from romo_blender.skeleton import JOINT_DOF, project_dof
+    from romo_blender.solving.hybrid_ik import solve_ik
+    from romo_blender.body.skeleton import JOINT_DOF, project_dof
     tr, skel, R, G, P = take
     noisy = P + np.random.default_rng(1).normal(0, 0.002, P.shape)  # off-hinge joint estimates
     free = solve_ik(noisy, skel, tr["twist_angles"].astype(np.float64), end_site_positions(skel, G, P))
@@ -235,9 +235,9 @@ def test_ik_projects_fingers_onto_their_axes(take):
 
 @needs_model
 def test_solve_cli_writes_bvh_and_npz_with_finger_hinges_when_asked(tmp_path, capsys):
-    from romo_blender.c3d_io import write_c3d
+    from romo_blender.io.c3d_io import write_c3d
     from romo_blender.cli import main
-    from romo_blender.skeleton import project_dof
+    from romo_blender.body.skeleton import project_dof
     L = load_layout("production")
     tr = generate_take("production", n_frames=120, seed=79, noise="production").truth
     src = tmp_path / "labelled.c3d"

@@ -5,11 +5,11 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.c3d_io import read_c3d
+from romo_blender.io.c3d_io import read_c3d
 from romo_blender.cli import main
 from romo_blender.errors import RomoError
-from romo_blender.layouts import load_layout
-from romo_blender.synth import (MotionPool, _runs, generate_take, noise_config, occlusion_mask, sample_frames)
+from romo_blender.body.layouts import load_layout
+from romo_blender.synth.takes import (MotionPool, _runs, generate_take, noise_config, occlusion_mask, sample_frames)
 
 SHARED = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
 needs_shared = pytest.mark.skipif(not os.path.isdir(SHARED), reason="needs ../shared/data (real BVH/C3D)")
@@ -61,8 +61,8 @@ def test_clean_take_points_are_exact_markers():
 
 
 def test_truth_joint_positions_match_markers(take):
-    from romo_blender.rotations import rotvec_to_matrix
-    from romo_blender.skeleton import attach, forward_kinematics
+    from romo_blender.body.rotations import rotvec_to_matrix
+    from romo_blender.body.skeleton import attach, forward_kinematics
     tr = take.truth
     R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
     G, P = forward_kinematics(R, tr["bone_offsets"], tr["joint_positions"][:, 0])
@@ -148,7 +148,7 @@ def test_synth_cli_writes_c3d_and_truth(tmp_path, capsys):
 
 
 def test_bvh_parse_and_retarget_tiny(tmp_path):
-    from romo_blender.bvh import bvh_global, load_bvh
+    from romo_blender.synth.bvh_motion import bvh_global, load_bvh
     p = tmp_path / "tiny.bvh"
     p.write_text("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition "
                  "Zrotation Yrotation Xrotation\n JOINT Knee\n {\n  OFFSET 0 -10 0\n  CHANNELS 3 Zrotation "
@@ -168,8 +168,8 @@ def test_bvh_parse_and_retarget_tiny(tmp_path):
 @pytest.mark.shared
 @needs_shared
 def test_cmu_bvh_drives_the_generator():
-    from romo_blender.bvh import load_bvh, retarget
-    from romo_blender.synth import sample_subject
+    from romo_blender.synth.bvh_motion import load_bvh, retarget
+    from romo_blender.synth.takes import sample_subject
     lay = load_layout("cmu41")
     for name in ("cmu_131_01.bvh", "cmu_131_02.bvh", "cmu_131_03.bvh"):
         rng = np.random.default_rng(0)
@@ -193,7 +193,7 @@ def test_cmu_bvh_drives_the_generator():
 @needs_shared
 def test_eval_synth_runs(tmp_path):
     from argparse import Namespace
-    from romo_blender.evaluation import synth as ev
+    from romo_blender.evaluation import realism as ev
     args = Namespace(c3d=os.path.join(SHARED, "c3d", "real", "cmu_85_02.c3d"), layout="cmu41", takes=2,
                      frames=600, seed=0, bvh=[], plots="")
     m = ev.run(args)
@@ -206,9 +206,9 @@ def test_unknown_noise_preset():
 
 
 def test_acrobatics_turn_the_body_over_and_stay_on_the_floor():
-    from romo_blender.motion import DEFAULT_WEIGHTS, acro_weights, procedural_motion
-    from romo_blender.rotations import rotvec_to_matrix
-    from romo_blender.skeleton import forward_kinematics, make_skeleton
+    from romo_blender.synth.motion import DEFAULT_WEIGHTS, acro_weights, procedural_motion
+    from romo_blender.body.rotations import rotvec_to_matrix
+    from romo_blender.body.skeleton import forward_kinematics, make_skeleton
     sk = make_skeleton()
     inverted = 0
     for seed in range(3):
@@ -229,8 +229,8 @@ def test_acrobatics_turn_the_body_over_and_stay_on_the_floor():
 
 
 def test_fingers_move_in_their_anatomical_axes_only():
-    from romo_blender.motion import ACTIVITIES, procedural_motion
-    from romo_blender.skeleton import JOINT_DOF
+    from romo_blender.synth.motion import ACTIVITIES, procedural_motion
+    from romo_blender.body.skeleton import JOINT_DOF
     for seed in range(3):  # every activity, the random one included, leaves the hinges hinges
         m = procedural_motion(600, np.random.default_rng(seed), activities=ACTIVITIES[:-1])
         assert np.abs(m.rotvec[:, ~JOINT_DOF]).max() == 0.0

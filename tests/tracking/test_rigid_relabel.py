@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from romo_blender.errors import RomoError
-from romo_blender.rigid_relabel import RigidParams, rigid_pairs, label_positions, rigid_relabel
+from romo_blender.tracking.rigid_check import RigidParams, rigid_pairs, label_positions, rigid_relabel
 
 # Two rigid bodies of four markers (labels 0-3 and 4-7), 40 cm apart, each turning on its own.
 BODY = np.array([[0, 0, 0], [0.06, 0, 0], [0, 0.08, 0], [0.02, 0.03, 0.07]], np.float32)

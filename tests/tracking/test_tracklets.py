@@ -5,8 +5,8 @@ import pytest
 
 from romo_blender.benchmarks.tracklets import label_confidences, marker_take
 from romo_blender.errors import RomoError
-from romo_blender.tracklet_graph import greedy_matching, pairs_within, pos_radius, sortable_key
-from romo_blender.tracklets import (FIX_NONE, TrackletParams, build_tracklets, fixes_array,
+from romo_blender.tracking.graph import greedy_matching, pairs_within, pos_radius, sortable_key
+from romo_blender.tracking.tracklets import (FIX_NONE, TrackletParams, build_tracklets, fixes_array,
                                     label_tracklets)
 
 
@@ -248,7 +248,7 @@ def test_bad_inputs():
 
 
 def test_chain_ids_across_blocks():
-    from romo_blender.tracklet_graph import chain_ids
+    from romo_blender.tracking.graph import chain_ids
     # Two interleaved chains and a singleton, resolved with tiny blocks.
     pred = np.array([-1, -1, 0, 1, -1, 2, 3, 5, 6], np.int32)
     for block in (2, 3, 100):
@@ -283,7 +283,7 @@ def test_error_bursts_are_not_split():
 
 
 def test_label_predecessors_skip_labels_held_twice():
-    from romo_blender.tracklet_graph import flatten_nodes, label_predecessors
+    from romo_blender.tracking.graph import flatten_nodes, label_predecessors
     nodes = flatten_nodes(np.zeros((4, 3, 3), np.float32))
     labels = np.array([0, 1, 2, 1, 0, -1, 2, 2, 0, 0, 1, 2])
     assert label_predecessors(nodes, labels).tolist() == [-1, -1, -1, 1, 0, -1, -1, -1, 4, 8, -1, -1]
@@ -329,7 +329,7 @@ def test_bench_tracklets_runs_small():
 
 def test_cli_arguments_round_trip():
     import argparse
-    from romo_blender.tracklets import add_tracklet_arguments, tracklet_params_from_args
+    from romo_blender.tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
     parser = argparse.ArgumentParser()
     add_tracklet_arguments(parser)
     assert tracklet_params_from_args(parser.parse_args([])) == TrackletParams()
@@ -350,7 +350,7 @@ def test_cli_arguments_round_trip():
 
 def test_layout_tracklet_defaults_file(tmp_path):
     import json
-    from romo_blender.labelling import tracklet_defaults
+    from romo_blender.labelling.networks import tracklet_defaults
     assert tracklet_defaults("production", str(tmp_path)) == TrackletParams()  # no file: the class defaults
     path = tmp_path / "cmu41_tracklets.json"
     path.write_text(json.dumps({"layout": "cmu41", "params": {"th_fet": 0.5, "lambda_fet": 0.1}}))
@@ -368,7 +368,7 @@ def test_layout_tracklet_defaults_file(tmp_path):
 def test_sweep_writes_the_best_point_as_defaults(tmp_path):
     from types import SimpleNamespace
     from romo_blender.evaluation.sweep import GRID, write_defaults
-    from romo_blender.labelling import tracklet_defaults
+    from romo_blender.labelling.networks import tracklet_defaults
     args = SimpleNamespace(models=str(tmp_path), noise="grab", seeds="2000-2001", frames=100, acro=0.2, **GRID)
     best = {"lambda_fet": 0.4, "th_pos": 0.08, "th_fet": 1.0, "q": 1.0, "window": 4, "rigid_release": 0.01,
             "rigid_accept": 0.004, "objective": 99.0}

@@ -12,7 +12,7 @@ from typing import List
 
 import numpy as np
 
-from ..errors import RomoError
+from ...errors import RomoError
 from ..skeleton import JOINT_INDEX, JOINT_NAMES
 
 PARTS = ("body", "left_hand", "right_hand")
