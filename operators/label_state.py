@@ -12,15 +12,16 @@ import os
 import bpy
 import numpy as np
 
+from ..romo_blender.body.layouts import load_layout
+from ..romo_blender.constants import LAYOUT_DIR, UNSURE
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.label_edits import label_stats, new_fixes
 from ..romo_blender.labelling.labelled_take import assemble
-from ..romo_blender.body.layouts import LAYOUT_DIR, load_layout
 from .markers import create_markers
 from .take_store import (capture_for_collection, load_array, stage_collection, store_array, take_collection,
                          take_frames)
 
-LOW_CONFIDENCE = 0.5
+LOW_CONFIDENCE = UNSURE
 
 
 class LabelState:

@@ -5,13 +5,14 @@ import bpy
 from bl_operators.presets import AddPresetBase
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..romo_blender.body.layouts import available_layouts
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..romo_blender.body.layouts import available_layouts
-from ..romo_blender.solving.solve import OUTLIER_M
+from ..romo_blender.solving.params import SolveParams
 from ..romo_blender.tracking.tracklets import TrackletParams
 
 _DEFAULTS = TrackletParams()
+_SOLVE = SolveParams()
 
 
 def _layout_items(_self, _context):
@@ -88,18 +89,18 @@ class StepSettings:
         name="Null Below", default=DEFAULT_NULL_THRESHOLD, min=0.0, max=1.0, subtype="FACTOR",
         description="A point whose best label confidence is below this stays unlabelled")
     max_fill_gap: IntProperty(
-        name="Max Fill Gap", default=60, min=0, soft_max=600,
+        name="Max Fill Gap", default=_SOLVE.max_fill_gap, min=0, soft_max=600,
         description="Gaps longer than this many frames are left open instead of filled before solving")
     outlier_distance: FloatProperty(
-        name="Outlier Distance", default=OUTLIER_M, min=0.0, soft_max=0.3, unit="LENGTH",
+        name="Outlier Distance", default=_SOLVE.outlier_distance, min=0.0, soft_max=0.3, unit="LENGTH",
         description="A labelled marker further than this from where the solved skeleton puts it is taken "
                     "for a mislabel: the solve leaves it out and solves its frames again (0 = off)")
     repair_flips: BoolProperty(
-        name="Repair Flips", default=True,
+        name="Repair Flips", default=_SOLVE.repair_flips,
         description="Replace short rotation flips of the per-frame solve (a joint turning faster than "
                     "2400 deg/s and back within 0.35 s) by interpolating their neighbours, then fit to the markers")
     finger_hinges: BoolProperty(
-        name="Finger Hinges", default=False,
+        name="Finger Hinges", default=_SOLVE.finger_hinges,
         description="Finger joints turn only as hands do: knuckles bend and spread without turning about "
                     "the bone, the middle and end joints are hinges (for clean hand data: on noisy hands "
                     "the hinged fingers jump more often)")
@@ -115,8 +116,8 @@ class StepSettings:
 # Names copied from the preferences into a scene by "Reset to Defaults".
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept")
-STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + \
-    ("null_threshold", "max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")
+SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")  # SolveParams fields
+STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 
 
 class RomoSettings(StepSettings, bpy.types.PropertyGroup):
@@ -130,6 +131,9 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
         params = TrackletParams(**{name: getattr(self, name) for name in TRACKLET_SETTINGS})
         params.check()
         return params
+
+    def solve_params(self) -> SolveParams:
+        return SolveParams(**{name: getattr(self, name) for name in SOLVE_SETTINGS})
 
 
 def addon_package() -> str:

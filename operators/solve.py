@@ -56,16 +56,11 @@ class SolveJob(JobOperator):
         self._markers = stage_capture(self._take, "labelled", raw)
         if self._markers is None or self._markers.n_points == 0:
             raise RomoError(f"take '{self._take.name}' has no labelled markers")
-        self._max_gap = context.scene.romo.max_fill_gap
-        self._repair_flips = context.scene.romo.repair_flips
-        self._finger_hinges = context.scene.romo.finger_hinges
-        self._outlier_m = context.scene.romo.outlier_distance
+        self._params = context.scene.romo.solve_params()
 
     def job(self, context):
         # a cancel stops the worker at the next stage boundary, before any Blender data
-        return threaded(solve_capture, self._markers, self._layout, max_gap=self._max_gap,
-                        repair_flips=self._repair_flips, outlier_m=self._outlier_m,
-                        anatomical=self._finger_hinges)
+        return threaded(solve_capture, self._markers, self._layout, self._params)
 
     def apply(self, context, result):
         return write_solve(self._take, self._layout, result)

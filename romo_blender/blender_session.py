@@ -9,8 +9,9 @@ import os
 import sys
 import tempfile
 
+from .constants import REPO_ROOT
+
 EXTENSION_ID = "romo"
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def import_bpy(user_resources=None):

@@ -8,8 +8,7 @@ import tempfile
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
+from romo_blender.constants import REPO_ROOT as ROOT, SHARED_DATA
 
 # bpy reads this once, at import: point it at a private folder before any test imports bpy.
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="romo_test_user_"))

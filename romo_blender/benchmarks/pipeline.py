@@ -20,6 +20,7 @@ def run(report: dict, args) -> None:
     from ..labelling.labelled_take import assemble
     from ..labelling.networks import label_capture
     from ..body.layouts import load_layout
+    from ..evaluation.solve import EVAL_SOLVE
     from ..solving.solve import solve_capture
 
     layout = load_layout("production")
@@ -38,7 +39,7 @@ def run(report: dict, args) -> None:
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
     t = time.perf_counter()
-    solved = solve_capture(markers, layout)
+    solved = solve_capture(markers, layout, EVAL_SOLVE)
     report["solve_fps"] = T / (time.perf_counter() - t)
     from ..solving.baseline import fit_take
     n = min(T, 240)  # the optimiser is slow: a slice, reported per frame

@@ -16,7 +16,7 @@ from typing import List
 
 import numpy as np
 
-from ..solving.hybrid_ik import continuous_quaternions, matrix_to_quaternion
+from .rotations import continuous_quaternions, matrix_to_quaternion
 from .skeleton import Skeleton, bone_axes
 
 MIN_BONE = 0.02  # metres: shorter bones are hard to select in the viewport

@@ -1,12 +1,18 @@
-"""Rotation helpers, vectorised over any leading shape ``[..., 3]`` / ``[..., 3, 3]``.
+"""Rotation maths in one place, vectorised over any leading shape ``[..., 3]`` / ``[..., 3, 3]``
+/ ``[..., 4]``: rotation vectors, matrices, Kabsch fits and quaternions.
 
 Rotation matrices act on column vectors (``v' = R @ v``). A rotation vector
-(axis-angle) is the unit axis times the angle in radians, right-handed.
+(axis-angle) is the unit axis times the angle in radians, right-handed. Quaternions are
+(w, x, y, z), as Blender's ``rotation_quaternion``.
 """
+
+from typing import Optional
 
 import numpy as np
 
 _EPS = 1e-9
+# BVH (Y up, subject facing +Z, left +X) -> Blender (Z up, facing -Y, left +X).
+Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -104,3 +110,116 @@ def euler_to_matrix(angles: np.ndarray, order: str) -> np.ndarray:
 def yaw_matrix(yaw: np.ndarray) -> np.ndarray:
     """Rotation about +Z (Blender's vertical) by ``yaw`` radians."""
     return axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.asarray(yaw, dtype=np.float64))
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
+    """Rotations R [..., 3, 3] minimising sum_k w_k |R src_k - dst_k|^2 (no translation).
+
+    src, dst [..., K, 3]; src may be [K, 3] shared by all. Proper rotations only (det +1).
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if weights is not None:
+        dst = dst * np.asarray(weights, dtype=np.float64)[..., None]
+    H = np.einsum("...ki,...kj->...ij", dst, np.broadcast_to(src, dst.shape))  # sum d s^T
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d = np.where(d == 0, 1.0, d)
+    U = U.copy()
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+def rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
+    """Geodesic angle (degrees) between rotations, [...]."""
+    Rd = np.swapaxes(R_est, -1, -2) @ R_true
+    c = np.clip((np.trace(Rd, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.degrees(np.arccos(c))
+
+
+# ---------------------------------------------------------------- quaternions (w, x, y, z)
+
+MEDIAN_CHUNK = 2048  # frames per median block (memory: MEDIAN_CHUNK x joints x 4 x window)
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """[..., 3, 3] -> [..., 4] unit quaternions (w, x, y, z) with w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    # Shepperd: pick the largest of 4w^2, 4x^2, 4y^2, 4z^2 for stability
+    cand = np.stack([tr, m00 - m11 - m22, m11 - m00 - m22, m22 - m00 - m11], -1)
+    k = np.argmax(cand, -1)
+    q = np.empty(R.shape[:-2] + (4,))
+    s = np.sqrt(np.maximum(1.0 + np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-12)) * 2.0
+    r10, r01 = R[..., 1, 0], R[..., 0, 1]
+    r20, r02 = R[..., 2, 0], R[..., 0, 2]
+    r21, r12 = R[..., 2, 1], R[..., 1, 2]
+    opts = [
+        np.stack([0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1),
+        np.stack([(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s], -1),
+        np.stack([(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s], -1),
+        np.stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s], -1),
+    ]
+    for i in range(4):
+        q = np.where((k == i)[..., None], opts[i], q)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """Flip signs along the time axis (axis 0) so consecutive keys interpolate the short way
+    (Blender interpolates quaternion fcurves component-wise)."""
+    q = np.array(q, dtype=np.float64, copy=True)
+    if len(q) < 2:
+        return q
+    dots = np.sum(q[1:] * q[:-1], -1)
+    sign = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    q[1:] *= sign[..., None]
+    return q
+
+
+def unit(q):
+    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle in degrees between unit quaternions a and b [..., 4] (either sign of each)."""
+    return np.degrees(2 * np.arccos(np.abs(np.sum(a * b, -1)).clip(0, 1)))
+
+
+def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
+    """Component-wise running median (odd ``window``, edges repeated) of quaternions
+    [T, J, 4] already sign-aligned along time (``continuous_quaternions``), renormalised: a robust
+    reference pose per frame."""
+    r = window // 2
+    pad = np.concatenate([np.repeat(q[:1], r, 0), q, np.repeat(q[-1:], r, 0)])
+    out = np.empty_like(q)
+    for a in range(0, len(q), MEDIAN_CHUNK):
+        b = min(len(q), a + MEDIAN_CHUNK)
+        win = np.lib.stride_tricks.sliding_window_view(pad[a:b + 2 * r], window, axis=0)
+        out[a:b] = np.median(win, axis=-1)
+    return unit(out)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of unit quaternions [..., 4] by fractions t [...]."""
+    d = np.sum(q0 * q1, -1)
+    q1 = np.where(d[..., None] < 0, -q1, q1)
+    d = np.abs(d).clip(-1, 1)
+    th = np.arccos(d)
+    s = np.sin(th)
+    small = s < 1e-6
+    w0 = np.where(small, 1 - t, np.sin((1 - t) * th) / np.where(small, 1, s))
+    w1 = np.where(small, t, np.sin(t * th) / np.where(small, 1, s))
+    return unit(w0[..., None] * q0 + w1[..., None] * q1)

@@ -13,9 +13,13 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+from dataclasses import asdict
+
 from ..errors import RomoError, stdout_to_stderr
 from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..solving.solve import OUTLIER_M
+from ..solving.params import SolveParams
+
+_SOLVE = SolveParams()
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
 
@@ -32,63 +36,52 @@ def add_arguments(p):
     add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
                    help="labels less confident than this (0-1) are left unlabelled")
-    p.add_argument("--max-fill-gap", type=int, default=60, help="longest gap filled before solving (frames)")
+    p.add_argument("--max-fill-gap", type=int, default=_SOLVE.max_fill_gap,
+                   help="longest gap filled before solving (frames)")
     p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only in their anatomical axes (default: every axis free)")
-    p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
+    p.add_argument("--outlier-distance", type=float, default=_SOLVE.outlier_distance, metavar="M",
                    help=f"labelled markers further than this (m) from the solve are left out as mislabels "
-                        f"(default {OUTLIER_M}; 0 = off)")
+                        f"(default {_SOLVE.outlier_distance}; 0 = off)")
 
 
 def take_name(path):
     return os.path.splitext(os.path.basename(path))[0]
 
 
-def label_and_solve(path, outdir, options):
-    """The Blender-free pipeline for one take; returns its report and the results
-    (layout, labels, confidence, tracklet ids, solve or None) for the .blend."""
+def write_outputs(path, outdir, options):
+    """The take through the pipeline, its files written as each stage finishes: the labelled
+    C3D, then the BVH and the quality image; returns its report and the TakeResult."""
     import numpy as np
 
-    from ..io.c3d_io import read_c3d, write_c3d
-    from ..labelling.labelled_take import assemble, drop_unsure, with_unlabelled
-    from ..labelling.networks import label_capture
-    from ..body.layouts import load_layout
+    from ..io.c3d_io import write_c3d
+    from ..labelling.labelled_take import with_unlabelled
+    from ..pipeline import process_take
 
     name = take_name(path)
-    timings = {}
-    t = time.perf_counter()
-    raw = read_c3d(path)
-    timings["read_s"] = time.perf_counter() - t
-    layout = load_layout(options["layout"])
-    t = time.perf_counter()
-    result = label_capture(raw, layout, per_frame=options["per_frame"], tracklet_params=options["params"])
-    timings["label_s"] = time.perf_counter() - t
-    labels = drop_unsure(result.labels, result.confidence, options["null_threshold"])
-    take = assemble(raw, labels, layout.names, result.confidence)
     out_c3d = os.path.join(outdir, f"{name}.labelled.c3d")
-    markers = take.markers
-    markers.name = name
-    write_c3d(with_unlabelled(markers, take.unlabelled), out_c3d)
-    present = np.isfinite(markers.positions[..., 0])
-    res = None
+
+    def labelled(result):
+        result.take.markers.name = name
+        write_c3d(with_unlabelled(result.take.markers, result.take.unlabelled), out_c3d)
+
+    result = process_take(path, options["layout"], options["params"], options["solve"],
+                          per_frame=options["per_frame"], null_threshold=options["null_threshold"],
+                          solve=not options["no_solve"], on_labelled=labelled)
+    raw, layout, take, res = result.raw, result.layout, result.take, result.solved
+    present = result.present
     report = {
         "take": name, "input": path, "frames": raw.n_frames, "frame_rate": raw.frame_rate,
         "raw_points": raw.n_points, "layout": layout.name,
         "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
-        "markers_present_percent": round(100 * float(present.mean()), 3),
+        "markers_present_percent": result.markers_present_percent(),
         "mean_confidence": round(float(np.nanmean(take.confidence)), 4) if present.any() else None,
         "unlabelled_trajectories": take.unlabelled.n_points,
     }
-    if not options["no_solve"]:
+    if res is not None:
         from ..io.bvh_write import write_bvh
-        from ..solving.solve import flip_frames, marker_residuals, solve_capture
-        t = time.perf_counter()
-        res = solve_capture(markers, layout, max_gap=options["max_fill_gap"],
-                            repair_flips=options.get("repair_flips", True),
-                            anatomical=options.get("finger_hinges", False),
-                            outlier_m=options.get("outlier_m", OUTLIER_M))
-        timings["solve_s"] = time.perf_counter() - t
+        from ..solving.solve import flip_frames, marker_residuals
         out_bvh = os.path.join(outdir, f"{name}.bvh")
         write_bvh(out_bvh, res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
         resid = marker_residuals(res, layout)
@@ -107,9 +100,9 @@ def label_and_solve(path, outdir, options):
                                              shown, filled, take.confidence)
     truth_path = os.path.splitext(path)[0] + ".truth.npz"
     if os.path.isfile(truth_path):  # a synthetic take: score against its ground truth
-        report["truth_metrics"] = truth_metrics(truth_path, raw, labels, layout, res)
-    report["timings"] = {k: round(v, 3) for k, v in timings.items()}
-    return report, (layout, labels, result.confidence, result.tracklet_ids, res)
+        report["truth_metrics"] = truth_metrics(truth_path, raw, result.labels, layout, res)
+    report["timings"] = {k: round(v, 3) for k, v in result.timings.items()}
+    return report, result
 
 
 def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
@@ -126,52 +119,22 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
     out = {k: (round(v, 3) if isinstance(v, float) else v)
            for k, v in metrics(np.where(true >= 0, true, -1)[vis], labels[vis], layout).items()}
     if solved is not None:
-        from ..evaluation.solve import _summary, pose_errors
+        from ..evaluation.solve import pose_errors, pose_summary
         errors = pose_errors(solved.local_rot, solved.joint_positions, truth)
-        out.update({k: round(v, 3) for k, v in _summary(*errors).items()})
+        out.update({k: round(v, 3) for k, v in pose_summary(*errors).items()})
     return out
 
 
-def build_blend(path, outdir, options, layout, labels, confidence, tracklet_ids, solved) -> dict:
-    """The take in Blender from the results already computed (no second labelling):
-    the add-on's import operator, then its own label and solve writers."""
-    from ..blender_session import addon_module, empty_scene, import_bpy
+def build_blend(path, outdir, options, result) -> dict:
+    """The take in Blender from the results already computed (no second labelling): the
+    add-on's own scene builder, handed names and arrays (it has its own copy of the core)."""
+    from ..blender_session import addon_module
 
-    bpy = import_bpy()
-    label_state = addon_module("operators.label_state")
-    solve_op = addon_module("operators.solve")
-    take_store = addon_module("operators.take_store")
-    # The add-on has its own copy of the core: hand it names and arrays, not our objects.
-    layout = addon_module("romo_blender.layouts").load_layout(options["layout"])
-    empty_scene()
-    if bpy.ops.romo.import_c3d(filepath=os.path.abspath(path)) != {"FINISHED"}:
-        raise RomoError("Blender import did not finish", path)
-    take = take_store.take_collection(bpy.context)
-    raw = take_store.capture_for_collection(take)
-    settings = bpy.context.scene.romo  # so Re-label in the .blend uses the same settings
-    if layout.name in _builtin_layouts():
-        settings.layout = layout.name
-    else:
-        settings.layout, settings.layout_file = "CUSTOM", os.path.abspath(options["layout"])
-    p = options["params"]
-    settings.lambda_fet, settings.th_pos, settings.th_fet, settings.q, settings.window = (
-        p.lambda_fet, p.th_pos, p.th_fet, p.q, p.window)
-    settings.null_threshold, settings.max_fill_gap = options["null_threshold"], options["max_fill_gap"]
-    settings.repair_flips = options.get("repair_flips", True)
-    settings.finger_hinges = options.get("finger_hinges", False)
-    settings.outlier_distance = options.get("outlier_m", OUTLIER_M)
-    state = label_state.LabelState(take, layout, raw, labels, confidence, None, tracklet_ids)
-    state.rebuild(bpy.context)
-    if solved is not None:
-        solve_op.write_solve(take, layout, solved)
     blend = os.path.abspath(os.path.join(outdir, f"{take_name(path)}.blend"))
-    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    addon_module("operators.blend_file").build_blend(
+        os.path.abspath(path), blend, options["layout"], asdict(options["params"]), asdict(options["solve"]),
+        options["null_threshold"], result.labels, result.confidence, result.tracklet_ids, result.solved)
     return {"blend": blend}
-
-
-def _builtin_layouts():
-    from ..body.layouts import available_layouts
-    return available_layouts()
 
 
 def process_one(path, outdir, options) -> dict:
@@ -180,10 +143,10 @@ def process_one(path, outdir, options) -> dict:
             raise RomoError("file not found", path)
         if os.path.abspath(os.path.dirname(path)) == os.path.abspath(outdir) and path.endswith(".labelled.c3d"):
             raise RomoError("this is an output of process; pick the original take", path)
-        report, results = label_and_solve(path, outdir, options)
+        report, result = write_outputs(path, outdir, options)
         if options["blend"]:
             with stdout_to_stderr():  # Blender's report lines stay off the JSON output
-                report.update(build_blend(path, outdir, options, *results))
+                report.update(build_blend(path, outdir, options, result))
         with open(os.path.join(outdir, f"{take_name(path)}.report.json"), "w") as fh:
             json.dump(report, fh, indent=2)
         stale = os.path.join(outdir, f"{take_name(path)}.error.txt")
@@ -220,11 +183,11 @@ def run(args) -> int:
     from ..tracking.tracklets import tracklet_params_from_args
     layout = load_layout(args.layout)  # a bad layout is one error up front, not one per take
     params = tracklet_params_from_args(args, tracklet_defaults(layout))
+    solve = SolveParams(max_fill_gap=args.max_fill_gap, repair_flips=not args.no_flip_repair,
+                        finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance)
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
-               "blend": args.blend, "params": params, "max_fill_gap": args.max_fill_gap,
-               "null_threshold": args.null_threshold, "repair_flips": not args.no_flip_repair,
-               "finger_hinges": args.finger_hinges,
-               "outlier_m": args.outlier_distance}
+               "blend": args.blend, "params": params, "solve": solve,
+               "null_threshold": args.null_threshold}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

@@ -5,7 +5,9 @@ import os
 import numpy as np
 
 from ..errors import RomoError
-from ..solving.solve import OUTLIER_M
+from ..solving.params import SolveParams
+
+_SOLVE = SolveParams()
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -14,6 +16,7 @@ def add_arguments(p):
     p.add_argument("input", metavar="LABELLED.c3d", help="labelled C3D (marker names of the layout)")
     p.add_argument("-o", "--output", required=True, metavar="TAKE.bvh", help="BVH file to write")
     p.add_argument("--layout", default="production", help="marker layout name or .toml (default production)")
+    # this command's flag and default predate SolveParams (max_fill_gap, 60): kept for its users
     p.add_argument("--max-gap", type=int, default=200, help="longest gap (frames) to fill (default 200)")
     p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
     p.add_argument("--no-fk-correction", action="store_true",
@@ -23,9 +26,9 @@ def add_arguments(p):
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
                         "other finger joints hinges (default: every axis free)")
-    p.add_argument("--outlier-distance", type=float, default=OUTLIER_M, metavar="M",
+    p.add_argument("--outlier-distance", type=float, default=_SOLVE.outlier_distance, metavar="M",
                    help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
-                        f"left out and its frames solved again (default {OUTLIER_M}; 0 = off)")
+                        f"left out and its frames solved again (default {_SOLVE.outlier_distance}; 0 = off)")
     p.add_argument("--units", default="cm", choices=["m", "cm", "mm"], help="BVH units (default cm)")
     p.add_argument("--z-up", action="store_true", help="keep Blender's Z-up axes in the BVH (default Y up)")
     p.add_argument("--npz", metavar="FILE.npz", help="also save the solve (root, quaternions w,x,y,z, offsets, "
@@ -54,10 +57,10 @@ def run(args) -> int:
         raise RomoError("output must end in .bvh", out)
     layout = load_layout(args.layout)
     cap = read_c3d(args.input)
-    res = solve_capture(cap, layout, fill=not args.no_fill, max_gap=args.max_gap,
-                        fk_correction=not args.no_fk_correction, model_dir=args.models,
-                        repair_flips=not args.no_flip_repair, outlier_m=args.outlier_distance,
-                        anatomical=args.finger_hinges)
+    params = SolveParams(max_fill_gap=args.max_gap, repair_flips=not args.no_flip_repair,
+                         finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
+                         fill=not args.no_fill, fk_correction=not args.no_fk_correction)
+    res = solve_capture(cap, layout, params, model_dir=args.models)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:
         save_npz(args.npz, res)

@@ -8,7 +8,8 @@ from ..io.c3d_io import write_c3d
 from ..errors import RomoError
 from ..body.layouts import available_layouts, load_layout
 from ..synth.motion import ACTIVITIES, procedural_motion
-from ..synth.takes import NOISE_PRESETS, generate_take, sample_subject
+from ..body.subject import sample_subject
+from ..synth.takes import NOISE_PRESETS, generate_take
 
 HELP = "generate a synthetic unlabelled C3D take and its ground truth (.truth.npz)"
 

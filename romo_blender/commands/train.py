@@ -66,16 +66,13 @@ def _shares(text, n, flag, form):
 
 
 def run_label(args) -> int:
-    try:
-        import torch  # only the training command needs it
-    except ImportError:
-        raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
-    from ..labelling.networks import SINGLE, stages
+    from ..training import import_torch
+    import_torch(args.threads)
     from ..body.layouts import load_layout
+    from ..labelling.networks import SINGLE, stages
     from ..synth.motion import acro_weights
     from ..training.label import train_stage
 
-    torch.set_num_threads(max(1, args.threads))
     layout = load_layout(args.layout)
     wanted = stages(layout) if args.stages == "all" else [s.strip() for s in args.stages.split(",")]
     for s in wanted:

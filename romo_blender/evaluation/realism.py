@@ -137,7 +137,8 @@ def _measured(take, rng):
 
 
 def generated_markers(layout, n_takes, frames, seed, bvh_files=()):
-    from ..synth.takes import generate_take, sample_subject
+    from ..body.subject import sample_subject
+    from ..synth.takes import generate_take
     takes = []
     rng = np.random.default_rng(seed)
     for k in range(n_takes):

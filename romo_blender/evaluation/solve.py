@@ -19,7 +19,10 @@ import time
 
 import numpy as np
 
+from ..constants import SHARED_DATA
 from ..errors import RomoError
+from ..solving.params import SolveParams
+from ..synth.takes import NoiseConfig
 
 HELP = "solver accuracy: MPJPE/MPJRE on synthetic takes, jitter table, real-C3D residuals and flips"
 
@@ -30,8 +33,10 @@ JITTER_LEVELS = ("0", "0.2", "0.5", "1.0")
 # calibration would give: the floor of what placement leaves unobservable; not a method)
 METHODS = ("solve", "hybrid", "no_fk", "baseline")
 CALIBRATED = "calibrated"
-REAL_C3D = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
-    __file__))))), "shared", "data", "c3d", "real", "cmu_85_02.c3d")
+REAL_C3D = os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d")
+# The evaluation fills every gap the generator makes (NoiseConfig.max_gap, 200 frames), as its
+# numbers were measured; process and the sidebar fill SolveParams().max_fill_gap.
+EVAL_SOLVE = SolveParams(max_fill_gap=NoiseConfig.max_gap)
 
 
 def add_arguments(p):
@@ -77,8 +82,7 @@ def pose_errors(local_rot, joint_pos, truth):
     """(position error cm [T, J], rotation error deg [T, J], wrist-relative position error
     cm [T, J]: each hand joint's offset from its wrist against the truth's, so the body's
     wrist error is left out; body joints 0)."""
-    from ..solving.hybrid_ik import rotation_error_deg
-    from ..body.rotations import rotvec_to_matrix
+    from ..body.rotations import rotation_error_deg, rotvec_to_matrix
     tp = truth["joint_positions"]
     e_pos = np.linalg.norm(joint_pos - tp, axis=-1) * 100.0
     e_rot = rotation_error_deg(local_rot, rotvec_to_matrix(truth["local_rotvecs"].astype(np.float64)))
@@ -87,7 +91,7 @@ def pose_errors(local_rot, joint_pos, truth):
     return e_pos, e_rot, e_rel
 
 
-def _summary(e_pos, e_rot, e_rel):
+def pose_summary(e_pos, e_rot, e_rel):
     from ..body.skeleton import N_BODY
     return {"body_mpjpe_cm": float(e_pos[:, :N_BODY].mean()), "hand_mpjpe_cm": float(e_pos[:, N_BODY:].mean()),
             "body_mpjre_deg": float(e_rot[:, :N_BODY].mean()), "hand_mpjre_deg": float(e_rot[:, N_BODY:].mean()),
@@ -101,7 +105,7 @@ def filled_truth_markers(take, layout):
     from ..solving.gap_fill import fill_markers
     X = labelled_truth_markers(take)
     meas = np.isfinite(X).all(-1)
-    Xf, _, _ = fill_markers(X, layout, measured=meas)
+    Xf, _, _ = fill_markers(X, layout, measured=meas, max_fill_gap=EVAL_SOLVE.max_fill_gap)
     return X, meas, Xf, np.isfinite(Xf).all(-1)
 
 
@@ -144,7 +148,7 @@ def acrobatic(layout, model, share, n_takes, frames, seed):
         for a, e in zip(errors, pose_errors(r.local_rot, r.joint_positions, take.truth)):
             a.append(e)
         flips.append(flip_frames(r))
-    return {**_summary(*(np.concatenate(a) for a in errors)), "flip_frames_per_take": float(np.mean(flips))}
+    return {**pose_summary(*(np.concatenate(a) for a in errors)), "flip_frames_per_take": float(np.mean(flips))}
 
 
 def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
@@ -159,7 +163,7 @@ def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
                 a.append(e)
             secs[m] += s
         n += frames
-    out = {m: _summary(*(np.concatenate(a) for a in acc[m])) for m in methods}
+    out = {m: pose_summary(*(np.concatenate(a) for a in acc[m])) for m in methods}
     for m in methods:
         out[m]["frames_per_s"] = n / max(secs[m], 1e-9)
     if log:
@@ -174,7 +178,7 @@ def real_metrics(path, layout_name, model_dir=None):
     from ..io.c3d_io import read_c3d
     from ..solving.solve import solve_capture
     cap = read_c3d(path)
-    res = solve_capture(cap, layout_name, model_dir=model_dir)
+    res = solve_capture(cap, layout_name, EVAL_SOLVE, model_dir=model_dir)
     return _real_summary(res, layout_name)
 
 
@@ -202,16 +206,11 @@ def _real_summary(res, layout_name):
 
 def chain_metrics(path, layout_name):
     """Raw C3D through the project's labeller and tracklets, then fill and solve."""
-    import tempfile
-
-    from ..commands.process import label_and_solve
     from ..labelling.networks import tracklet_defaults
-    with tempfile.TemporaryDirectory() as tmp:
-        report, (_, _, _, _, res) = label_and_solve(path, tmp, {
-            "layout": layout_name, "per_frame": False, "params": tracklet_defaults(layout_name), "no_solve": False,
-            "null_threshold": 0.0, "max_fill_gap": 200})
-    out = _real_summary(res, layout_name)
-    out["chain_markers_present_percent"] = report.get("markers_present_percent")
+    from ..pipeline import process_take
+    take = process_take(path, layout_name, tracklet_defaults(layout_name), EVAL_SOLVE, null_threshold=0.0)
+    out = _real_summary(take.solved, layout_name)
+    out["chain_markers_present_percent"] = take.markers_present_percent()
     return out
 
 

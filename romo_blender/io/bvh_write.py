@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..synth.bvh_motion import Y_UP_TO_Z_UP
+from ..body.rotations import Y_UP_TO_Z_UP
 from ..errors import RomoError
 from ..body.skeleton import Skeleton
 

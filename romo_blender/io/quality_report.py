@@ -12,6 +12,8 @@ from typing import List, Optional
 
 import numpy as np
 
+from ..constants import REFERENCE_RATE, UNSURE
+
 COLOURS = {
     "measured": (60, 170, 75),
     "filled": (60, 110, 220),
@@ -39,7 +41,7 @@ def write_png(path, rgb: np.ndarray) -> None:
         fh.write(png)
 
 
-def sample_states(present, filled=None, confidence=None, low: float = 0.5) -> np.ndarray:
+def sample_states(present, filled=None, confidence=None, low: float = UNSURE) -> np.ndarray:
     """int [frames, markers] index into COLOURS' order."""
     present = np.asarray(present, dtype=bool)
     T, M = present.shape
@@ -77,8 +79,8 @@ def timeline_image(state: np.ndarray) -> np.ndarray:
     return img
 
 
-def take_report(names: List[str], present, filled=None, confidence=None, low: float = 0.5,
-                frame_rate: float = 120.0) -> dict:
+def take_report(names: List[str], present, filled=None, confidence=None, low: float = UNSURE,
+                frame_rate: float = REFERENCE_RATE) -> dict:
     """Per-marker numbers: present / filled / low-confidence percent and longest gap (frames)."""
     state = sample_states(present, filled, confidence, low)
     keys = list(COLOURS)
@@ -100,6 +102,6 @@ def take_report(names: List[str], present, filled=None, confidence=None, low: fl
             "legend": {k: "rgb(%d,%d,%d)" % v for k, v in COLOURS.items()}}
 
 
-def write_report_png(path, present, filled=None, confidence=None, low: float = 0.5) -> Optional[str]:
+def write_report_png(path, present, filled=None, confidence=None, low: float = UNSURE) -> Optional[str]:
     write_png(path, timeline_image(sample_states(present, filled, confidence, low)))
     return str(path)

@@ -11,8 +11,8 @@ network's labelling fits clearly better (``labelling.label_capture``).
 
 import numpy as np
 
-from ..solving.flip_repair import aligned_in_time, angle_deg, median_rotations, unit
-from ..solving.hybrid_ik import matrix_to_quaternion, quaternion_to_matrix
+from ..body.rotations import (angle_deg, continuous_quaternions, matrix_to_quaternion, median_rotations,
+                              quaternion_to_matrix, unit)
 
 WINDOW_S = 0.3  # median window: runs of wrong frames up to ~0.15 s are outvoted
 # a frame's relabelling with the median keeps its labels unless it fits this much worse than
@@ -34,7 +34,7 @@ def alignment_outliers(rotations: np.ndarray, present: np.ndarray, frame_rate: f
     idx = np.flatnonzero(present)  # frames without points have no alignment: left out
     if len(idx) < window:
         return bad, median
-    q = aligned_in_time(unit(matrix_to_quaternion(np.asarray(rotations, np.float64)[idx])))
+    q = continuous_quaternions(unit(matrix_to_quaternion(np.asarray(rotations, np.float64)[idx])))
     med = median_rotations(q[:, None], window)[:, 0]
     bad[idx] = angle_deg(q, med) > max_jump_deg
     median[idx] = quaternion_to_matrix(med)

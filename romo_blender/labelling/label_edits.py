@@ -13,6 +13,7 @@ from typing import List
 
 import numpy as np
 
+from ..constants import UNSURE
 from ..errors import RomoError
 from ..tracking.tracklets import FIX_NONE
 
@@ -107,7 +108,7 @@ class LabelStats:
     problem_frames: np.ndarray  # frame indices: missing after being seen, or low confidence
 
 
-def label_stats(labels, confidence, names: List[str], low: float = 0.5) -> List[LabelStats]:
+def label_stats(labels, confidence, names: List[str], low: float = UNSURE) -> List[LabelStats]:
     """Per layout marker: how present and how sure, and where to look."""
     out = []
     T = labels.shape[0]

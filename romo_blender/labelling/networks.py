@@ -28,11 +28,11 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from ..constants import MODEL_DIR
 from ..errors import RomoError
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 from ..body.layouts import Layout, load_layout
 
-MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
 HEADINGS = 4  # heading candidates tried per frame by heading-frame models (see label_frames)

@@ -17,9 +17,8 @@ from typing import Optional, Tuple
 import numpy as np
 
 from ..blas import single_thread_blas
-from .hybrid_ik import kabsch
 from ..body.layouts import Layout, load_layout
-from ..body.rotations import rotvec_to_matrix, skew
+from ..body.rotations import kabsch, rotvec_to_matrix, skew
 from ..body.skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
 
 
@@ -182,7 +181,7 @@ def fit_take(markers: np.ndarray, visible: np.ndarray, layout, skel: Skeleton,
     W = np.asarray(visible, dtype=np.float64)
     joints = np.asarray(layout.joints)
     if marker_offsets is None:
-        from ..synth.takes import place_markers
+        from ..body.subject import place_markers
         mo = place_markers(layout, skel)
     else:
         mo = np.asarray(marker_offsets, dtype=np.float64)

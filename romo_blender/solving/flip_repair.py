@@ -21,55 +21,11 @@ its window's median).
 
 import numpy as np
 
+from ..body.rotations import angle_deg, continuous_quaternions, median_rotations, slerp, unit
+
 WINDOW_S = 0.35  # median window: spikes up to ~20 frames at 120 Hz are found
 MAX_DEVIATION_DEG = 30.0  # a frame this far from its window's median may be a spike...
 MAX_TURN_DEG_S = 2400.0  # ...if its run holds a turn faster than joints turn (20 deg per 120 Hz frame)
-CHUNK = 2048  # frames per median block (memory: CHUNK x joints x 4 x window)
-
-
-def unit(q):
-    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
-
-
-def aligned_in_time(q):
-    """Signs flipped along time so consecutive quaternions lie in one hemisphere."""
-    q = np.array(q, dtype=np.float64, copy=True)
-    if len(q) > 1:
-        sign = np.cumprod(np.where(np.sum(q[1:] * q[:-1], -1) < 0, -1.0, 1.0), axis=0)
-        q[1:] *= sign[..., None]
-    return q
-
-
-def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle in degrees between unit quaternions a and b [..., 4] (either sign of each)."""
-    return np.degrees(2 * np.arccos(np.abs(np.sum(a * b, -1)).clip(0, 1)))
-
-
-def median_rotations(q: np.ndarray, window: int) -> np.ndarray:
-    """Component-wise running median (odd ``window``, edges repeated) of quaternions
-    [T, J, 4] already sign-aligned along time (``aligned_in_time``), renormalised: a robust
-    reference pose per frame."""
-    r = window // 2
-    pad = np.concatenate([np.repeat(q[:1], r, 0), q, np.repeat(q[-1:], r, 0)])
-    out = np.empty_like(q)
-    for a in range(0, len(q), CHUNK):
-        b = min(len(q), a + CHUNK)
-        win = np.lib.stride_tricks.sliding_window_view(pad[a:b + 2 * r], window, axis=0)
-        out[a:b] = np.median(win, axis=-1)
-    return unit(out)
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Spherical interpolation of unit quaternions [..., 4] by fractions t [...]."""
-    d = np.sum(q0 * q1, -1)
-    q1 = np.where(d[..., None] < 0, -q1, q1)
-    d = np.abs(d).clip(-1, 1)
-    th = np.arccos(d)
-    s = np.sin(th)
-    small = s < 1e-6
-    w0 = np.where(small, 1 - t, np.sin((1 - t) * th) / np.where(small, 1, s))
-    w1 = np.where(small, t, np.sin(t * th) / np.where(small, 1, s))
-    return unit(w0[..., None] * q0 + w1[..., None] * q1)
 
 
 def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX_DEVIATION_DEG,
@@ -79,7 +35,7 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
     window = max(3, int(round(window_s * frame_rate)) | 1)
     if T < window:
         return np.zeros(q.shape[:2], bool)
-    q = aligned_in_time(unit(np.asarray(q, dtype=np.float64)))
+    q = continuous_quaternions(unit(np.asarray(q, dtype=np.float64)))
     med = median_rotations(q, window)
     far = angle_deg(q, med) > max_deviation_deg
     turn = np.zeros(far.shape)
@@ -122,7 +78,7 @@ def limit_turns(q: np.ndarray, joints: np.ndarray, frame_rate: float,
     """Quaternions [T, J, 4] where, for the ``joints`` (bool [J]), both frames of every step
     faster than ``max_turn_deg_s`` are replaced by the slerp of the sound frames around them;
     repeated (a repair can leave a fast step at its edges, then the span widens)."""
-    q = aligned_in_time(unit(np.asarray(q, dtype=np.float64)))
+    q = continuous_quaternions(unit(np.asarray(q, dtype=np.float64)))
     joints = np.asarray(joints, bool)
     if len(q) < 3 or not joints.any():
         return q
@@ -134,7 +90,7 @@ def limit_turns(q: np.ndarray, joints: np.ndarray, frame_rate: float,
         bad = np.zeros(q.shape[:2], bool)
         bad[1:] |= fast
         bad[:-1] |= fast
-        q = aligned_in_time(repair_spikes(q, bad))
+        q = continuous_quaternions(repair_spikes(q, bad))
     return q
 
 

@@ -1,6 +1,6 @@
 """Gap filling of labelled markers before solving.
 
-Per gap (a run of missing frames of one marker, at most ``max_gap`` long), the first
+Per gap (a run of missing frames of one marker, at most ``max_fill_gap`` long), the first
 method that applies:
 
 1. ``rigid``: 3 or more donor markers on the same joint (segment), measured over the
@@ -25,11 +25,12 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from ..io.capture import Capture
-from ..errors import RomoError
-from .hybrid_ik import kabsch
 from ..body.layouts import Layout, load_layout
+from ..body.rotations import kabsch
 from ..body.skeleton import PARENTS
+from ..errors import RomoError
+from ..io.capture import Capture
+from .params import MAX_FILL_GAP
 
 METHODS = ("measured", "rigid", "spline", "relational", "pattern")
 RIGID, SPLINE, RELATIONAL, PATTERN = 1, 2, 3, 4
@@ -37,10 +38,10 @@ RIGID, SPLINE, RELATIONAL, PATTERN = 1, 2, 3, 4
 
 @dataclass
 class FillReport:
-    gaps: int = 0  # gaps seen (<= max_gap and longer)
+    gaps: int = 0  # gaps seen (<= max_fill_gap and longer)
     filled: Dict[str, int] = field(default_factory=lambda: {m: 0 for m in METHODS[1:]})  # samples per method
     unfilled_samples: int = 0
-    too_long: int = 0  # gaps over max_gap
+    too_long: int = 0  # gaps over max_fill_gap
 
     def as_dict(self):
         return {"gaps": self.gaps, "too_long": self.too_long, "unfilled_samples": self.unfilled_samples,
@@ -106,7 +107,8 @@ def _neighbour_joints(j):
     return {j, PARENTS[j]} | {c for c, p in enumerate(PARENTS) if p == j}
 
 
-def fill_markers(markers: np.ndarray, layout, measured: Optional[np.ndarray] = None, max_gap: int = 200,
+def fill_markers(markers: np.ndarray, layout, measured: Optional[np.ndarray] = None,
+                 max_fill_gap: int = MAX_FILL_GAP,
                  spline_max: int = 12, min_donors: int = 3) -> Tuple[np.ndarray, np.ndarray, FillReport]:
     """Fill gaps of labelled markers [T, M, 3] (NaN = missing) in layout order.
 
@@ -132,7 +134,7 @@ def fill_markers(markers: np.ndarray, layout, measured: Optional[np.ndarray] = N
     for m in range(M):
         for a, b in runs_of_missing(~finite[:, m]):
             rep.gaps += 1
-            if b - a > max_gap:
+            if b - a > max_fill_gap:
                 rep.too_long += 1
                 rep.unfilled_samples += b - a
                 continue
@@ -201,13 +203,13 @@ def capture_markers(capture: Capture, layout) -> Tuple[np.ndarray, np.ndarray]:
     return X, F
 
 
-def fill_capture(capture: Capture, layout, max_gap: int = 200, spline_max: int = 12,
+def fill_capture(capture: Capture, layout, max_fill_gap: int = MAX_FILL_GAP, spline_max: int = 12,
                  min_donors: int = 3) -> Tuple[Capture, FillReport]:
     """A capture with one column per layout marker (labels in layout order), gaps filled
     and ``filled`` set for every filled sample (pre-filled ones stay flagged)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     X, F = capture_markers(capture, layout)
-    out, method, rep = fill_markers(X, layout, measured=~F, max_gap=max_gap, spline_max=spline_max,
+    out, method, rep = fill_markers(X, layout, measured=~F, max_fill_gap=max_fill_gap, spline_max=spline_max,
                                     min_donors=min_donors)
     filled = F | (method > 0)
     cap = replace(capture, positions=out.astype(np.float32), labels=list(layout.names),

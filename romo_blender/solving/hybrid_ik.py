@@ -31,7 +31,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 from ..errors import RomoError
-from ..body.rotations import rotation_between, rotvec_to_matrix
+from ..body.rotations import kabsch, rotation_between, rotvec_to_matrix
 from ..body.skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
                        project_joint, twist_matrix)
 
@@ -42,24 +42,6 @@ class IKResult:
     local_rot: np.ndarray  # [T, J, 3, 3] local rotations (root: global)
     global_rot: np.ndarray  # [T, J, 3, 3]
     joint_pos: np.ndarray  # [T, J, 3] FK of the solved rotations on the skeleton
-
-
-def kabsch(src: np.ndarray, dst: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
-    """Rotations R [..., 3, 3] minimising sum_k w_k |R src_k - dst_k|^2 (no translation).
-
-    src, dst [..., K, 3]; src may be [K, 3] shared by all. Proper rotations only (det +1).
-    """
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    if weights is not None:
-        dst = dst * np.asarray(weights, dtype=np.float64)[..., None]
-    H = np.einsum("...ki,...kj->...ij", dst, np.broadcast_to(src, dst.shape))  # sum d s^T
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(U @ Vt))
-    d = np.where(d == 0, 1.0, d)
-    U = U.copy()
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
 
 
 def children_of(parents=PARENTS) -> List[List[int]]:
@@ -193,63 +175,6 @@ def skeleton_from_offsets(offsets: np.ndarray, height: Optional[float] = None) -
 def fk(result_local: np.ndarray, skel: Skeleton, root_pos: np.ndarray):
     """Forward kinematics convenience: (global_rot, joint_pos)."""
     return forward_kinematics(result_local, skel.offsets, root_pos, skel.parents)
-
-
-# ---------------------------------------------------------------- quaternions (w, x, y, z)
-
-
-def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """[..., 3, 3] -> [..., 4] unit quaternions (w, x, y, z) with w >= 0."""
-    R = np.asarray(R, dtype=np.float64)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    tr = m00 + m11 + m22
-    # Shepperd: pick the largest of 4w^2, 4x^2, 4y^2, 4z^2 for stability
-    cand = np.stack([tr, m00 - m11 - m22, m11 - m00 - m22, m22 - m00 - m11], -1)
-    k = np.argmax(cand, -1)
-    q = np.empty(R.shape[:-2] + (4,))
-    s = np.sqrt(np.maximum(1.0 + np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-12)) * 2.0
-    r10, r01 = R[..., 1, 0], R[..., 0, 1]
-    r20, r02 = R[..., 2, 0], R[..., 0, 2]
-    r21, r12 = R[..., 2, 1], R[..., 1, 2]
-    opts = [
-        np.stack([0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1),
-        np.stack([(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s], -1),
-        np.stack([(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s], -1),
-        np.stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s], -1),
-    ]
-    for i in range(4):
-        q = np.where((k == i)[..., None], opts[i], q)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = (q[..., i] for i in range(4))
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
-
-
-def continuous_quaternions(q: np.ndarray) -> np.ndarray:
-    """Flip signs along the time axis (axis 0) so consecutive keys interpolate the short way
-    (Blender interpolates quaternion fcurves component-wise)."""
-    q = np.array(q, dtype=np.float64, copy=True)
-    if len(q) < 2:
-        return q
-    dots = np.sum(q[1:] * q[:-1], -1)
-    sign = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
-    q[1:] *= sign[..., None]
-    return q
-
-
-def rotation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
-    """Geodesic angle (degrees) between rotations, [...]."""
-    Rd = np.swapaxes(R_est, -1, -2) @ R_true
-    c = np.clip((np.trace(Rd, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    return np.degrees(np.arccos(c))
 
 
 def truth_skeleton(truth: dict) -> Skeleton:

@@ -24,17 +24,19 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from ..blas import single_thread_blas
-from ..io.capture import Capture
-from ..errors import RomoError
-from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
-from .flip_repair import angle_deg, find_spikes, limit_turns, repair_spikes, unobserved_joints
-from .hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
-                        skeleton_from_offsets, solve_ik)
 from ..body.layouts import Layout, load_layout
+from ..body.rotations import angle_deg, continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix
 from ..body.skeleton import (BODY_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
-                       Skeleton, forward_kinematics, make_skeleton)
+                             Skeleton, forward_kinematics, make_skeleton)
+from ..body.subject import reference_subject
+from ..constants import MODEL_DIR, REFERENCE_RATE
+from ..errors import RomoError
+from ..io.capture import Capture
+from .flip_repair import find_spikes, limit_turns, repair_spikes, unobserved_joints
+from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
+from .hybrid_ik import skeleton_from_offsets, solve_ik
+from .params import SolveParams
 
-MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models")
 END_NAMES = make_skeleton().end_names  # skeleton end-site order
 MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest solvable neighbour
 # Marker refinement after the hybrid IK (0: the paper's solve alone): iterations of the body
@@ -45,13 +47,6 @@ REFINE_ITERS = 12
 REFINE_FINGER_ITERS = 4
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
-# A measured marker this far (m) from the one the solve re-creates is taken for a mislabel
-# (real takes: 0.6-0.7 cm mean residual) and left out of another pass over its frames. CMU
-# 85_02 labelled by the networks: 2 passes at 5 cm cut the flip frames 69 -> 27 (residual
-# 1.96 -> 0.68 cm) with the earlier labellers and 32 -> 22 with the retrained ones; with the
-# file's labels 11 samples go and the flip frames stay at 2 (4 cm dropped sound markers in
-# its flip and made 4 more).
-OUTLIER_M = 0.05
 OUTLIER_PASSES = 2
 OUTLIER_MARGIN_S = 0.25  # frames re-solved around an outlier, each side (the flip repair's window)
 NORMALISATION = {
@@ -89,7 +84,6 @@ class PartSpec:
 
 
 def _rest_markers(layout: Layout) -> np.ndarray:
-    from ..synth.takes import reference_subject
     sub = reference_subject(layout)
     return sub.skeleton.rest_positions()[layout.joints] + sub.marker_offsets
 
@@ -204,7 +198,7 @@ class SolveResult:
     markers: np.ndarray = None  # [T, M, 3] filled input markers (layout order)
     filled: np.ndarray = None  # [T, M] bool
     measured: np.ndarray = None  # [T, M] bool
-    outliers: np.ndarray = None  # [T, M] bool: labelled samples the solve left out (see OUTLIER_M)
+    outliers: np.ndarray = None  # [T, M] bool: labelled samples the solve left out (outlier_distance)
     metrics: Dict[str, float] = field(default_factory=dict)
 
     @property
@@ -256,7 +250,7 @@ class SolverModel:
         return {p: {k: np.concatenate(v) for k, v in d.items()} for p, d in out.items()}
 
 
-def assemble(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
+def combine_parts(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
     """Network outputs of all parts -> (joints [T, J, 3], end sites [T, E, 3], twist [T, J],
     per-frame offsets [T, J, 3], active [J] joints with an estimate)."""
     ref = make_skeleton()
@@ -310,12 +304,12 @@ def smooth_time(x: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optional[SolverModel] = None,
-                  fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = 120.0,
+                  fk_correction: bool = True, model_dir: Optional[str] = None, frame_rate: float = REFERENCE_RATE,
                   offsets: Optional[np.ndarray] = None, smooth: float = 0.0,
                   rebase_hands: bool = True, refine_iters: int = REFINE_ITERS, limits: bool = False,
                   measured: Optional[np.ndarray] = None, progress=None,
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
-                  anatomical: bool = False) -> SolveResult:
+                  finger_hinges: bool = False) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -327,7 +321,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     the refinement (flip_repair; the count is ``metrics["repaired_frames"]``), and joints
     with no marker on or below them turn no faster than joints do (``limit_turns``).
     ``marker_offsets`` [M, 3]: calibrated marker offsets for the refinement (default:
-    calibrated on these frames). ``anatomical``: joints turn only about their anatomical
+    calibrated on these frames). ``finger_hinges``: joints turn only about their anatomical
     axes (skeleton.JOINT_DOF: finger hinges, knuckles without a turn about the bone) in
     the IK and the refinement (off by default: on takes through the labeller the hinges
     jump more in noisy hand sections, see the README's solving section).
@@ -341,7 +335,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     pred = model.predict(markers, visible)
     t_net = time.perf_counter() - t0
     progress(2, 4)
-    Jest, E, tw, off_t, active = assemble(pred, model.specs, T)
+    Jest, E, tw, off_t, active = combine_parts(pred, model.specs, T)
     # frames with almost no body markers hold the nearest solvable frame's estimates
     ok = np.asarray(visible, bool)[:, model.specs["body"].markers].sum(1) >= MIN_BODY_MARKERS
     if ok.any() and not ok.all():
@@ -349,11 +343,11 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         Jest, E, tw = Jest[near], E[near], tw[near]
         off_t = off_t[ok]  # only solvable frames vote for the skeleton
     if smooth > 0:  # per-frame estimates are independent: their noise averages out over time
-        sig = smooth * frame_rate / 120.0
+        sig = smooth * frame_rate / REFERENCE_RATE
         Jest, E = smooth_time(Jest, sig), smooth_time(E, sig)
         tw = np.arctan2(smooth_time(np.sin(tw), sig), smooth_time(np.cos(tw), sig))
     skel = skeleton_from_offsets(off_t if offsets is None else offsets)
-    dof = JOINT_DOF if anatomical else None
+    dof = JOINT_DOF if finger_hinges else None
     missing_end = ~np.isfinite(E).all(-1).all(0)
     E = np.where(np.isfinite(E), E, 0.0)
     with single_thread_blas():
@@ -397,19 +391,20 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     return SolveResult(root, q, skel, Pj, frame_rate, L, G, Jest, metrics=metrics)
 
 
-def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None, fill: bool = True,
-                  max_gap: int = 200, fk_correction: bool = True, model_dir: Optional[str] = None,
+def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None,
+                  model: Optional[SolverModel] = None, model_dir: Optional[str] = None,
                   smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
-                  repair_flips: bool = True, outlier_m: float = OUTLIER_M,
-                  outlier_passes: int = OUTLIER_PASSES, anatomical: bool = False) -> SolveResult:
+                  outlier_passes: int = OUTLIER_PASSES) -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
-    missing markers are gaps). Gap-filled samples feed the networks like measured ones but
-    stay flagged in ``SolveResult.filled``. Measured markers more than ``outlier_m`` from
-    the solve's re-created ones (mislabels) are dropped, filled like gaps, and their frames
-    solved again, up to ``outlier_passes`` times (``outlier_m`` 0: never);
-    ``SolveResult.outliers`` flags them. ``progress(done, total)`` and ``anatomical`` (finger
-    hinges): see solve_markers."""
+    missing markers are gaps) with ``params`` (default SolveParams()). Gap-filled samples
+    feed the networks like measured ones but stay flagged in ``SolveResult.filled``.
+    Measured markers more than ``params.outlier_distance`` from the solve's re-created ones
+    (mislabels) are dropped, filled like gaps, and their frames solved again, up to
+    ``outlier_passes`` times (distance 0: never); ``SolveResult.outliers`` flags them.
+    ``progress(done, total)``: see solve_markers."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    params = params or SolveParams()
+    outlier_m = params.outlier_distance
     if not (outlier_m >= 0 and outlier_passes >= 0):
         raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {outlier_m}")
     t0 = time.perf_counter()
@@ -417,18 +412,18 @@ def solve_capture(capture: Capture, layout, model: Optional[SolverModel] = None,
     measured = np.isfinite(X0).all(-1) & ~F0
 
     def filled(measured):
-        if not fill:
+        if not params.fill:
             return X0, F0, FillReport()
         X, method, report = fill_markers(np.where(measured[..., None] | F0[..., None], X0, np.nan), layout,
-                                         measured=measured, max_gap=max_gap)
+                                         measured=measured, max_fill_gap=params.max_fill_gap)
         return X, F0 | (method > 0), report
 
     X, F, report = filled(measured)
     if progress is not None:
         progress(1, 4)
-    opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=fk_correction,
-                frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters, repair_flips=repair_flips,
-                anatomical=anatomical)
+    opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=params.fk_correction,
+                frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,
+                repair_flips=params.repair_flips, finger_hinges=params.finger_hinges)
     res = solve_markers(X, np.isfinite(X).all(-1), layout, measured=measured, progress=progress, **opts)
     outliers = np.zeros_like(measured)
     margin = max(1, int(round(OUTLIER_MARGIN_S * capture.frame_rate)))
@@ -511,6 +506,6 @@ def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float =
     dt = 1.0 / res.frame_rate
     v = np.linalg.norm(np.diff(res.joint_positions[:, joints], axis=0), axis=-1) / dt
     q = res.rotations[:, joints]
-    turn = angle_deg(q[1:], q[:-1]) * (res.frame_rate / 120.0)
+    turn = angle_deg(q[1:], q[:-1]) * (res.frame_rate / REFERENCE_RATE)
     bad = (v > max_speed).any(1) | (turn > max_turn_deg).any(1)
     return int(bad.sum())

@@ -15,12 +15,9 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from ..errors import RomoError
-from .motion import _FOOT_DEPTH, _FOOT_POINTS, Motion, finger_motion
-from ..body.rotations import euler_to_matrix, matrix_to_rotvec, rotation_between
+from .motion import FOOT_DEPTH, FOOT_POINTS, Motion, finger_motion
+from ..body.rotations import Y_UP_TO_Z_UP, euler_to_matrix, matrix_to_rotvec, rotation_between
 from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics, make_skeleton
-
-# BVH (Y up, subject facing +Z, left +X) -> Blender (Z up, facing -Y, left +X).
-Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
 
 # Template joint -> CMU BVH joint (CMU 31-joint skeleton as exported from ASF/AMC).
 CMU_MAP = {
@@ -227,7 +224,7 @@ def retarget(b: BVH, skeleton: Optional[Skeleton] = None, joint_map: Optional[Di
     root = (Ps[:, b.index(jm["pelvis"])] @ C.T) * scale
     # put the take on the floor: feet's low points at z = 0 for most frames
     _, P = forward_kinematics(np.asarray(local), skeleton.offsets, root)
-    feet = [JOINT_INDEX[n] for n in _FOOT_POINTS]
-    low = (P[:, feet, 2] - _FOOT_DEPTH * skeleton.height).min(1)
+    feet = [JOINT_INDEX[n] for n in FOOT_POINTS]
+    low = (P[:, feet, 2] - FOOT_DEPTH * skeleton.height).min(1)
     root[:, 2] -= np.percentile(low, 2)
     return Motion(rotvec=rv, root_pos=root, times=np.arange(T) * b.frame_time, rate=b.rate)

@@ -609,8 +609,8 @@ def _root_path(times, speed, yaw_rate, rng, radius=3.0):
 
 # Points that can touch the floor, with their depth below the joint (fractions of height):
 # balls of the feet, heels (under the ankles), kneecaps, the buttocks (under the pelvis).
-_FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_knee", "right_knee", "pelvis")
-_FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
+FOOT_POINTS = ("left_foot", "right_foot", "left_ankle", "right_ankle", "left_knee", "right_knee", "pelvis")
+FOOT_DEPTH = np.array([0.009, 0.009, 0.039, 0.039, 0.03, 0.03, 0.07])
 # upside down the hands (palms under the wrists), elbows, shoulders, the head and the upper
 # back touch too;
 # only motions that tumble use them, so the other takes stay as they were
@@ -623,7 +623,7 @@ def _contacts(skeleton: Skeleton, R, root_pos, offsets=None, hands_down=False):
     """Floor-contact candidates: positions [T, C, 3] (each lowered to its skin surface)."""
     off = skeleton.offsets if offsets is None else offsets
     G, P = forward_kinematics(R, off, root_pos)
-    names, depth = _FOOT_POINTS, _FOOT_DEPTH
+    names, depth = FOOT_POINTS, FOOT_DEPTH
     if hands_down:
         names, depth = names + _HAND_POINTS, np.concatenate([depth, _HAND_DEPTH])
     pts = P[:, [J[n] for n in names]].copy()

@@ -33,7 +33,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-REFERENCE_RATE = 120.0  # Hz at which th_pos and window are specified
+from ..constants import REFERENCE_RATE
+
 # Threads for edge building. 1: on this 2-core machine a second thread made
 # the 10-minute take 35% slower under load (cache and memory bandwidth shared).
 THREADS = 1

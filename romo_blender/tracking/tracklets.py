@@ -25,9 +25,10 @@ from typing import Mapping, Optional, Tuple, Union
 
 import numpy as np
 
+from ..constants import REFERENCE_RATE
 from ..errors import RomoError
 from .rigid_check import RigidParams, rigid_relabel
-from .graph import (REFERENCE_RATE, FeatureCosine, chain_ids, flatten_nodes,
+from .graph import (FeatureCosine, chain_ids, flatten_nodes,
                              link_chains)
 from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
                               resolve_conflicts, split_cuts, tracklet_scores)

@@ -14,6 +14,7 @@ import time
 import numpy as np
 import torch
 
+from ..constants import MODEL_DIR
 from ..labelling import networks as L
 from ..body.layouts import load_layout
 from ..synth.motion import ACRO_KINDS, acro_weights
@@ -300,7 +301,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     if state["history"] and state["best"] > metrics["score"]:
         model.load_state_dict(best_state)
         metrics = evaluate(stage, model, val)
-    out_dir = out_dir or L.MODEL_DIR
+    out_dir = out_dir or MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = L.model_paths(layout.name, stage, out_dir)
     export_onnx(stage, model, onnx_path)

@@ -27,16 +27,13 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    try:
-        import torch
-    except ImportError:
-        raise RomoError("training needs torch: pip install -r requirements-train.txt") from None
+    from . import import_torch
+    import_torch(args.threads)
     from ..body.layouts import load_layout
-    from ..synth.motion import acro_weights
     from ..solving.solve import part_specs
+    from ..synth.motion import acro_weights
     from .solve_train import train_solver
 
-    torch.set_num_threads(max(1, args.threads))
     layout = load_layout(args.layout)
     acro_weights(args.acro)  # a bad share is refused before training starts
     have = list(part_specs(layout, args.body_frame))

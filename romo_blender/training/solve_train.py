@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..constants import MODEL_DIR
 from ..solving import solve as S
 from ..body.layouts import load_layout
 from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
@@ -300,7 +301,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
                                             eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame,
                                             acro=acro)
-    out_dir = out_dir or S.MODEL_DIR
+    out_dir = out_dir or MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)
     export(layout, specs, models, onnx_path)

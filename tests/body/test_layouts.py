@@ -5,10 +5,11 @@ import os
 import numpy as np
 import pytest
 
+from romo_blender.constants import SHARED_DATA
 from romo_blender.errors import RomoError
 from romo_blender.body.layouts import available_layouts, load_layout
 
-SHARED_CMU = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "c3d", "real", "cmu_85_02.c3d")
+SHARED_CMU = os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d")
 CMU41 = ("LFWT RFWT LBWT RBWT LTHI LKNE LSHN LANK LHEE LMT5 LTOE RTHI RKNE RSHN RANK RHEE RMT5 RTOE "
          "CLAV STRN C7 T10 RBAC LFHD RFHD LBHD RBHD LSHO LUPA LELB LFRM LWRA LWRB LFIN RSHO RUPA RELB "
          "RFRM RWRA RWRB RFIN").split()
@@ -30,7 +31,7 @@ def test_bundled_layouts():
 
 
 def test_markers_sit_where_their_names_say():
-    from romo_blender.synth.takes import reference_subject
+    from romo_blender.body.subject import reference_subject
     from romo_blender.body.skeleton import forward_kinematics, attach
     lay = load_layout("production")
     sub = reference_subject(lay)
@@ -97,7 +98,8 @@ def test_unknown_layout_name_and_missing_file(tmp_path):
 @pytest.mark.skipif(not os.path.exists(SHARED_CMU), reason="needs ../shared/data (CMU take 85_02)")
 def test_cmu41_matches_real_take_labels_and_distances():
     from romo_blender.io.c3d_io import read_c3d
-    from romo_blender.synth.takes import reference_subject, pose_markers
+    from romo_blender.body.subject import reference_subject
+    from romo_blender.synth.takes import pose_markers
     from romo_blender.synth.motion import neutral_pose
     from romo_blender.body.rotations import rotvec_to_matrix
     cap = read_c3d(SHARED_CMU)
@@ -117,7 +119,7 @@ def test_cmu41_matches_real_take_labels_and_distances():
 
 def test_lab_placement_moves_mid_bone_markers_only():
     from romo_blender.body.skeleton import make_skeleton
-    from romo_blender.synth.takes import lab_placement
+    from romo_blender.body.subject import lab_placement
     cmu = load_layout("cmu41")
     assert cmu.placement["probability"] == 0.5 and load_layout("production").placement == {}
     skel = make_skeleton(1.75)

@@ -5,10 +5,10 @@ import os
 import numpy as np
 import pytest
 
+from romo_blender.constants import REPO_ROOT
 from romo_blender.labelling.heading_track import alignment_outliers
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SAMPLE = os.path.join(ROOT, "samples", "sample_production.c3d")
+SAMPLE = os.path.join(REPO_ROOT, "samples", "sample_production.c3d")
 
 
 def yaw(deg):

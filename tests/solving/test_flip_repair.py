@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from romo_blender.solving.flip_repair import find_spikes, limit_turns, repair_spikes, slerp, unobserved_joints
+from romo_blender.body.rotations import slerp
+from romo_blender.solving.flip_repair import find_spikes, limit_turns, repair_spikes, unobserved_joints
 
 
 def about_z(deg):

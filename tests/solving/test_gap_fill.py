@@ -21,7 +21,7 @@ def test_rigid_fill_is_exact_for_rigid_donors(clean):
     m = 0  # a head marker: 4 more ride the head
     gap = X.copy()
     gap[100:180, m] = np.nan
-    out, meth, rep = fill_markers(gap, L)
+    out, meth, rep = fill_markers(gap, L, max_fill_gap=200)
     assert (meth[100:180, m] == RIGID).all() and rep.filled["rigid"] == 80
     assert np.abs(out[100:180, m] - X[100:180, m]).max() < 1e-6
     assert (meth[:100] == 0).all() and np.array_equal(out[:100], X[:100])  # measured untouched
@@ -45,7 +45,7 @@ def test_production_gaps_fill_error(clean):
     occ = occlusion_mask(L, len(X), cfg, rng)
     gap = X + rng.normal(0, 0.0004, X.shape)
     gap[occ] = np.nan
-    out, meth, rep = fill_markers(gap, L, max_gap=200)
+    out, meth, rep = fill_markers(gap, L, max_fill_gap=200)
     err = np.linalg.norm(out - X, axis=-1)[meth > 0]
     assert (meth > 0).sum() > 0.9 * occ.sum()
     assert np.mean(err) < 0.02 and np.median(err) < 0.005
@@ -53,20 +53,20 @@ def test_production_gaps_fill_error(clean):
     assert set(np.unique(meth)) <= set(range(len(METHODS)))
 
 
-def test_max_gap_leaves_long_gaps_and_flags_fills(clean):
+def test_max_fill_gap_leaves_long_gaps_and_flags_fills(clean):
     L, X = clean
     pos = X.astype(np.float32).copy()
     pos[50:60, 3] = np.nan
     pos[100:400, 4] = np.nan
     names = list(L.names)
     cap = Capture(positions=pos[:, ::-1].copy(), labels=names[::-1], frame_rate=120.0)
-    filled, rep = fill_capture(cap, L, max_gap=100)
+    filled, rep = fill_capture(cap, L, max_fill_gap=100)
     assert filled.labels == names
     assert filled.filled[50:60, 3].all() and not filled.filled[:50].any()
     assert np.isnan(filled.positions[100:400, 4]).all() and rep.too_long == 1
     assert filled.filled.sum() == 10
     # a second pass keeps the flags: filled samples never become measured
-    again, _ = fill_capture(filled, L, max_gap=100)
+    again, _ = fill_capture(filled, L, max_fill_gap=100)
     assert again.filled[50:60, 3].all()
 
 

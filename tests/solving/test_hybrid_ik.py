@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from romo_blender.solving.hybrid_ik import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
-                                    rotation_error_deg, skeleton_from_offsets, solve_ik, truth_skeleton)
-from romo_blender.body.rotations import rotvec_to_matrix
+from romo_blender.body.rotations import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
+                                         rotation_error_deg, rotvec_to_matrix)
+from romo_blender.solving.hybrid_ik import skeleton_from_offsets, solve_ik, truth_skeleton
 from romo_blender.body.skeleton import LEFT_HAND, end_site_positions, forward_kinematics
 from romo_blender.synth.takes import generate_take
 

@@ -6,14 +6,17 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.synth.bvh_motion import Y_UP_TO_Z_UP, bvh_global, load_bvh
+from romo_blender.body.rotations import Y_UP_TO_Z_UP
+from romo_blender.synth.bvh_motion import bvh_global, load_bvh
 from romo_blender.io.bvh_write import write_result_bvh
 from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
-from romo_blender.solving.hybrid_ik import quaternion_to_matrix, rotation_error_deg, truth_skeleton
+from romo_blender.body.rotations import quaternion_to_matrix, rotation_error_deg
+from romo_blender.solving.hybrid_ik import truth_skeleton
 from romo_blender.body.layouts import load_layout
 from romo_blender.body.rotations import rotvec_to_matrix, yaw_matrix
 from romo_blender.body.skeleton import JOINT_INDEX, end_site_positions, forward_kinematics
+from romo_blender.solving.params import SolveParams
 from romo_blender.solving.solve import (END_NAMES, body_frame, flip_frames, hand_frame, marker_residuals, model_path,
                                   part_specs, solve_capture, solve_markers)
 from romo_blender.synth.takes import generate_take
@@ -113,7 +116,7 @@ def test_onnx_solve_of_a_noisy_labelled_take():
     assert flip_frames(res) < T * 0.02
     from romo_blender.body.skeleton import project_dof
     assert np.abs(project_dof(res.local_rot) - res.local_rot).max() > 1e-3  # free fingers by default
-    hinged = solve_capture(cap, L, anatomical=True)
+    hinged = solve_capture(cap, L, SolveParams(finger_hinges=True))
     assert np.abs(project_dof(hinged.local_rot) - hinged.local_rot).max() < 1e-6
 
 
@@ -125,7 +128,7 @@ def test_mislabelled_markers_are_left_out_of_the_solve():
     a, b = L.names.index("LELB"), L.names.index("LFHD")  # labels swapped for half a second
     X[100:160, [a, b]] = X[100:160, [b, a]]
     cap = Capture(positions=X, labels=list(L.names), frame_rate=120.0)
-    kept = solve_capture(cap, L, outlier_m=0)
+    kept = solve_capture(cap, L, SolveParams(outlier_distance=0))
     cleaned = solve_capture(cap, L)
     assert kept.outliers.sum() == 0 and kept.metrics["outlier_samples"] == 0
     assert cleaned.outliers[100:160, [a, b]].mean() > 0.9
@@ -135,7 +138,7 @@ def test_mislabelled_markers_are_left_out_of_the_solve():
            for r in (kept, cleaned)]
     assert err[1] < 0.5 * err[0]
     with pytest.raises(RomoError, match="outlier distance"):
-        solve_capture(cap, L, outlier_m=-1)
+        solve_capture(cap, L, SolveParams(outlier_distance=-1))
 
     class Stop(Exception):
         pass
@@ -154,7 +157,7 @@ def test_mislabelled_markers_are_left_out_of_the_solve():
 def test_pose_errors_wrist_relative_hand_error():
     """Moving the left wrist and its fingers together costs hand MPJPE but no wrist-relative
     hand error; bending one finger costs both."""
-    from romo_blender.evaluation.solve import _summary, pose_errors
+    from romo_blender.evaluation.solve import pose_errors, pose_summary
     from romo_blender.body.rotations import rotvec_to_matrix
     from romo_blender.body.skeleton import JOINT_NAMES
     tk = generate_take("production", n_frames=60, seed=5, noise="clean")
@@ -163,10 +166,10 @@ def test_pose_errors_wrist_relative_hand_error():
     P = tr["joint_positions"].astype(np.float64).copy()
     left = [j for j, n in enumerate(JOINT_NAMES) if n.startswith("left_") and j >= 22] + [JOINT_NAMES.index("left_wrist")]
     P[:, left] += 0.01
-    s = _summary(*pose_errors(R, P, tr))
+    s = pose_summary(*pose_errors(R, P, tr))
     assert s["hand_mpjpe_cm"] > 0.4 and s["hand_wrist_relative_mpjpe_cm"] < 1e-4
     P[:, JOINT_NAMES.index("left_index3")] += 0.02
-    assert _summary(*pose_errors(R, P, tr))["hand_wrist_relative_mpjpe_cm"] > 0.05
+    assert pose_summary(*pose_errors(R, P, tr))["hand_wrist_relative_mpjpe_cm"] > 0.05
 
 
 def test_baseline_fits_markers_on_the_true_skeleton():

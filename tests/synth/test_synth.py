@@ -7,12 +7,12 @@ import pytest
 
 from romo_blender.io.c3d_io import read_c3d
 from romo_blender.cli import main
+from romo_blender.constants import SHARED_DATA
 from romo_blender.errors import RomoError
 from romo_blender.body.layouts import load_layout
 from romo_blender.synth.takes import (MotionPool, _runs, generate_take, noise_config, occlusion_mask, sample_frames)
 
-SHARED = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data")
-needs_shared = pytest.mark.skipif(not os.path.isdir(SHARED), reason="needs ../shared/data (real BVH/C3D)")
+needs_shared = pytest.mark.skipif(not os.path.isdir(SHARED_DATA), reason="needs ../shared/data (real BVH/C3D)")
 PROD = load_layout("production")
 
 
@@ -169,12 +169,12 @@ def test_bvh_parse_and_retarget_tiny(tmp_path):
 @needs_shared
 def test_cmu_bvh_drives_the_generator():
     from romo_blender.synth.bvh_motion import load_bvh, retarget
-    from romo_blender.synth.takes import sample_subject
+    from romo_blender.body.subject import sample_subject
     lay = load_layout("cmu41")
     for name in ("cmu_131_01.bvh", "cmu_131_02.bvh", "cmu_131_03.bvh"):
         rng = np.random.default_rng(0)
         sub = sample_subject(lay, rng, height=1.75)
-        m = retarget(load_bvh(os.path.join(SHARED, "bvh", name)), sub.skeleton, rng=rng, max_frames=300)
+        m = retarget(load_bvh(os.path.join(SHARED_DATA, "bvh", name)), sub.skeleton, rng=rng, max_frames=300)
         tk = generate_take(lay, m.n_frames, seed=0, noise="clean", motion=m, subject=sub, rate=m.rate)
         mk = tk.truth["markers"]
         names = list(lay.names)
@@ -194,7 +194,7 @@ def test_cmu_bvh_drives_the_generator():
 def test_eval_synth_runs(tmp_path):
     from argparse import Namespace
     from romo_blender.evaluation import realism as ev
-    args = Namespace(c3d=os.path.join(SHARED, "c3d", "real", "cmu_85_02.c3d"), layout="cmu41", takes=2,
+    args = Namespace(c3d=os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d"), layout="cmu41", takes=2,
                      frames=600, seed=0, bvh=[], plots="")
     m = ev.run(args)
     assert 0.4 < m["HI_mean"] <= 1.0 and 0 < m["HI_speed"] <= 1

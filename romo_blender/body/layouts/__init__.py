@@ -12,11 +12,11 @@ from typing import List
 
 import numpy as np
 
+from ...constants import LAYOUT_DIR
 from ...errors import RomoError
 from ..skeleton import JOINT_INDEX, JOINT_NAMES
 
 PARTS = ("body", "left_hand", "right_hand")
-LAYOUT_DIR = os.path.dirname(os.path.abspath(__file__))
 _TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker", "placement"}
 _PLACEMENT_KEYS = {"probability", "segment_span", "pelvis_width", "pelvis_back_width", "head_width",
                    "mirrored", "mirror_probability"}

@@ -1,0 +1,135 @@
+"""Subjects: a skeleton of some size and proportions with the layout's markers placed on it.
+
+The one definition of where markers sit on a person, shared by the generator (random
+subjects, ``sample_subject``) and the solver (the reference subject its networks'
+normalisation and the baseline's marker offsets start from).
+"""
+
+from dataclasses import dataclass, field
+from typing import Dict, Optional
+
+import numpy as np
+
+from .layouts import Layout
+from .skeleton import JOINT_NAMES, SEGMENTS, Skeleton, bone_axes, make_skeleton
+
+_JOINT_SEGMENT = {"pelvis": "torso", "hip": "thigh", "knee": "shank", "ankle": "foot", "foot": "foot",
+                  "spine1": "torso", "spine2": "torso", "spine3": "torso", "neck": "neck", "head": "head",
+                  "collar": "shoulder_width", "shoulder": "upper_arm", "elbow": "forearm"}
+
+
+def _segment_of(joint_name: str) -> str:
+    base = joint_name.replace("left_", "").replace("right_", "")
+    return _JOINT_SEGMENT.get(base, "hand")  # wrists and fingers
+
+
+@dataclass
+class Subject:
+    skeleton: Skeleton
+    marker_offsets: np.ndarray  # [M, 3] this subject's marker offsets in joint rest frames
+    params: Dict[str, float] = field(default_factory=dict)  # height, scales, placement sd...
+
+    @property
+    def height(self) -> float:
+        return self.skeleton.height
+
+
+_LIMB_CHILD = {"shoulder": "elbow", "elbow": "wrist", "hip": "knee", "knee": "ankle"}
+
+
+def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Marker offsets [M, 3] moved the way another lab would place the same marker set
+    (layout.placement): a limb marker in the middle of its bone (upper arm, forearm, thigh,
+    shank; not the joint markers) slides anywhere in ``segment_span`` of the bone's length
+    (HDM05 puts UPA and THI 10 cm higher than CMU), the pelvis markers spread sideways
+    by a factor drawn from ``pelvis_width`` (the back ones from ``pelvis_back_width`` where
+    given: HDM05's front waist markers are 1.4x CMU's apart, its back ones 1.9x), the head
+    markers by ``head_width``, and a ``mirrored`` marker moves to the other side with
+    ``mirror_probability`` (HDM05's RBAC sits on the left shoulder blade)."""
+    pl = layout.placement
+    out = out.copy()
+    if "segment_span" in pl:
+        lo, hi = pl["segment_span"]
+        axes = bone_axes(skel)
+        for i, j in enumerate(layout.joints):
+            name = JOINT_NAMES[j]
+            child = _LIMB_CHILD.get(name.replace("left_", "").replace("right_", ""))
+            if child is None:
+                continue
+            length = float(np.linalg.norm(skel.offsets[JOINT_NAMES.index(name.replace(name.split("_")[-1], child))]))
+            along = float(out[i] @ axes[j]) / max(length, 1e-6)
+            if 0.15 < along < 0.85:  # a mid-bone marker, not one on a joint
+                out[i] += (rng.uniform(lo, hi) - along) * length * axes[j]
+    joints = np.asarray(layout.joints)
+    if "pelvis_width" in pl:
+        pelvis = joints == JOINT_NAMES.index("pelvis")
+        back = pelvis & (out[:, 1] > 0) if "pelvis_back_width" in pl else np.zeros_like(pelvis)
+        out[pelvis & ~back, 0] *= rng.uniform(*pl["pelvis_width"])
+        if back.any():
+            out[back, 0] *= rng.uniform(*pl["pelvis_back_width"])
+    if "head_width" in pl:
+        out[joints == JOINT_NAMES.index("head"), 0] *= rng.uniform(*pl["head_width"])
+    for name in pl.get("mirrored", ()):
+        if rng.random() < pl["mirror_probability"]:
+            out[layout.names.index(name), 0] *= -1
+    return out
+
+
+def place_markers(layout: Layout, skel: Skeleton, rng: Optional[np.random.Generator] = None,
+                  tangential_sd: float = 0.0, skin_sd: float = 0.0, hand_factor: float = 0.25,
+                  extra_sticks: Optional[np.ndarray] = None) -> np.ndarray:
+    """A subject's marker offsets [M, 3]: the layout's offsets scaled to the skeleton
+    (along the bone by the segment scale, across it by girth, hands by the hand scale),
+    moved outwards by the stick length and, with ``rng``, varied tangentially and along the
+    skin normal (hand markers with ``hand_factor`` of the body spread)."""
+    ratio = skel.height / layout.reference_height
+    axes = bone_axes(skel)[layout.joints]
+    off = layout.offsets
+    along = np.sum(off * axes, -1, keepdims=True) * axes
+    perp = off - along
+    seg = [_segment_of(JOINT_NAMES[j]) for j in layout.joints]
+    s_len = np.array([skel.scales.get(s, 1.0) for s in seg])[:, None]
+    hand = np.array([s == "hand" for s in seg])[:, None]
+    girth = np.where(hand, skel.scales.get("hand", 1.0), skel.scales.get("girth", 1.0))
+    out = ratio * (s_len * along + girth * perp)
+    normal = np.where(np.linalg.norm(perp, axis=-1, keepdims=True) > 1e-4, perp, off)
+    normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
+    sticks = layout.sticks + (0.0 if extra_sticks is None else extra_sticks)
+    out = out + normal * sticks[:, None]
+    if rng is not None and layout.placement and rng.random() < layout.placement["probability"]:
+        out = lab_placement(layout, skel, out, rng)
+    if rng is not None:
+        spread = np.where(np.array([p != "body" for p in layout.parts]), hand_factor, 1.0)[:, None]
+        tang = rng.normal(0.0, tangential_sd, off.shape) * spread
+        tang -= np.sum(tang * normal, -1, keepdims=True) * normal
+        out = out + tang + normal * rng.normal(0.0, skin_sd, (len(off), 1)) * spread
+    return out
+
+
+def sample_subject(layout: Layout, rng: np.random.Generator, height: Optional[float] = None,
+                   stick_prob: float = 0.05) -> Subject:
+    """A random subject: height 1.5-2.0 m, per-segment proportions, girth, marker placement
+    varied 1-2 cm tangentially and a few mm in skin depth, occasionally a marker on a stick."""
+    h = float(rng.uniform(1.5, 2.0) if height is None else height)
+    scales = {k: float(np.clip(rng.normal(1.0, 0.04), 0.88, 1.12)) for k in SEGMENTS}
+    scales["girth"] = float(np.clip(rng.normal(1.0, 0.08), 0.8, 1.3))
+    skel = make_skeleton(h, scales)
+    tang = float(rng.uniform(0.006, 0.012))  # per-axis sd: 1-2 cm typical displacement
+    extra = np.zeros(layout.n_markers)
+    if rng.random() < stick_prob:
+        arm = [i for i, j in enumerate(layout.joints) if _segment_of(JOINT_NAMES[j]) in ("forearm", "hand")
+               and layout.parts[i] == "body"] or list(range(layout.n_markers))
+        extra[rng.choice(arm)] = rng.choice([0.0095, 0.039])
+    offs = place_markers(layout, skel, rng, tangential_sd=tang, skin_sd=0.003, extra_sticks=extra)
+    params = {"height": h, **{f"scale_{k}": v for k, v in scales.items()}, "tangential_sd": tang,
+              "stick_markers": ",".join(layout.names[i] for i in np.flatnonzero(extra)),
+              "stick_lengths": ",".join(f"{extra[i]:.4f}" for i in np.flatnonzero(extra))}
+    return Subject(skel, offs, params)
+
+
+def reference_subject(layout: Layout, height: Optional[float] = None) -> Subject:
+    skel = make_skeleton(height or layout.reference_height)
+    return Subject(skel, place_markers(layout, skel), {"height": skel.height})
+
+
+# ---------------------------------------------------------------- noise model

@@ -1,0 +1,67 @@
+"""One take through every stage, without Blender: read -> label (networks + tracklets) ->
+drop unsure labels -> layout-order markers -> fill and solve.
+
+In: a C3D path (or a Capture), a layout, TrackletParams and SolveParams. Out: a TakeResult
+holding each stage's output, for the process command's files, the .blend and evaluation.
+"""
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Dict, Optional
+
+import numpy as np
+
+from .body.layouts import Layout, load_layout
+from .io.c3d_io import read_c3d
+from .io.capture import Capture
+from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assemble, drop_unsure
+from .labelling.networks import label_capture
+from .solving.params import SolveParams
+from .solving.solve import SolveResult, solve_capture
+from .tracking.tracklets import TrackletParams
+
+
+@dataclass
+class TakeResult:
+    raw: Capture  # the take as read
+    layout: Layout
+    labels: np.ndarray  # [T, P] int: layout label per raw column, -1 = null (unsure ones dropped)
+    confidence: np.ndarray  # [T, P] the labelling's confidence per raw column
+    tracklet_ids: Optional[np.ndarray]  # [T, P] tracklet of each sample (None per frame)
+    take: LabelledTake  # layout-order markers and the unlabelled columns
+    solved: Optional[SolveResult] = None  # None when not solved
+    timings: Dict[str, float] = field(default_factory=dict)  # read_s, label_s, solve_s
+
+    @property
+    def present(self) -> np.ndarray:
+        """[T, M] bool: labelled markers found per frame."""
+        return np.isfinite(self.take.markers.positions[..., 0])
+
+    def markers_present_percent(self) -> float:
+        return round(100 * float(self.present.mean()), 3)
+
+
+def process_take(source, layout, tracklet_params: Optional[TrackletParams] = None,
+                 solve_params: Optional[SolveParams] = None, per_frame: bool = False,
+                 null_threshold: float = DEFAULT_NULL_THRESHOLD, solve: bool = True,
+                 on_labelled: Optional[Callable[[TakeResult], None]] = None) -> TakeResult:
+    """``source``: a C3D path or a Capture. ``on_labelled(result)`` runs before the solve (the
+    process command writes the labelled C3D there, so a failed solve still leaves it)."""
+    timings = {}
+    t = time.perf_counter()
+    raw = read_c3d(source) if not isinstance(source, Capture) else source
+    timings["read_s"] = time.perf_counter() - t
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    t = time.perf_counter()
+    result = label_capture(raw, layout, per_frame=per_frame, tracklet_params=tracklet_params)
+    timings["label_s"] = time.perf_counter() - t
+    labels = drop_unsure(result.labels, result.confidence, null_threshold)
+    take = assemble(raw, labels, layout.names, result.confidence)
+    out = TakeResult(raw, layout, labels, result.confidence, result.tracklet_ids, take, timings=timings)
+    if on_labelled is not None:
+        on_labelled(out)
+    if solve:
+        t = time.perf_counter()
+        out.solved = solve_capture(take.markers, layout, solve_params)
+        timings["solve_s"] = time.perf_counter() - t
+    return out

@@ -1,0 +1,45 @@
+"""The solve's options, one name and one default each: the sidebar settings, the ``solve`` and
+``process`` commands, the Solve operator and ``solve_capture`` all read this dataclass."""
+
+from dataclasses import dataclass
+
+from ..errors import RomoError
+
+# Longest gap (frames) filled before solving; longer ones stay gaps the networks see as missing.
+MAX_FILL_GAP = 60
+# A measured marker this far (m) from the one the solve re-creates is taken for a mislabel
+# (real takes: 0.6-0.7 cm mean residual) and left out of another pass over its frames. CMU
+# 85_02 labelled by the networks: 2 passes at 5 cm cut the flip frames 69 -> 27 (residual
+# 1.96 -> 0.68 cm) with the earlier labellers and 32 -> 22 with the retrained ones; with the
+# file's labels 11 samples go and the flip frames stay at 2 (4 cm dropped sound markers in
+# its flip and made 4 more).
+OUTLIER_DISTANCE = 0.05
+
+
+@dataclass
+class SolveParams:
+    """Solve options (field names are the sidebar settings' property names).
+
+    max_fill_gap: longest gap (frames) filled before solving (gap_fill).
+    repair_flips: short rotation spikes of the per-frame solve are replaced by slerps of
+        their sound neighbours, and joints no marker sees turn no faster than joints do
+        (flip_repair).
+    finger_hinges: joints turn only about their anatomical axes (skeleton.JOINT_DOF: finger
+        hinges, knuckles without a turn about the bone) in the IK and the refinement (off by
+        default: on takes through the labeller the hinges jump more in noisy hand sections).
+    outlier_distance: metres; measured markers further than this from the solve are left
+        out as mislabels and their frames solved again (0 = off).
+    fill: fill gaps at all (off: the networks see every gap as missing).
+    fk_correction: the hybrid IK's FK correction (off: the paper's ablation).
+    """
+
+    max_fill_gap: int = MAX_FILL_GAP
+    repair_flips: bool = True
+    finger_hinges: bool = False
+    outlier_distance: float = OUTLIER_DISTANCE
+    fill: bool = True
+    fk_correction: bool = True
+
+    def check(self):
+        if not self.outlier_distance >= 0:
+            raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {self.outlier_distance}")
