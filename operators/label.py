@@ -10,10 +10,10 @@ corrections as hard constraints.
 import bpy
 import numpy as np
 
+from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.labelled_take import drop_unsure
 from ..romo_blender.labelling.networks import label_capture
-from ..romo_blender.body.layouts import load_layout
 from .jobs import JobOperator, threaded
 from .label_state import LabelState
 from .take_store import capture_for_collection, take_collection

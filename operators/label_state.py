@@ -18,8 +18,7 @@ from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.label_edits import label_stats, new_fixes
 from ..romo_blender.labelling.labelled_take import assemble
 from .markers import create_markers
-from .take_store import (capture_for_collection, load_array, stage_collection, store_array, take_collection,
-                         take_frames)
+from .take_store import capture_for_collection, load_array, stage_collection, store_array, take_collection, take_frames
 
 LOW_CONFIDENCE = UNSURE
 

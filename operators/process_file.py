@@ -6,8 +6,8 @@ import os
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from ..romo_blender.io.c3d_io import write_c3d
 from ..romo_blender.errors import RomoError
+from ..romo_blender.io.c3d_io import write_c3d
 from .export_c3d import export_capture
 from .take_store import stage_collection
 

@@ -7,8 +7,8 @@ import os
 import bpy
 
 from ..romo_blender.errors import RomoError
-from ..romo_blender.labelling.labelled_take import assemble
 from ..romo_blender.io.quality_report import take_report, write_report_png
+from ..romo_blender.labelling.labelled_take import assemble
 from .label_state import LOW_CONFIDENCE, active_state
 from .take_store import cache_dir, load_array
 

@@ -8,8 +8,8 @@ one undo step each; "Re-label with my fixes" (label.py) spreads the fixes.
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
-from ..romo_blender.labelling import label_edits
 from ..romo_blender.errors import RomoError
+from ..romo_blender.labelling import label_edits
 from .label_state import LOW_CONFIDENCE, LabelState, active_state
 from .take_store import take_collection
 

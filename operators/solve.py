@@ -9,9 +9,9 @@ it stays attached. Cancelled, nothing changes; done, it is one undo step.
 import bpy
 import numpy as np
 
-from ..romo_blender.errors import RomoError
 from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.body.rig import pose_channels, rig_from_skeleton
+from ..romo_blender.errors import RomoError
 from ..romo_blender.solving.solve import marker_residuals, solve_capture
 from .armature import bake_pose, build_armature, rebuild_bones
 from .export_c3d import stage_capture

@@ -13,8 +13,8 @@ import uuid
 
 import bpy
 
-from ..romo_blender.io.c3d_io import read_c3d
 from ..romo_blender.errors import RomoError
+from ..romo_blender.io.c3d_io import read_c3d
 from ..romo_blender.io.take_cache import load_capture, save_capture
 
 

@@ -67,7 +67,7 @@ def extension_zip(tmp_path_factory):
 @pytest.fixture(scope="session")
 def blender(extension_zip):
     """bpy with the extension installed from its zip and enabled."""
-    from romo_blender.blender_session import import_bpy, install_zip
+    from romo_blender.dev.blender_session import import_bpy, install_zip
 
     bpy = import_bpy()
     install_zip(extension_zip)

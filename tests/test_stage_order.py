@@ -14,9 +14,8 @@ CORE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 
 # Lowest first: a module may import its own stage and those before it, never one after.
 STAGES = ["base", "body", "io", "synth", "tracking", "labelling", "solving", "pipeline",
-          "training", "evaluation", "benchmarks", "blender_session", "commands", "cli"]
+          "training", "dev", "commands", "cli"]
 BASE = {"errors", "blas", "constants"}  # romo_blender/*.py below every stage
-TOOLS = {"training", "evaluation", "benchmarks", "blender_session", "commands", "cli"}
 
 
 def stage_of(module: str) -> str:
@@ -68,7 +67,7 @@ def test_stages_import_only_stages_below():
         assert here in STAGES, f"{module}: stage {here!r} is not in STAGES"
         for target in targets:
             there = stage_of(target)
-            if STAGES.index(there) > STAGES.index(here) and not (here in TOOLS and there in TOOLS):
+            if STAGES.index(there) > STAGES.index(here):
                 wrong.append(f"{module} ({here}) imports {target} ({there})")
     assert not wrong, "imports up the stage order:\n" + "\n".join(wrong)
 

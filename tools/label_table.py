@@ -15,7 +15,7 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from romo_blender.evaluation import label as ev  # noqa: E402
+from romo_blender.dev.evaluation import label as ev  # noqa: E402
 from romo_blender.labelling.networks import SINGLE, model_paths  # noqa: E402
 
 REAL = os.path.join(os.path.dirname(ROOT), "shared", "data", "c3d", "real")

@@ -20,10 +20,10 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from romo_blender.evaluation.solve import CALIBRATED, solve_take  # noqa: E402
 from romo_blender.body.layouts import load_layout  # noqa: E402
 from romo_blender.body.rotations import rotvec_to_matrix  # noqa: E402
 from romo_blender.body.skeleton import JOINT_INDEX, N_BODY, PARENTS, attach, forward_kinematics  # noqa: E402
+from romo_blender.dev.evaluation.solve import CALIBRATED, solve_take  # noqa: E402
 from romo_blender.solving.solve import SolverModel  # noqa: E402
 from romo_blender.synth.takes import generate_take  # noqa: E402
 

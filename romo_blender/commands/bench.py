@@ -9,9 +9,9 @@ from ..errors import stdout_to_stderr
 
 HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
 
-# Each stage has a module in romo_blender.benchmarks with run(report, args).
+# Each stage has a module in romo_blender.dev.benchmarks with run(report, args).
 STAGES = ["take_import", "synth", "tracklets", "pipeline"]
-MODULES = {"synth": "batches"}  # a stage's module in romo_blender.benchmarks, where not its name
+MODULES = {"synth": "batches"}  # a stage's module in romo_blender.dev.benchmarks, where not its name
 
 
 def add_arguments(p):
@@ -33,7 +33,7 @@ def run(args) -> int:
     report = {}
     with stdout_to_stderr():  # Blender's report lines must not mix with the table / JSON
         for name in args.only or STAGES:
-            mod = importlib.import_module(f"..benchmarks.{MODULES.get(name, name)}", __package__)
+            mod = importlib.import_module(f"..dev.benchmarks.{MODULES.get(name, name)}", __package__)
             print(f"running {name} ...", file=sys.stderr)
             mod.run(report, args)
     report["peak_mb"] = peak_mb()

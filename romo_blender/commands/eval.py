@@ -5,7 +5,7 @@ import json
 
 HELP = "evaluate a stage against ground truth or real captures"
 
-# Each target and its module in romo_blender.evaluation (``eval synth`` measures the
+# Each target and its module in romo_blender.dev.evaluation (``eval synth`` measures the
 # generator's realism).
 TARGETS = {"synth": "realism", "label": "label", "sweep": "sweep", "solve": "solve"}
 
@@ -13,7 +13,7 @@ TARGETS = {"synth": "realism", "label": "label", "sweep": "sweep", "solve": "sol
 def add_arguments(p):
     sub = p.add_subparsers(dest="target", metavar="TARGET", required=True)
     for name, module in TARGETS.items():
-        mod = importlib.import_module(f"..evaluation.{module}", __package__)
+        mod = importlib.import_module(f"..dev.evaluation.{module}", __package__)
         t = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
         t.add_argument("--json", action="store_true", help="print one JSON object")
         mod.add_arguments(t)

@@ -10,7 +10,6 @@ prints one error line and the others still complete (exit status 2 if any failed
 import json
 import os
 import sys
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from dataclasses import asdict
@@ -109,7 +108,7 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
     """Labelling F1/accuracy and, when solved, MPJPE/MPJRE against a synthetic take's truth."""
     import numpy as np
 
-    from ..evaluation.label import metrics
+    from ..dev.evaluation.label import metrics
     with np.load(truth_path) as data:
         truth = {k: data[k] for k in data.files}
     true = truth["point_marker"].astype(np.int64)
@@ -119,7 +118,7 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
     out = {k: (round(v, 3) if isinstance(v, float) else v)
            for k, v in metrics(np.where(true >= 0, true, -1)[vis], labels[vis], layout).items()}
     if solved is not None:
-        from ..evaluation.solve import pose_errors, pose_summary
+        from ..dev.evaluation.solve import pose_errors, pose_summary
         errors = pose_errors(solved.local_rot, solved.joint_positions, truth)
         out.update({k: round(v, 3) for k, v in pose_summary(*errors).items()})
     return out
@@ -128,7 +127,7 @@ def truth_metrics(truth_path, raw, labels, layout, solved) -> dict:
 def build_blend(path, outdir, options, result) -> dict:
     """The take in Blender from the results already computed (no second labelling): the
     add-on's own scene builder, handed names and arrays (it has its own copy of the core)."""
-    from ..blender_session import addon_module
+    from ..dev.blender_session import addon_module
 
     blend = os.path.abspath(os.path.join(outdir, f"{take_name(path)}.blend"))
     addon_module("operators.blend_file").build_blend(

@@ -4,11 +4,11 @@ import os
 
 import numpy as np
 
-from ..io.c3d_io import write_c3d
-from ..errors import RomoError
 from ..body.layouts import available_layouts, load_layout
-from ..synth.motion import ACTIVITIES, procedural_motion
 from ..body.subject import sample_subject
+from ..errors import RomoError
+from ..io.c3d_io import write_c3d
+from ..synth.motion import ACTIVITIES, procedural_motion
 from ..synth.takes import NOISE_PRESETS, generate_take
 
 HELP = "generate a synthetic unlabelled C3D take and its ground truth (.truth.npz)"

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .capture import Capture
 from ..errors import RomoError
+from .capture import Capture
 
 
 @dataclass

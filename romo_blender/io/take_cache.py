@@ -6,8 +6,8 @@ import os
 
 import numpy as np
 
-from .capture import Capture
 from ..errors import RomoError
+from .capture import Capture
 
 _ARRAYS = ("positions", "residuals", "filled")
 _FIELDS = ("labels", "subjects", "frame_rate", "first_frame", "source_units", "source_axes", "name")

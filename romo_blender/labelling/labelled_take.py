@@ -10,8 +10,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..io.capture import Capture
 from ..errors import RomoError
+from ..io.capture import Capture
 
 NULL = -1
 

@@ -28,10 +28,10 @@ from typing import Dict, Optional
 
 import numpy as np
 
+from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
-from ..body.layouts import Layout, load_layout
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)

@@ -30,10 +30,10 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
-from ..errors import RomoError
 from ..body.rotations import kabsch, rotation_between, rotvec_to_matrix
 from ..body.skeleton import (PARENTS, Skeleton, bone_axes, clamp_rotations, forward_kinematics, make_skeleton,
-                       project_joint, twist_matrix)
+                             project_joint, twist_matrix)
+from ..errors import RomoError
 
 
 @dataclass

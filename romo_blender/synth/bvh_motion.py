@@ -14,10 +14,11 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from ..body.rotations import Y_UP_TO_Z_UP, euler_to_matrix, matrix_to_rotvec, rotation_between
+from ..body.skeleton import (JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics,
+                             make_skeleton)
 from ..errors import RomoError
 from .motion import FOOT_DEPTH, FOOT_POINTS, Motion, finger_motion
-from ..body.rotations import Y_UP_TO_Z_UP, euler_to_matrix, matrix_to_rotvec, rotation_between
-from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, LEFT_HAND, PARENTS, RIGHT_HAND, Skeleton, forward_kinematics, make_skeleton
 
 # Template joint -> CMU BVH joint (CMU 31-joint skeleton as exported from ASF/AMC).
 CMU_MAP = {

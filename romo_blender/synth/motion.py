@@ -16,10 +16,10 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..errors import RomoError
 from ..body.rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
 from ..body.skeleton import (JOINT_DOF, JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
-                       clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
+                             clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
+from ..errors import RomoError
 
 ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
               "floor", "acro")

@@ -215,12 +215,12 @@ def _ghost_tracks(markers, layout, cfg, rng, rate):
         for g in range(rng.poisson(L / 240.0)):
             a = rng.integers(0, L)
             keep[a:a + rng.integers(1, 30)] = False
-        for a, b in _runs(keep):
+        for a, b in true_runs(keep):
             tracks.append((s + a, pos[a:b].copy()))
     return tracks
 
 
-def _runs(mask):
+def true_runs(mask):
     """(start, end) of each run of True in a 1-D bool array."""
     d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
@@ -329,7 +329,7 @@ def generate_take(layout="production", n_frames: int = 1200, seed: int = 0, nois
     for k in range(layout.n_markers):
         vis = vis_stream[:, k].copy()
         cut = vis & breaks[:, k]
-        for a, b in _runs(vis):
+        for a, b in true_runs(vis):
             edges = [a] + [int(t) for t in np.flatnonzero(cut[a:b]) + a if t > a] + [b]
             for s, e in zip(edges[:-1], edges[1:]):
                 lab = src[s:e, k]

@@ -27,11 +27,10 @@ import numpy as np
 
 from ..constants import REFERENCE_RATE
 from ..errors import RomoError
+from .graph import FeatureCosine, chain_ids, flatten_nodes, link_chains
 from .rigid_check import RigidParams, rigid_relabel
-from .graph import (FeatureCosine, chain_ids, flatten_nodes,
-                             link_chains)
-from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores,
-                              resolve_conflicts, split_cuts, tracklet_scores)
+from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores, resolve_conflicts, split_cuts,
+                    tracklet_scores)
 
 Fixes = Union[None, np.ndarray, Mapping[Tuple[int, int], int]]
 

@@ -14,9 +14,9 @@ import time
 import numpy as np
 import torch
 
+from ..body.layouts import load_layout
 from ..constants import MODEL_DIR
 from ..labelling import networks as L
-from ..body.layouts import load_layout
 from ..synth.motion import ACRO_KINDS, acro_weights
 from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card

@@ -15,10 +15,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..constants import MODEL_DIR
-from ..solving import solve as S
 from ..body.layouts import load_layout
 from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
+from ..constants import MODEL_DIR
+from ..solving import solve as S
 from ..synth.motion import acro_weights
 from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card

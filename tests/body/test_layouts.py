@@ -5,9 +5,9 @@ import os
 import numpy as np
 import pytest
 
+from romo_blender.body.layouts import available_layouts, load_layout
 from romo_blender.constants import SHARED_DATA
 from romo_blender.errors import RomoError
-from romo_blender.body.layouts import available_layouts, load_layout
 
 SHARED_CMU = os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d")
 CMU41 = ("LFWT RFWT LBWT RBWT LTHI LKNE LSHN LANK LHEE LMT5 LTOE RTHI RKNE RSHN RANK RHEE RMT5 RTOE "

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from romo_blender.errors import RomoError
 from romo_blender.body.rotations import matrix_to_rotvec, rotation_between, rotvec_to_matrix
 from romo_blender.body.skeleton import (JOINT_INDEX as J, JOINT_NAMES, LIMIT_HI, LIMIT_LO, N_JOINTS, PARENTS,
-                                   clamp_rotations, clamp_rotvec, end_site_positions, forward_kinematics,
-                                   make_skeleton, mirror_rotvec, swing_twist, twist_angle, twist_matrix,
-                                   within_limits)
+                                        clamp_rotations, clamp_rotvec, end_site_positions, forward_kinematics,
+                                        make_skeleton, mirror_rotvec, swing_twist, twist_angle, twist_matrix,
+                                        within_limits)
+from romo_blender.errors import RomoError
 
 
 def _rx(a):

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from romo_blender.io.capture import Capture, is_unlabelled
 from romo_blender.errors import RomoError
+from romo_blender.io.capture import Capture, is_unlabelled
 from romo_blender.io.take_cache import load_capture, save_capture
 
 

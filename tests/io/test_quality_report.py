@@ -2,8 +2,7 @@ import zlib
 
 import numpy as np
 
-from romo_blender.io.quality_report import (COLOURS, ROW_PX, sample_states, take_report, timeline_image,
-                                         write_png)
+from romo_blender.io.quality_report import COLOURS, ROW_PX, sample_states, take_report, timeline_image, write_png
 
 
 def test_states_and_report():

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from romo_blender.errors import RomoError
-from romo_blender.labelling.label_edits import (assign, column_of, label_stats, new_fixes, next_problem, span,
-                                      swap, visible_run)
+from romo_blender.labelling.label_edits import (assign, column_of, label_stats, new_fixes, next_problem, span, swap,
+                                                visible_run)
 from romo_blender.tracking.tracklets import FIX_NONE
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from romo_blender.io.capture import Capture
 from romo_blender.errors import RomoError
+from romo_blender.io.capture import Capture
 from romo_blender.labelling.labelled_take import assemble
 
 

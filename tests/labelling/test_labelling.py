@@ -7,9 +7,9 @@ import shutil
 import numpy as np
 import pytest
 
-from romo_blender.labelling import networks as L
-from romo_blender.errors import RomoError
 from romo_blender.body.layouts import load_layout
+from romo_blender.errors import RomoError
+from romo_blender.labelling import networks as L
 from romo_blender.synth.takes import MotionPool, sample_frames
 
 PROD = load_layout("production")
@@ -298,7 +298,7 @@ def _take_capture():
 @needs_models
 def test_eval_label_rows_and_sweep_from_one_network_pass():
     import argparse
-    from romo_blender.evaluation import label as ev_label, sweep
+    from romo_blender.dev.evaluation import label as ev_label, sweep
     p = argparse.ArgumentParser()
     ev_label.add_arguments(p)
     rows = ev_label.run(p.parse_args(["--synth", "--seeds", "1000", "--frames", "60", "--compare"]))["rows"]
@@ -315,7 +315,7 @@ def test_eval_label_rows_and_sweep_from_one_network_pass():
 
 
 def test_duplicate_points_scored_strictly_and_as_one():
-    from romo_blender.evaluation.label import as_one, coincident_alias
+    from romo_blender.dev.evaluation.label import as_one, coincident_alias
     pos = np.array([[[0, 0, 0], [1, 0, 0], [0, 0, 0], [5, 5, 5]]] * 2, np.float64)  # point 2 duplicates point 0
     truth = np.array([[0, 1, -1, -1]] * 2)
     alias = coincident_alias(pos, truth)

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from romo_blender.io.capture import Capture
-from romo_blender.errors import RomoError
-from romo_blender.solving.gap_fill import METHODS, RIGID, SPLINE, capture_markers, fill_capture, fill_markers
 from romo_blender.body.layouts import load_layout
+from romo_blender.errors import RomoError
+from romo_blender.io.capture import Capture
+from romo_blender.solving.gap_fill import METHODS, RIGID, SPLINE, capture_markers, fill_capture, fill_markers
 from romo_blender.synth.takes import generate_take, noise_config, occlusion_mask
 
 

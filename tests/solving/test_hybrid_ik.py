@@ -5,18 +5,13 @@ import pytest
 
 from romo_blender.body.rotations import (continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix,
                                          rotation_error_deg, rotvec_to_matrix)
-from romo_blender.solving.hybrid_ik import skeleton_from_offsets, solve_ik, truth_skeleton
-from romo_blender.body.skeleton import LEFT_HAND, end_site_positions, forward_kinematics
-from romo_blender.synth.takes import generate_take
+from romo_blender.body.skeleton import LEFT_HAND, end_site_positions
+from romo_blender.solving.hybrid_ik import skeleton_from_offsets, solve_ik
 
 
-@pytest.fixture(scope="module")
-def take():
-    tk = generate_take("production", n_frames=240, seed=5, noise="clean")
-    tr = tk.truth
-    skel = truth_skeleton(tr)
-    R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
-    G, P = forward_kinematics(R, skel.offsets, tr["joint_positions"][:, 0].astype(np.float64))
+@pytest.fixture
+def take(posed_truth):
+    tr, skel, R, G, P = posed_truth(5)
     return skel, R, G, P, tr["twist_angles"].astype(np.float64)
 
 

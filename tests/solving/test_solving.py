@@ -6,30 +6,25 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.body.rotations import Y_UP_TO_Z_UP
-from romo_blender.synth.bvh_motion import bvh_global, load_bvh
-from romo_blender.io.bvh_write import write_result_bvh
-from romo_blender.io.capture import Capture
-from romo_blender.errors import RomoError
-from romo_blender.body.rotations import quaternion_to_matrix, rotation_error_deg
-from romo_blender.solving.hybrid_ik import truth_skeleton
 from romo_blender.body.layouts import load_layout
+from romo_blender.body.rotations import Y_UP_TO_Z_UP
+from romo_blender.body.rotations import quaternion_to_matrix, rotation_error_deg
 from romo_blender.body.rotations import rotvec_to_matrix, yaw_matrix
 from romo_blender.body.skeleton import JOINT_INDEX, end_site_positions, forward_kinematics
+from romo_blender.errors import RomoError
+from romo_blender.io.bvh_write import write_result_bvh
+from romo_blender.io.capture import Capture
+from romo_blender.solving.hybrid_ik import truth_skeleton
 from romo_blender.solving.params import SolveParams
 from romo_blender.solving.solve import (END_NAMES, body_frame, flip_frames, hand_frame, marker_residuals, model_path,
-                                  part_specs, solve_capture, solve_markers)
+                                        part_specs, solve_capture, solve_markers)
+from romo_blender.synth.bvh_motion import bvh_global, load_bvh
 from romo_blender.synth.takes import generate_take
 
 
-@pytest.fixture(scope="module")
-def take():
-    tk = generate_take("production", n_frames=240, seed=21, noise="clean")
-    tr = tk.truth
-    skel = truth_skeleton(tr)
-    R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
-    G, P = forward_kinematics(R, skel.offsets, tr["joint_positions"][:, 0].astype(np.float64))
-    return tr, skel, R, G, P
+@pytest.fixture
+def take(posed_truth):
+    return posed_truth(21)
 
 
 @pytest.mark.parametrize("body", ["yaw", "rigid"])
@@ -157,7 +152,7 @@ def test_mislabelled_markers_are_left_out_of_the_solve():
 def test_pose_errors_wrist_relative_hand_error():
     """Moving the left wrist and its fingers together costs hand MPJPE but no wrist-relative
     hand error; bending one finger costs both."""
-    from romo_blender.evaluation.solve import pose_errors, pose_summary
+    from romo_blender.dev.evaluation.solve import pose_errors, pose_summary
     from romo_blender.body.rotations import rotvec_to_matrix
     from romo_blender.body.skeleton import JOINT_NAMES
     tk = generate_take("production", n_frames=60, seed=5, noise="clean")

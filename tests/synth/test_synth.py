@@ -5,12 +5,12 @@ import os
 import numpy as np
 import pytest
 
-from romo_blender.io.c3d_io import read_c3d
+from romo_blender.body.layouts import load_layout
 from romo_blender.cli import main
 from romo_blender.constants import SHARED_DATA
 from romo_blender.errors import RomoError
-from romo_blender.body.layouts import load_layout
-from romo_blender.synth.takes import (MotionPool, _runs, generate_take, noise_config, occlusion_mask, sample_frames)
+from romo_blender.io.c3d_io import read_c3d
+from romo_blender.synth.takes import MotionPool, generate_take, noise_config, occlusion_mask, sample_frames, true_runs
 
 needs_shared = pytest.mark.skipif(not os.path.isdir(SHARED_DATA), reason="needs ../shared/data (real BVH/C3D)")
 PROD = load_layout("production")
@@ -78,8 +78,8 @@ def test_occlusion_rates_and_gap_lengths(preset, body, hand):
     h = occ[:, np.r_[PROD.part_markers("left_hand"), PROD.part_markers("right_hand")]]
     assert b.mean() == pytest.approx(body, rel=0.3)
     assert h.mean() == pytest.approx(hand, rel=0.15)
-    gaps_b = np.array([e - s for m in range(b.shape[1]) for s, e in _runs(b[:, m])])
-    gaps_h = np.array([e - s for m in range(h.shape[1]) for s, e in _runs(h[:, m])])
+    gaps_b = np.array([e - s for m in range(b.shape[1]) for s, e in true_runs(b[:, m])])
+    gaps_h = np.array([e - s for m in range(h.shape[1]) for s, e in true_runs(h[:, m])])
     assert gaps_b.max() <= 200 and gaps_h.max() <= 200
     assert (gaps_b <= 10).mean() == pytest.approx(0.6, abs=0.12)
     assert (gaps_h <= 10).mean() == pytest.approx(0.8, abs=0.06)
@@ -193,7 +193,7 @@ def test_cmu_bvh_drives_the_generator():
 @needs_shared
 def test_eval_synth_runs(tmp_path):
     from argparse import Namespace
-    from romo_blender.evaluation import realism as ev
+    from romo_blender.dev.evaluation import realism as ev
     args = Namespace(c3d=os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d"), layout="cmu41", takes=2,
                      frames=600, seed=0, bvh=[], plots="")
     m = ev.run(args)

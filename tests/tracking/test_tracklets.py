@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 
-from romo_blender.benchmarks.tracklets import label_confidences, marker_take
+from romo_blender.dev.benchmarks.tracklets import label_confidences, marker_take
 from romo_blender.errors import RomoError
 from romo_blender.tracking.graph import greedy_matching, pairs_within, pos_radius, sortable_key
-from romo_blender.tracking.tracklets import (FIX_NONE, TrackletParams, build_tracklets, fixes_array,
-                                    label_tracklets)
+from romo_blender.tracking.tracklets import FIX_NONE, TrackletParams, build_tracklets, fixes_array, label_tracklets
 
 
 def f1(pred, truth, visible):
@@ -322,7 +321,7 @@ def test_float16_inputs_match_float32(noisy, noisy_result):
 
 
 def test_bench_tracklets_runs_small():
-    from romo_blender.benchmarks.tracklets import bench_tracklets
+    from romo_blender.dev.benchmarks.tracklets import bench_tracklets
     out = bench_tracklets(frames=300, points=40)
     assert out["tracklet_s"] > 0 and out["peak_mb"] > 0 and out["label_accuracy"] > 0.99
 
@@ -367,7 +366,7 @@ def test_layout_tracklet_defaults_file(tmp_path):
 
 def test_sweep_writes_the_best_point_as_defaults(tmp_path):
     from types import SimpleNamespace
-    from romo_blender.evaluation.sweep import GRID, write_defaults
+    from romo_blender.dev.evaluation.sweep import GRID, write_defaults
     from romo_blender.labelling.networks import tracklet_defaults
     args = SimpleNamespace(models=str(tmp_path), noise="grab", seeds="2000-2001", frames=100, acro=0.2, **GRID)
     best = {"lambda_fet": 0.4, "th_pos": 0.08, "th_fet": 1.0, "q": 1.0, "window": 4, "rigid_release": 0.01,

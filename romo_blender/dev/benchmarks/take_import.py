@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from ..io.c3d_io import read_c3d, write_c3d
-from ..io.capture import Capture
+from ...io.c3d_io import read_c3d, write_c3d
+from ...io.capture import Capture
 
 
 def random_take(frames: int, points: int, rate: float = 120.0, seed: int = 0) -> Capture:

@@ -29,10 +29,10 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import RomoError
-from ..labelling.networks import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
-from ..body.layouts import load_layout
-from ..tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
+from ...body.layouts import load_layout
+from ...errors import RomoError
+from ...labelling.networks import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
+from ...tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
 
 HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D"
 
@@ -143,10 +143,10 @@ class Case:
 
 def load_cases(args):
     """(layout, [Case], description of the source) for ``--synth`` or ``--c3d`` arguments."""
-    from ..io.capture import Capture
+    from ...io.capture import Capture
     if args.synth:
-        from ..synth.takes import generate_take
-        from ..synth.motion import acro_weights
+        from ...synth.takes import generate_take
+        from ...synth.motion import acro_weights
         layout = load_layout(args.layout or "production")
         acro = args.acro
         weights = acro_weights(acro)
@@ -156,7 +156,7 @@ def load_cases(args):
             cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {})}
-    from ..io.c3d_io import read_c3d
+    from ...io.c3d_io import read_c3d
     layout = load_layout(args.layout or "cmu41")
     cap = read_c3d(args.c3d)
     idx = {n: i for i, n in enumerate(layout.names)}
@@ -177,7 +177,7 @@ def load_cases(args):
 
 def label_cases(cases, layout, **opts):
     """Per-frame LabelResults of every case and the seconds the networks took."""
-    from ..labelling.networks import label_capture
+    from ...labelling.networks import label_capture
     t = time.time()
     results = [label_capture(c.capture, layout, per_frame=True, **opts) for c in cases]
     return results, time.time() - t
@@ -185,13 +185,13 @@ def label_cases(cases, layout, **opts):
 
 def through_tracklets(case, result, params):
     """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does)."""
-    from ..labelling.networks import through_tracklets as relabel
+    from ...labelling.networks import through_tracklets as relabel
     return relabel(case.capture, result, params).labels
 
 
 def rigid_checked(case, result, params):
     """Per-frame labels [T, P] after the rigid check alone (no tracklets), for the ablation rows."""
-    from ..tracking.rigid_check import rigid_relabel
+    from ...tracking.rigid_check import rigid_relabel
     return rigid_relabel(case.capture.positions, result.labels, result.scores.shape[2] - 1,
                          params.rigid_params())[0]
 

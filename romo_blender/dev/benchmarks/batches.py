@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ..synth.takes import MotionPool, generate_take, sample_frames
+from ...synth.takes import MotionPool, generate_take, sample_frames
 
 
 def _rate(fn, frames, repeats):

@@ -19,10 +19,10 @@ import os
 
 import numpy as np
 
-from ..io.c3d_io import read_c3d
-from ..errors import RomoError
-from ..body.layouts import load_layout
-from ..body.skeleton import PARENTS
+from ...body.layouts import load_layout
+from ...body.skeleton import PARENTS
+from ...errors import RomoError
+from ...io.c3d_io import read_c3d
 
 HELP = "compare generated captures with a real labelled take (speed, acceleration, distances, poses)"
 DEFAULT_C3D = os.path.join("..", "shared", "data", "c3d", "real", "cmu_85_02.c3d")
@@ -125,7 +125,7 @@ MEASUREMENT_SD = 0.00002
 
 
 def _noise():
-    from ..synth.takes import noise_config
+    from ...synth.takes import noise_config
     cfg = noise_config("clean")
     cfg.name = "eval"
     return cfg
@@ -137,15 +137,15 @@ def _measured(take, rng):
 
 
 def generated_markers(layout, n_takes, frames, seed, bvh_files=()):
-    from ..body.subject import sample_subject
-    from ..synth.takes import generate_take
+    from ...body.subject import sample_subject
+    from ...synth.takes import generate_take
     takes = []
     rng = np.random.default_rng(seed)
     for k in range(n_takes):
         tk = generate_take(layout, frames, seed=int(rng.integers(1 << 31)), noise=_noise(), hands=False)
         takes.append((_measured(tk, rng), float(tk.truth["rate"])))
     for path in bvh_files:
-        from ..synth.bvh_motion import load_bvh, retarget
+        from ...synth.bvh_motion import load_bvh, retarget
         sub = sample_subject(layout, rng)
         m = retarget(load_bvh(path), sub.skeleton, rng=rng)
         tk = generate_take(layout, m.n_frames, seed=int(rng.integers(1 << 31)), noise=_noise(), motion=m,

@@ -11,17 +11,17 @@ import numpy as np
 
 
 def _take(args):
-    from ..synth.takes import generate_take
+    from ...synth.takes import generate_take
     frames = int(getattr(args, "pipeline_frames", 2400))
     return generate_take("production", n_frames=frames, seed=5, noise="production")
 
 
 def run(report: dict, args) -> None:
-    from ..labelling.labelled_take import assemble
-    from ..labelling.networks import label_capture
-    from ..body.layouts import load_layout
+    from ...labelling.labelled_take import assemble
+    from ...labelling.networks import label_capture
+    from ...body.layouts import load_layout
     from ..evaluation.solve import EVAL_SOLVE
-    from ..solving.solve import solve_capture
+    from ...solving.solve import solve_capture
 
     layout = load_layout("production")
     take = _take(args)
@@ -41,7 +41,7 @@ def run(report: dict, args) -> None:
     t = time.perf_counter()
     solved = solve_capture(markers, layout, EVAL_SOLVE)
     report["solve_fps"] = T / (time.perf_counter() - t)
-    from ..solving.baseline import fit_take
+    from ...solving.baseline import fit_take
     n = min(T, 240)  # the optimiser is slow: a slice, reported per frame
     X = solved.markers[:n]
     t = time.perf_counter()
@@ -53,7 +53,7 @@ def run(report: dict, args) -> None:
 
 def bake(report, solved, naive_bones: int = 3, frames_total: int = 36000):
     from ..blender_session import addon_module, empty_scene
-    from ..body.rig import pose_channels, rig_from_skeleton
+    from ...body.rig import pose_channels, rig_from_skeleton
 
     armature = addon_module("operators.armature")
     markers = addon_module("operators.markers")

@@ -187,7 +187,7 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     generation included, so upper bounds. Timed without tracemalloc, which
     slows numpy-heavy code ~1.5x.
     """
-    from ..tracking.tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
+    from ...tracking.tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
 
     params = params or TrackletParams()
     # features float16, as label_capture stores a take's

@@ -9,7 +9,7 @@ import os
 import sys
 import tempfile
 
-from .constants import REPO_ROOT
+from ..constants import REPO_ROOT
 
 EXTENSION_ID = "romo"
 
@@ -22,7 +22,7 @@ def import_bpy(user_resources=None):
     try:
         import bpy
     except ImportError:
-        from .errors import RomoError
+        from ..errors import RomoError
         raise RomoError("the bpy module is not installed (pip install bpy==4.2.0 numpy==1.26.4)") from None
     return bpy
 

@@ -15,8 +15,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..errors import RomoError
-from ..labelling.networks import tracklet_defaults
+from ...errors import RomoError
+from ...labelling.networks import tracklet_defaults
 from .label import label_cases, load_cases, score, through_tracklets
 
 HELP = ("sweep lambda_fet, th_pos, th_fet, q, window and the rigid check's thresholds on synthetic "
@@ -95,7 +95,7 @@ def write_defaults(layout_name, args, best, defaults):
     import datetime
     import json
 
-    from ..labelling.networks import model_paths
+    from ...labelling.networks import model_paths
     path = model_paths(layout_name, "tracklets", args.models)[1]
     flags = [f"--layout {layout_name} --noise {args.noise} --seeds {args.seeds} --frames {args.frames}"]
     flags += [f"--acro {args.acro}"] if args.acro else []

@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from ..constants import SHARED_DATA
-from ..errors import RomoError
-from ..solving.params import SolveParams
-from ..synth.takes import NoiseConfig
+from ...constants import SHARED_DATA
+from ...errors import RomoError
+from ...solving.params import SolveParams
+from ...synth.takes import NoiseConfig
 
 HELP = "solver accuracy: MPJPE/MPJRE on synthetic takes, jitter table, real-C3D residuals and flips"
 
@@ -73,7 +73,7 @@ def labelled_truth_markers(take):
 
 def _wrist_of_joints():
     """Index of each joint's wrist (itself for body joints): hand errors relative to it."""
-    from ..body.skeleton import JOINT_NAMES, N_BODY
+    from ...body.skeleton import JOINT_NAMES, N_BODY
     wrist = {side: JOINT_NAMES.index(f"{side}_wrist") for side in ("left", "right")}
     return np.array([j if j < N_BODY else wrist[n.split("_")[0]] for j, n in enumerate(JOINT_NAMES)])
 
@@ -82,7 +82,7 @@ def pose_errors(local_rot, joint_pos, truth):
     """(position error cm [T, J], rotation error deg [T, J], wrist-relative position error
     cm [T, J]: each hand joint's offset from its wrist against the truth's, so the body's
     wrist error is left out; body joints 0)."""
-    from ..body.rotations import rotation_error_deg, rotvec_to_matrix
+    from ...body.rotations import rotation_error_deg, rotvec_to_matrix
     tp = truth["joint_positions"]
     e_pos = np.linalg.norm(joint_pos - tp, axis=-1) * 100.0
     e_rot = rotation_error_deg(local_rot, rotvec_to_matrix(truth["local_rotvecs"].astype(np.float64)))
@@ -92,7 +92,7 @@ def pose_errors(local_rot, joint_pos, truth):
 
 
 def pose_summary(e_pos, e_rot, e_rel):
-    from ..body.skeleton import N_BODY
+    from ...body.skeleton import N_BODY
     return {"body_mpjpe_cm": float(e_pos[:, :N_BODY].mean()), "hand_mpjpe_cm": float(e_pos[:, N_BODY:].mean()),
             "body_mpjre_deg": float(e_rot[:, :N_BODY].mean()), "hand_mpjre_deg": float(e_rot[:, N_BODY:].mean()),
             "hand_wrist_relative_mpjpe_cm": float(e_rel[:, N_BODY:].mean())}
@@ -102,7 +102,7 @@ def filled_truth_markers(take, layout):
     """What every solve of a synthetic take starts from: (X [T, M, 3] its perfectly labelled
     measured markers, NaN = missing; measured [T, M]; X gap-filled; visible [T, M] after
     the fill)."""
-    from ..solving.gap_fill import fill_markers
+    from ...solving.gap_fill import fill_markers
     X = labelled_truth_markers(take)
     meas = np.isfinite(X).all(-1)
     Xf, _, _ = fill_markers(X, layout, measured=meas, max_fill_gap=EVAL_SOLVE.max_fill_gap)
@@ -111,9 +111,9 @@ def filled_truth_markers(take, layout):
 
 def solve_take(take, layout, model, methods=METHODS):
     """Errors of each method on one synthetic take: {method: (e_pos, e_rot, seconds)}."""
-    from ..solving.baseline import fit_take
-    from ..body.skeleton import forward_kinematics
-    from ..solving.solve import REFINE_ITERS, solve_markers
+    from ...solving.baseline import fit_take
+    from ...body.skeleton import forward_kinematics
+    from ...solving.solve import REFINE_ITERS, solve_markers
     X, meas, Xf, vis = filled_truth_markers(take, layout)
     out = {}
     res = None
@@ -137,9 +137,9 @@ def solve_take(take, layout, model, methods=METHODS):
 def acrobatic(layout, model, share, n_takes, frames, seed):
     """The default solve on production-noise takes with ``share`` acrobatics: pose errors
     and flip frames per take (turning the body over is where a body frame can fail)."""
-    from ..synth.motion import acro_weights
-    from ..solving.solve import flip_frames, solve_markers
-    from ..synth.takes import generate_take
+    from ...synth.motion import acro_weights
+    from ...solving.solve import flip_frames, solve_markers
+    from ...synth.takes import generate_take
     errors, flips = ([], [], []), []
     for k in range(n_takes):
         take = generate_take(layout, frames, seed=seed + k, noise="production", weights=acro_weights(share))
@@ -152,7 +152,7 @@ def acrobatic(layout, model, share, n_takes, frames, seed):
 
 
 def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
-    from ..synth.takes import generate_take
+    from ...synth.takes import generate_take
     acc = {m: ([], [], []) for m in methods}
     secs = {m: 0.0 for m in methods}
     n = 0
@@ -175,16 +175,16 @@ def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
 
 
 def real_metrics(path, layout_name, model_dir=None):
-    from ..io.c3d_io import read_c3d
-    from ..solving.solve import solve_capture
+    from ...io.c3d_io import read_c3d
+    from ...solving.solve import solve_capture
     cap = read_c3d(path)
     res = solve_capture(cap, layout_name, EVAL_SOLVE, model_dir=model_dir)
     return _real_summary(res, layout_name)
 
 
 def _real_summary(res, layout_name):
-    from ..body.skeleton import N_BODY
-    from ..solving.solve import flip_frames, marker_residuals
+    from ...body.skeleton import N_BODY
+    from ...solving.solve import flip_frames, marker_residuals
     resid = marker_residuals(res, layout_name)
     # bone-length constancy: the solve's FK lengths (constant by construction) and the
     # network's per-frame joint estimates, which the averaged skeleton replaces
@@ -206,8 +206,8 @@ def _real_summary(res, layout_name):
 
 def chain_metrics(path, layout_name):
     """Raw C3D through the project's labeller and tracklets, then fill and solve."""
-    from ..labelling.networks import tracklet_defaults
-    from ..pipeline import process_take
+    from ...labelling.networks import tracklet_defaults
+    from ...pipeline import process_take
     take = process_take(path, layout_name, tracklet_defaults(layout_name), EVAL_SOLVE, null_threshold=0.0)
     out = _real_summary(take.solved, layout_name)
     out["chain_markers_present_percent"] = take.markers_present_percent()
@@ -218,8 +218,8 @@ def chain_metrics(path, layout_name):
 
 
 def run(args) -> dict:
-    from ..body.layouts import load_layout
-    from ..solving.solve import SolverModel
+    from ...body.layouts import load_layout
+    from ...solving.solve import SolverModel
     layout = load_layout(args.layout)
     model = SolverModel(layout, args.models)
     methods = ("solve", "hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))
