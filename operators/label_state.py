@@ -20,8 +20,6 @@ from ..romo_blender.labelling.labelled_take import assemble
 from .markers import create_markers
 from .take_store import capture_for_collection, load_array, stage_collection, store_array, take_collection, take_frames
 
-LOW_CONFIDENCE = UNSURE
-
 
 class LabelState:
     def __init__(self, take, layout, raw, labels, confidence, fixes=None, tracklet_ids=None):
@@ -69,7 +67,7 @@ class LabelState:
         for role in ("labelled", "unlabelled"):
             clear_stage(self.take, role)
         parts = [self.layout.parts[i] for i in range(self.layout.n_markers)]
-        unsure = np.nan_to_num(labelled.confidence, nan=1.0) < LOW_CONFIDENCE
+        unsure = np.nan_to_num(labelled.confidence, nan=1.0) < UNSURE
         markers = create_markers(labelled.markers, stage_collection(self.take, "labelled"),
                                  self.frames(), scale, parts=parts, unsure=unsure)
         rest = labelled.unlabelled
@@ -89,7 +87,7 @@ class LabelState:
         """The sidebar's label list: present %, mean confidence, problem count per marker."""
         items = scene.romo.label_items
         items.clear()
-        for s in label_stats(self.labels, self.confidence, self.layout.names, LOW_CONFIDENCE):
+        for s in label_stats(self.labels, self.confidence, self.layout.names, UNSURE):
             item = items.add()
             item.name = s.name
             item.present = s.present_percent

@@ -6,10 +6,11 @@ import os
 
 import bpy
 
+from ..romo_blender.constants import UNSURE
 from ..romo_blender.errors import RomoError
 from ..romo_blender.io.quality_report import take_report, write_report_png
 from ..romo_blender.labelling.labelled_take import assemble
-from .label_state import LOW_CONFIDENCE, active_state
+from .label_state import active_state
 from .take_store import cache_dir, load_array
 
 
@@ -37,8 +38,8 @@ class ROMO_OT_show_report(bpy.types.Operator):
         folder = cache_dir()
         os.makedirs(folder, exist_ok=True)
         png = os.path.join(folder, f"{bpy.path.clean_name(take.name)}_quality.png")
-        write_report_png(png, shown, filled, labelled.confidence, LOW_CONFIDENCE)
-        report = take_report(state.layout.names, shown, filled, labelled.confidence, LOW_CONFIDENCE,
+        write_report_png(png, shown, filled, labelled.confidence, UNSURE)
+        report = take_report(state.layout.names, shown, filled, labelled.confidence, UNSURE,
                              state.raw.frame_rate)
         with open(png[:-4] + ".json", "w") as fh:
             json.dump(report, fh, indent=2)

@@ -8,9 +8,10 @@ one undo step each; "Re-label with my fixes" (label.py) spreads the fixes.
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from ..romo_blender.constants import UNSURE
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling import label_edits
-from .label_state import LOW_CONFIDENCE, LabelState, active_state
+from .label_state import LabelState, active_state
 from .take_store import take_collection
 
 MODES = [("WHOLE", "Whole", "The marker's whole tracklet (or unbroken stretch)"),
@@ -141,7 +142,7 @@ class ROMO_OT_next_problem(bpy.types.Operator):
         if not settings.label_items:
             state.update_list(context.scene)
         name = settings.label_items[min(settings.label_index, len(settings.label_items) - 1)].name
-        stats = label_edits.label_stats(state.labels, state.confidence, state.layout.names, LOW_CONFIDENCE)
+        stats = label_edits.label_stats(state.labels, state.confidence, state.layout.names, UNSURE)
         s = stats[state.layout.names.index(name)]
         t = label_edits.next_problem(s, state.frame_index(context.scene.frame_current))
         if t < 0:

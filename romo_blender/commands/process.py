@@ -16,9 +16,7 @@ from dataclasses import asdict
 
 from ..errors import RomoError, stdout_to_stderr
 from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..solving.params import SolveParams
-
-_SOLVE = SolveParams()
+from ..solving.params import MAX_FILL_GAP, OUTLIER_DISTANCE, SolveParams
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
 
@@ -35,14 +33,14 @@ def add_arguments(p):
     add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
                    help="labels less confident than this (0-1) are left unlabelled")
-    p.add_argument("--max-fill-gap", type=int, default=_SOLVE.max_fill_gap,
+    p.add_argument("--max-fill-gap", type=int, default=MAX_FILL_GAP,
                    help="longest gap filled before solving (frames)")
     p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only in their anatomical axes (default: every axis free)")
-    p.add_argument("--outlier-distance", type=float, default=_SOLVE.outlier_distance, metavar="M",
+    p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
                    help=f"labelled markers further than this (m) from the solve are left out as mislabels "
-                        f"(default {_SOLVE.outlier_distance}; 0 = off)")
+                        f"(default {OUTLIER_DISTANCE}; 0 = off)")
 
 
 def take_name(path):

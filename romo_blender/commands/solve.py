@@ -5,9 +5,7 @@ import os
 import numpy as np
 
 from ..errors import RomoError
-from ..solving.params import SolveParams
-
-_SOLVE = SolveParams()
+from ..solving.params import OUTLIER_DISTANCE, SolveParams
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -26,9 +24,9 @@ def add_arguments(p):
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
                         "other finger joints hinges (default: every axis free)")
-    p.add_argument("--outlier-distance", type=float, default=_SOLVE.outlier_distance, metavar="M",
+    p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
                    help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
-                        f"left out and its frames solved again (default {_SOLVE.outlier_distance}; 0 = off)")
+                        f"left out and its frames solved again (default {OUTLIER_DISTANCE}; 0 = off)")
     p.add_argument("--units", default="cm", choices=["m", "cm", "mm"], help="BVH units (default cm)")
     p.add_argument("--z-up", action="store_true", help="keep Blender's Z-up axes in the BVH (default Y up)")
     p.add_argument("--npz", metavar="FILE.npz", help="also save the solve (root, quaternions w,x,y,z, offsets, "

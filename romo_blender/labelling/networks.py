@@ -258,7 +258,7 @@ def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(lab < N, lab, -1).astype(np.int32)
 
 
-def _part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
+def label_part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
     """Run one part network and scatter its probabilities / features into the frame arrays.
     ``context`` [B, P]: extra points the network sees but does not label (not scattered).
     ``claim`` [B, P] (within ``context``): points the segmentation was unsure about; one
@@ -309,8 +309,8 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     # see the hand points the segmentation is unsure about; the labels they give them are
     # kept aside as a fallback for when the hand labeller leaves the point null
     extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
-    fallback = _part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
-                     extra, extra)
+    fallback = label_part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
+                          extra, extra)
     fb_scores = fb_feats = None  # same for every pass of a take: it depends on the card only
     if extra is not None:
         fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
@@ -413,13 +413,13 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         seg_p = out["seg_p"]
         for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
             if not radius:
-                _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats)
+                label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats)
                 continue
             ctx = with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
             # a context point the segmentation gave to the body while unsure may be this hand's
             # (the other hand's unsure points are left out: far ones shift the cloud's centre)
             claim = ctx & (seg_p[..., p] > SEG_UNSURE)
-            claimed = _part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
+            claimed = label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
             parts = np.where(claimed, p, parts)
         # a hand point the body labeller labelled and its hand leaves null becomes body
         if out["fb_scores"] is not None:

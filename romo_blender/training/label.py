@@ -328,7 +328,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
-                     "acro_share": acro, "data": "romo_blender.synth.sample_frames",
+                     "acro_share": acro, "data": "romo_blender.synth.takes.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},

@@ -325,7 +325,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
         | {"batch_frames": batch, "lr": lr, "optimizer": "AdamW wd 1e-5, warm-up + cosine", "seed": seed,
            "noise": "production", "frames_per_subject": 16, "acro_share": acro,
            "jitter_augmentation": f"{JITTER_FRACTION:.0%} of frames +-U(0, {JITTER_MAX * 100:g} cm)",
-           "data": "romo_blender.synth.sample_frames", "threads": torch.get_num_threads(),
+           "data": "romo_blender.synth.takes.sample_frames", "threads": torch.get_num_threads(),
            "torch": torch.__version__},
         "metrics": {"validation": metrics, "note": "per frame, production noise + jitter augmentation, "
                     "part-frame errors before IK"},

@@ -225,7 +225,7 @@ def test_hand_context_is_seen_but_not_labelled():
 
     N = 2
     scores, feats = np.zeros((1, 6, N + 1), np.float32), np.zeros((1, 6, 4), np.float32)
-    L._part(Session(), pts, mask, hand, False, np.array([0, 1]), N, scores, feats, ctx)
+    L.label_part(Session(), pts, mask, hand, False, np.array([0, 1]), N, scores, feats, ctx)
     assert scores[0, :3, 0].tolist() == [1.0, 1.0, 1.0]  # the hand's points are scored
     assert not scores[0, 3:].any() and not feats[0, 3:].any()  # the context point is not
 
@@ -259,7 +259,7 @@ def test_unsure_context_points_are_claimed_only_when_labelled_better():
         scores = np.zeros((1, 5, N + 1), np.float32)
         scores[0, 3, 2] = held  # what another part's network gave point 3
         feats = np.zeros((1, 5, 4), np.float32)
-        claimed = L._part(Session(), pts, mask, own, False, np.array([0, 1]), N, scores, feats, ctx, ctx)
+        claimed = L.label_part(Session(), pts, mask, own, False, np.array([0, 1]), N, scores, feats, ctx, ctx)
         assert claimed[0, 3:].tolist() == want
         assert scores[0, 3, 1] == (pytest.approx(0.7) if want[0] else 0.0)
         assert scores[0, 3, 2] == pytest.approx(0.0 if want[0] else held)  # a claimed point's old row is cleared
