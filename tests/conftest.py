@@ -8,8 +8,7 @@ import tempfile
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
+from romo_blender.constants import REPO_ROOT as ROOT, SHARED_DATA
 
 # bpy reads this once, at import: point it at a private folder before any test imports bpy.
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="romo_test_user_"))
@@ -68,7 +67,7 @@ def extension_zip(tmp_path_factory):
 @pytest.fixture(scope="session")
 def blender(extension_zip):
     """bpy with the extension installed from its zip and enabled."""
-    from romo_blender.blender_session import import_bpy, install_zip
+    from romo_blender.dev.blender_session import import_bpy, install_zip
 
     bpy = import_bpy()
     install_zip(extension_zip)
@@ -92,8 +91,8 @@ def import_synthetic_take(tmp_path, name, frames, seed):
     """A generated production take written as C3D and imported; returns (take collection,
     true labels [T, P]: marker index, -1 for ghosts and empty slots)."""
     import bpy
-    from romo_blender.c3d_io import write_c3d
-    from romo_blender.synth import generate_take
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
     take = generate_take("production", n_frames=frames, seed=seed, noise="production")
     path = tmp_path / f"{name}.c3d"
     write_c3d(take.capture, path)
@@ -117,7 +116,7 @@ def label_models():
 def labelled_take(scene, tmp_path):
     """A take imported from C3D whose labels are the generator's truth (no network needed)."""
     import bpy
-    from romo_blender.layouts import load_layout
+    from romo_blender.body.layouts import load_layout
     coll, truth = import_synthetic_take(tmp_path, "truth", 240, 11)
     raw = addon_module("take_store").capture_for_collection(coll)
     truth[~raw.visible] = -1
@@ -127,3 +126,22 @@ def labelled_take(scene, tmp_path):
     return coll, truth, LabelState
 
 
+@pytest.fixture(scope="session")
+def posed_truth():
+    """posed_truth(seed) -> (truth, skeleton, local R, global G, joint positions P) of a clean
+    240-frame production take, made once per seed (the IK and solver tests' ground truth)."""
+    import functools
+
+    from romo_blender.body.rotations import rotvec_to_matrix
+    from romo_blender.body.skeleton import forward_kinematics
+    from romo_blender.solving.hybrid_ik import truth_skeleton
+    from romo_blender.synth.takes import generate_take
+
+    @functools.lru_cache(maxsize=None)
+    def make(seed):
+        tr = generate_take("production", n_frames=240, seed=seed, noise="clean").truth
+        skel = truth_skeleton(tr)
+        R = rotvec_to_matrix(tr["local_rotvecs"].astype(np.float64))
+        G, P = forward_kinematics(R, skel.offsets, tr["joint_positions"][:, 0].astype(np.float64))
+        return tr, skel, R, G, P
+    return make

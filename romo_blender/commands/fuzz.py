@@ -3,7 +3,7 @@
 import json
 import sys
 
-from ..c3d_fuzz import KINDS, fuzz
+from ..dev.fuzz import KINDS, fuzz
 from ..errors import RomoError
 
 HELP = "read N damaged copies of the C3D files under SEED_DIR; count ok / error / crash / hang / traceback"

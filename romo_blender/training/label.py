@@ -14,10 +14,11 @@ import time
 import numpy as np
 import torch
 
-from .. import labelling as L
-from ..layouts import load_layout
-from ..motion import ACRO_KINDS, acro_weights
-from ..synth import MotionPool, noise_config, sample_frames
+from ..body.layouts import load_layout
+from ..constants import MODEL_DIR
+from ..labelling import networks as L
+from ..synth.motion import ACRO_KINDS, acro_weights
+from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
@@ -300,7 +301,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     if state["history"] and state["best"] > metrics["score"]:
         model.load_state_dict(best_state)
         metrics = evaluate(stage, model, val)
-    out_dir = out_dir or L.MODEL_DIR
+    out_dir = out_dir or MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = L.model_paths(layout.name, stage, out_dir)
     export_onnx(stage, model, onnx_path)
@@ -327,7 +328,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
-                     "acro_share": acro, "data": "romo_blender.synth.sample_frames",
+                     "acro_share": acro, "data": "romo_blender.synth.takes.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},

@@ -15,11 +15,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from .. import solving as S
-from ..layouts import load_layout
-from ..skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
-from ..motion import acro_weights
-from ..synth import MotionPool, noise_config, sample_frames
+from ..body.layouts import load_layout
+from ..body.skeleton import JOINT_INDEX, JOINT_NAMES, forward_kinematics, make_skeleton
+from ..constants import MODEL_DIR
+from ..solving import solve as S
+from ..synth.motion import acro_weights
+from ..synth.takes import MotionPool, noise_config, sample_frames
 from .cards import write_card
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}
@@ -300,7 +301,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
                                             eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame,
                                             acro=acro)
-    out_dir = out_dir or S.MODEL_DIR
+    out_dir = out_dir or MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)
     export(layout, specs, models, onnx_path)
@@ -324,7 +325,7 @@ def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=
         | {"batch_frames": batch, "lr": lr, "optimizer": "AdamW wd 1e-5, warm-up + cosine", "seed": seed,
            "noise": "production", "frames_per_subject": 16, "acro_share": acro,
            "jitter_augmentation": f"{JITTER_FRACTION:.0%} of frames +-U(0, {JITTER_MAX * 100:g} cm)",
-           "data": "romo_blender.synth.sample_frames", "threads": torch.get_num_threads(),
+           "data": "romo_blender.synth.takes.sample_frames", "threads": torch.get_num_threads(),
            "torch": torch.__version__},
         "metrics": {"validation": metrics, "note": "per frame, production noise + jitter augmentation, "
                     "part-frame errors before IK"},

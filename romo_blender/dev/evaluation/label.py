@@ -1,0 +1,253 @@
+"""``eval label``: labelling quality against ground truth.
+
+Sources: held-out synthetic takes (``--synth``: ``synth.generate_take`` with the given
+noise and seeds; training uses ``sample_frames`` streams, never these takes) or a real
+labelled C3D (``--c3d``: its labels are stripped, the points shuffled per frame, the take
+labelled and compared with the file's labels).
+
+Metrics (percent), over every present point sample:
+
+* ``body_f1`` / ``hand_f1``: F1 macro-averaged over the layout's body / hand labels.
+  For label j: TP = points of marker j labelled j; FP = other points (ghosts included)
+  labelled j; FN = points of marker j given another label or null. Null is not a
+  class of the average: a ghost or ``*`` point labelled null costs nothing, labelled
+  as a marker it is a false positive of that marker.
+* ``body_acc`` / ``hand_acc``: share of the points of body / hand markers that get their
+  own label (null counts as wrong).
+* ``null_acc``: share of true-null points (ghosts, ``*`` points, labels not in the layout)
+  labelled null.
+
+Hand keys are null for a layout without hands. Default: through tracklets;
+``--per-frame``: the per-frame network labels only; ``--compare``: the rows of the
+labelling table under ``rows``: per frame, tracklets on positions only, full tracklets, and
+the rigid check's ablations (tracklets without it, per frame with it and no tracklets).
+"""
+
+import time
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+
+from ...body.layouts import load_layout
+from ...errors import RomoError
+from ...labelling.networks import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
+from ...tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
+
+HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D"
+
+
+def add_arguments(p):
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--synth", action="store_true", help="held-out synthetic takes")
+    src.add_argument("--c3d", metavar="FILE", help="real labelled C3D")
+    p.add_argument("--layout", default=None, help="layout (default: production for --synth, cmu41 for --c3d)")
+    p.add_argument("--noise", default="production", help="noise preset of the synthetic takes")
+    p.add_argument("--seeds", default="1000-1019", help="seed range A-B or comma list (default 1000-1019)")
+    p.add_argument("--frames", type=int, default=1200, help="frames per synthetic take (default 1200)")
+    p.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
+                   help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
+    p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
+    p.add_argument("--compare", action="store_true",
+                   help="rows per_frame, positions_only (lambda_fet 0), tracklets, tracklets_no_rigid and "
+                        "per_frame_rigid from one network pass")
+    p.add_argument("--models", default=None, help="model folder (default models/)")
+    p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
+    p.add_argument("--headings", type=int, default=None,
+                   help=f"heading candidates of the flip guard (default {HEADINGS} for heading-frame alignment "
+                        "models, 1 for root-frame ones; 1 = alignment only)")
+    p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
+                   help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
+    p.add_argument("--pipeline", choices=PIPELINES, default="romo",
+                   help="romo (alignment, segmentation, part networks) or single (the one-network "
+                        "baseline in the style of SOMA; train label --stages single)")
+    add_tracklet_arguments(p)
+
+
+def parse_seeds(text):
+    out = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    if not out:
+        raise RomoError(f"no seeds in {text!r}")
+    return out
+
+
+def f1_per_label(true, pred, labels):
+    f1 = []
+    for j in labels:
+        tp = np.sum((pred == j) & (true == j))
+        fp = np.sum((pred == j) & (true != j))
+        fn = np.sum((pred != j) & (true == j))
+        if tp + fp + fn:
+            f1.append(2 * tp / (2 * tp + fp + fn))
+    return 100.0 * float(np.mean(f1)) if f1 else None
+
+
+def metrics(true, pred, layout):
+    """true/pred int arrays of present points: layout index or -1 (null)."""
+    out = {}
+    for key, parts in (("body", ("body",)), ("hand", ("left_hand", "right_hand"))):
+        labs = np.concatenate([layout.part_markers(p) for p in parts])
+        if len(labs) == 0:
+            out[f"{key}_f1"] = out[f"{key}_acc"] = None
+            continue
+        out[f"{key}_f1"] = f1_per_label(true, pred, labs)
+        sel = np.isin(true, labs)
+        out[f"{key}_acc"] = 100.0 * float(np.mean(pred[sel] == true[sel])) if sel.any() else None
+    nul = true < 0
+    out["null_acc"] = 100.0 * float(np.mean(pred[nul] == -1)) if nul.any() else None
+    out["null_points"] = int(nul.sum())
+    return out
+
+
+def _shuffle(positions, truth, alias, rng):
+    T, P = truth.shape
+    perm = np.argsort(rng.random((T, P)), axis=1)
+    rows = np.arange(T)[:, None]
+    return positions[rows, perm], truth[rows, perm], alias[rows, perm]
+
+
+COINCIDENT_M = 1e-4  # an unlabelled point this close to a labelled marker is that marker exported twice
+
+
+def coincident_alias(positions, truth, radius=COINCIDENT_M):
+    """int64 [T, P]: for an unlabelled (-1) point lying on a labelled marker's point of the
+    same frame (HDM05 exports LFHD, CLAV and LFWT a second time as *0..*2), that marker's
+    index; else -1."""
+    T, P = truth.shape
+    alias = np.full((T, P), -1, np.int64)
+    for p in np.flatnonzero((truth == -1).any(0)):
+        d = np.linalg.norm(positions[:, [p]] - positions, axis=-1)  # [T, P]
+        d[:, p] = np.inf
+        d = np.where(truth >= 0, np.nan_to_num(d, nan=np.inf), np.inf)
+        q = d.argmin(1)
+        hit = (truth[:, p] == -1) & (d[np.arange(T), q] < radius)
+        alias[hit, p] = truth[hit, q[hit]]
+    return alias
+
+
+@dataclass
+class Case:
+    """One take to label blind and its truth (int64 [T, P]: marker, -1 null, -2 absent)."""
+
+    capture: object
+    truth: np.ndarray
+    alias: Optional[np.ndarray] = None  # [T, P]: the marker an unlabelled duplicate point lies on, else -1
+
+
+def load_cases(args):
+    """(layout, [Case], description of the source) for ``--synth`` or ``--c3d`` arguments."""
+    from ...io.capture import Capture
+    if args.synth:
+        from ...synth.takes import generate_take
+        from ...synth.motion import acro_weights
+        layout = load_layout(args.layout or "production")
+        acro = args.acro
+        weights = acro_weights(acro)
+        cases = []
+        for seed in parse_seeds(args.seeds):
+            take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
+            cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
+        return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
+                               **({"acro": acro} if acro else {})}
+    from ...io.c3d_io import read_c3d
+    layout = load_layout(args.layout or "cmu41")
+    cap = read_c3d(args.c3d)
+    idx = {n: i for i, n in enumerate(layout.names)}
+    truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
+    missing = [n for n in layout.names if n not in cap.labels]
+    if len(missing) == layout.n_markers:
+        raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
+    vis = np.isfinite(cap.positions).all(2)
+    truth = np.where(vis, truth_col[None], -2)
+    alias = coincident_alias(np.asarray(cap.positions), truth)
+    pos, truth, alias = _shuffle(cap.positions, truth, alias, np.random.default_rng(args.shuffle_seed))
+    blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
+    return layout, [Case(blind, truth, alias if (alias >= 0).any() else None)], {"source": args.c3d,
+                                          "coincident_points": int((alias >= 0).sum()),
+                                          "unlabelled_or_unknown_points": sum(1 for l in cap.labels if l not in idx),
+                                          "layout_markers_absent": missing}
+
+
+def label_cases(cases, layout, **opts):
+    """Per-frame LabelResults of every case and the seconds the networks took."""
+    from ...labelling.networks import label_capture
+    t = time.time()
+    results = [label_capture(c.capture, layout, per_frame=True, **opts) for c in cases]
+    return results, time.time() - t
+
+
+def through_tracklets(case, result, params):
+    """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does)."""
+    from ...labelling.networks import through_tracklets as relabel
+    return relabel(case.capture, result, params).labels
+
+
+def rigid_checked(case, result, params):
+    """Per-frame labels [T, P] after the rigid check alone (no tracklets), for the ablation rows."""
+    from ...tracking.rigid_check import rigid_relabel
+    return rigid_relabel(case.capture.positions, result.labels, result.scores.shape[2] - 1,
+                         params.rigid_params())[0]
+
+
+def as_one(truth, alias, pred):
+    """Predictions with each duplicate point and its marker's point scored as one: where the
+    label went to the duplicate and not to the marker's point, the two swap."""
+    pred = np.array(pred)
+    T, P = truth.shape
+    inv = np.full((T, int(truth.max(initial=0)) + 1), -1, np.int64)
+    r, c = np.nonzero(truth >= 0)
+    inv[r, truth[r, c]] = c
+    r, c = np.nonzero(alias >= 0)
+    o = inv[r, alias[r, c]]
+    sw = (o >= 0) & (pred[r, c] == alias[r, c])
+    sw[sw] &= pred[r[sw], o[sw]] != alias[r[sw], c[sw]]
+    pred[r[sw], c[sw]], pred[r[sw], o[sw]] = pred[r[sw], o[sw]], alias[r[sw], c[sw]]
+    return pred
+
+
+def score(cases, labels, layout) -> dict:
+    present = [c.truth != -2 for c in cases]
+    true = np.concatenate([c.truth[m] for c, m in zip(cases, present)])
+    pred = np.concatenate([np.asarray(l)[m] for l, m in zip(labels, present)])
+    out = metrics(true, pred, layout)
+    if any(c.alias is not None for c in cases):  # strict above; duplicates as one point beside it
+        one = np.concatenate([(as_one(c.truth, c.alias, l) if c.alias is not None else np.asarray(l))[m]
+                              for c, l, m in zip(cases, labels, present)])
+        out["coincident_as_one"] = {k: v for k, v in metrics(true, one, layout).items() if k != "null_points"}
+    return out
+
+
+def run(args) -> dict:
+    t0 = time.time()
+    layout, cases, source = load_cases(args)
+    params = tracklet_params_from_args(args, tracklet_defaults(layout, args.models))
+    results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
+                                   retry_margin=args.retry_margin, pipeline=args.pipeline)
+    frames = sum(c.capture.n_frames for c in cases)
+    headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
+        default_headings(load_model(layout, "align", args.models)[1])
+    common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": headings,
+              "retry_margin": args.retry_margin, "label_fps": round(frames / max(label_s, 1e-9), 1)}
+    per_frame = score(cases, [r.labels for r in results], layout)
+    if args.compare:  # the labelling table's rows from one network pass
+        rows = {"per_frame": per_frame}
+        for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params),
+                        ("tracklets_no_rigid", replace(params, rigid=False))):
+            rows[name] = score(cases, [through_tracklets(c, r, p) for c, r in zip(cases, results)], layout)
+        rows["per_frame_rigid"] = score(cases, [rigid_checked(c, r, params) for c, r in zip(cases, results)], layout)
+        return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
+    if args.per_frame:
+        out = {**per_frame, "per_frame": True, "tracklets": None}
+    else:
+        t = time.time()
+        labels = [through_tracklets(c, r, params) for c, r in zip(cases, results)]
+        common["label_fps"] = round(frames / max(label_s + time.time() - t, 1e-9), 1)
+        out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params)}
+    return {"layout": layout.name, **out, **common, "seconds": round(time.time() - t0, 1)}

@@ -1,0 +1,535 @@
+"""Per-frame labelling with the RoMo networks (paper: "Point Cloud Pre-processing"),
+run with onnxruntime + numpy only.
+
+Pipeline per frame (batched over frames):
+
+1. centre the cloud on its median; the alignment network predicts a 3x3 matrix that is
+   projected onto SO(3) by SVD; the cloud is rotated into the body's heading frame
+   (the networks are trained against the root's heading, a rotation about +Z);
+2. the segmentation network splits points into body / left hand / right hand (layouts
+   without hands skip it);
+3. each part is centred on its own median and labelled by its part network (the left
+   hand is mirrored in x and labelled by the right-hand network); each network ends in a
+   log-domain Sinkhorn with a dustbin row and column, so a point may be null;
+4. scores of the parts are assembled into [T, P, N + 1] and each label is kept by its
+   most confident point only (one-to-one; the others become null).
+
+By default the labels then go through tracklets (``tracklets.label_tracklets``);
+``per_frame=True`` stops at step 4.
+
+Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
+``<layout>_<stage>.json`` (layout, label order, normalisation, training, metrics).
+"""
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Dict, Optional
+
+import numpy as np
+
+from ..body.layouts import Layout, load_layout
+from ..constants import MODEL_DIR
+from ..errors import RomoError
+from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
+
+MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
+CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
+HEADINGS = 4  # heading candidates tried per frame by heading-frame models (see label_frames)
+SEG_UNSURE = 0.03  # a point at least this probably of another part may change to it (see label_frames)
+RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
+NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
+                 "rotated into the heading frame by the alignment model (R^T p), part clouds "
+                 "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
+
+
+# ---------------------------------------------------------------- numpy pre-processing (shared with training)
+
+def masked_median(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per-frame median [B, 3] of the real points (0 for an empty frame)."""
+    x = np.where(mask[..., None], points, np.nan)
+    with np.errstate(all="ignore"):
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            m = np.nanmedian(x, axis=1)
+    return np.nan_to_num(m).astype(np.float32)
+
+
+def centre(points, mask):
+    c = masked_median(points, mask)
+    return np.where(mask[..., None], points - c[:, None], 0).astype(np.float32), c
+
+
+def heading_matrix(root_rot: np.ndarray) -> np.ndarray:
+    """Rotation about +Z [B, 3, 3] taking the template's forward (-Y) to the root's
+    horizontal forward direction: the alignment target (yaw only)."""
+    f = root_rot[:, :, 1] * -1.0  # R @ (0, -1, 0)
+    yaw = np.arctan2(f[:, 0], -f[:, 1])
+    return yaw_matrices(yaw)
+
+
+def yaw_matrices(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3), dtype=np.float32)
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1
+    return R
+
+
+def project_so3(a: np.ndarray) -> np.ndarray:
+    """Nearest rotation [B, 3, 3] to each 3x3 matrix (SVD, determinant fixed to +1)."""
+    u, _, vt = np.linalg.svd(a.astype(np.float64))
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    return (u @ vt).astype(np.float32)
+
+
+def rotate_into(points, mask, R):
+    """p' = R^T p for every point (rows: p @ R)."""
+    return np.where(mask[..., None], points @ R, 0).astype(np.float32)
+
+
+def gather_part(points, mask, sel, mirror=False, min_points=MIN_POINTS):
+    """Part cloud: the points where ``sel`` [B, P] holds, compacted to the front, padded to
+    max(count, min_points), centred on the part median, mirrored in x for a left hand.
+    Returns (pts [B, Q, 3], mask [B, Q], index [B, Q] into P, -1 = padding)."""
+    sel = sel & mask
+    B, P = sel.shape
+    Q = max(int(sel.sum(1).max(initial=0)), min_points)
+    if Q > P:
+        points = np.concatenate([points, np.zeros((B, Q - P, 3), points.dtype)], 1)
+        sel = np.concatenate([sel, np.zeros((B, Q - P), bool)], 1)
+    order = np.argsort(~sel, axis=1, kind="stable")[:, :Q]
+    rows = np.arange(B)[:, None]
+    m = sel[rows, order]
+    pts = np.where(m[..., None], points[rows, order], 0).astype(np.float32)
+    if mirror:
+        pts[..., 0] *= -1
+    pts, _ = centre(pts, m)
+    return pts, m, np.where(m, order, -1)
+
+
+def with_context(points, mask, sel, others, radius):
+    """``sel`` [B, P] plus the ``others`` points within ``radius`` (m) of the part's median.
+    A hand cloud alone, centred, does not show which way the hand faces; the wrist and
+    forearm markers next to it do, so the hand labeller sees them too (as points it must
+    leave unlabelled)."""
+    sel = sel & mask
+    c = masked_median(points, sel)
+    near = np.linalg.norm(points - c[:, None], axis=-1) < radius
+    return sel | (others & mask & near & sel.any(1, keepdims=True))
+
+
+def hand_mirror_map(layout: Layout) -> np.ndarray:
+    """For each left-hand marker (layout order) the position of its right-hand twin in
+    the right-hand label order; a RomoError when the hands don't pair by L/R prefix."""
+    right = [layout.names[i] for i in layout.part_markers("right_hand")]
+    out = []
+    for i in layout.part_markers("left_hand"):
+        n = layout.names[i]
+        twin = "R" + n[1:] if n[:1] == "L" else None
+        if twin not in right:
+            raise RomoError(f"layout {layout.name!r}: left-hand marker {n!r} has no right-hand twin {twin!r}")
+        out.append(right.index(twin))
+    if len(out) != len(right):
+        raise RomoError(f"layout {layout.name!r}: hands have different marker counts")
+    return np.array(out, dtype=np.int64)
+
+
+SINGLE = "single"  # the SOMA-style baseline: one network for every marker, no alignment or segmentation
+PIPELINES = ("romo", SINGLE)
+
+
+def stages(layout: Layout):
+    """Model stages a layout needs: align, seg (only with hands), body, hand (only with hands)."""
+    has_hands = len(layout.part_markers("right_hand")) > 0
+    return ["align", "seg", "body", "hand"] if has_hands else ["align", "body"]
+
+
+def stage_labels(layout: Layout, stage: str):
+    """Label order a stage's model outputs (marker names), or None for align/seg."""
+    if stage == "body":
+        return [layout.names[i] for i in layout.part_markers("body")]
+    if stage == "hand":
+        return [layout.names[i] for i in layout.part_markers("right_hand")]
+    if stage == SINGLE:
+        return list(layout.names)
+    return None
+
+
+# ---------------------------------------------------------------- models
+
+_SESSIONS: Dict[str, object] = {}
+
+
+def model_paths(layout_name: str, stage: str, model_dir: Optional[str] = None):
+    base = os.path.join(model_dir or MODEL_DIR, f"{layout_name}_{stage}")
+    return base + ".onnx", base + ".json"
+
+
+def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
+    """(onnxruntime session, card) for a stage; cached. Refuses a card whose layout or
+    label order differs from ``layout``."""
+    onnx_path, card_path = model_paths(layout.name, stage, model_dir)
+    for p in (onnx_path, card_path):
+        if not os.path.isfile(p):
+            raise RomoError(f"no {stage} model for layout {layout.name!r} "
+                            f"(train one: python -m romo_blender train label --layout {layout.name})", p)
+    with open(card_path) as f:
+        card = json.load(f)
+    if card.get("layout") != layout.name or card.get("markers") != list(layout.names):
+        raise RomoError(f"model was trained for layout {card.get('layout')!r} with a different "
+                        f"marker list; this capture uses {layout.name!r}", card_path)
+    want = stage_labels(layout, stage)
+    if want is not None and card.get("label_order") != want:
+        raise RomoError("model label order differs from the layout's", card_path)
+    key = os.path.abspath(onnx_path)
+    sess = _SESSIONS.get(key)
+    if sess is None:
+        import onnxruntime as ort
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(os.environ.get("ROMO_THREADS", "0"))
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.log_severity_level = 3
+        sess = ort.InferenceSession(onnx_path, sess_options=opts, providers=["CPUExecutionProvider"])
+        _SESSIONS[key] = sess
+    return sess, card
+
+
+def tracklet_defaults(layout, model_dir: Optional[str] = None):
+    """The tracklet parameters chosen for a layout's shipped models: TrackletParams with
+    the fields of ``models/<layout>_tracklets.json`` ("params"), where there is one.
+    The features are the models', so a retrained labeller may need other thresholds;
+    the file says how they were chosen."""
+    from ..tracking.tracklets import TrackletParams
+    name = layout.name if isinstance(layout, Layout) else load_layout(layout).name
+    path = model_paths(name, "tracklets", model_dir)[1]
+    if not os.path.isfile(path):
+        return TrackletParams()
+    try:
+        with open(path) as f:
+            fields = json.load(f)["params"]
+        params = TrackletParams(**fields)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise RomoError(f"bad tracklet defaults file ({exc})", path) from None
+    params.check()
+    return params
+
+
+def _run(sess, pts, mask):
+    return sess.run(None, {"points": pts.astype(np.float32), "mask": mask.astype(np.float32)})
+
+
+# ---------------------------------------------------------------- per-frame labelling
+
+@dataclass
+class LabelResult:
+    labels: np.ndarray  # int32 [T, P]: layout index, -1 null or absent
+    confidence: np.ndarray  # float32 [T, P]: probability of the chosen label (null's if null), NaN absent
+    scores: np.ndarray  # float16 [T, P, N + 1]: Sinkhorn probabilities, last column null; 0 absent
+    features: np.ndarray  # float16 [T, P, F]: per-point network features (0 absent)
+    parts: np.ndarray  # int8 [T, P]: segmentation (0 body, 1 left, 2 right), -1 absent
+    heading: np.ndarray  # float32 [T, 3, 3]: the alignment rotation per frame
+    per_frame: bool = True
+    tracklet_ids: Optional[np.ndarray] = None  # int32 [T, P] when labelled through tracklets
+
+
+def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Row argmax, then each label kept only by its most probable point (others null).
+    scores [B, P, N+1] (last = null) -> labels int32 [B, P], -1 null/absent."""
+    B, P, N1 = scores.shape
+    N = N1 - 1
+    lab = scores.argmax(2)
+    lab = np.where(mask, lab, N)
+    p = np.take_along_axis(scores, lab[..., None], 2)[..., 0]
+    p = np.where(lab < N, p, -1.0)
+    best = np.full((B, N1), -1.0)
+    rows = np.repeat(np.arange(B), P)
+    np.maximum.at(best, (rows, lab.ravel()), p.ravel())
+    keep = (lab < N) & (p >= best[np.arange(B)[:, None], lab]) & mask
+    # ties (equal probabilities) keep the first point only
+    lab = np.where(keep, lab, N)
+    flat = lab + np.arange(B)[:, None] * N1
+    _, first = np.unique(flat.ravel(), return_index=True)
+    dup = np.ones(B * P, dtype=bool)
+    dup[first] = False
+    lab = np.where(dup.reshape(B, P) & (lab < N), N, lab)
+    return np.where(lab < N, lab, -1).astype(np.int32)
+
+
+def label_part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
+    """Run one part network and scatter its probabilities / features into the frame arrays.
+    ``context`` [B, P]: extra points the network sees but does not label (not scattered).
+    ``claim`` [B, P] (within ``context``): points the segmentation was unsure about; one
+    becomes this part's when the network gives it a label more probable than null and than
+    the label it holds so far (its rows are overwritten). Returns the claimed points [B, P]."""
+    q, qm, idx = gather_part(pts, mask, sel if context is None else sel | context, mirror)
+    z, f = _run(sess, q, qm)
+    prob = np.exp(z[:, :-1])  # drop the dustbin row
+    at = np.clip(idx, 0, sel.shape[1] - 1)
+    own = qm & np.take_along_axis(sel, at, 1)
+    claimed = np.zeros(sel.shape, bool)
+    if claim is not None:
+        held = scores[..., :N].max(2)  # the best label probability the point has so far
+        c_ok = qm & ~own & np.take_along_axis(claim, at, 1)
+        c_ok &= prob[..., :-1].max(2) > np.maximum(prob[..., -1], np.take_along_axis(held, at, 1))
+        r, c = np.nonzero(c_ok)
+        scores[r, idx[r, c]] = 0
+        claimed[r, idx[r, c]] = True
+        own |= c_ok
+    r, c = np.nonzero(own)
+    dst = idx[r, c]
+    scores[r[:, None], dst[:, None], np.append(cols, N)[None]] = prob[r, c]
+    feats[r, dst] = f[r, c]
+    return claimed
+
+
+def _body_pass(layout, st, pts, mask, R, model_dir):
+    """Segmentation and body labelling of frames rotated by R [B, 3, 3]; also the fit of
+    each frame's heading: the mean matched (non-null) probability of its body points."""
+    N = layout.n_markers
+    pk = rotate_into(pts, mask, R)
+    sess, card = load_model(layout, "body", model_dir)
+    unsure = (card.get("body_context") or {}).get("seg_unsure")  # body models trained so say so
+    if "seg" in st:
+        seg, _ = load_model(layout, "seg", model_dir)
+        logits = _run(seg, pk, mask)[0]
+        parts = logits.argmax(2)
+        seg_p = np.exp(logits - logits.max(2, keepdims=True))
+        seg_p /= seg_p.sum(2, keepdims=True)
+    else:
+        parts = np.zeros(mask.shape, dtype=np.int64)
+        seg_p = np.zeros(mask.shape + (3,), np.float32)
+        seg_p[..., 0] = 1
+    F = int(card.get("architecture", {}).get("c", 64))
+    scores = np.zeros(mask.shape + (N + 1,), np.float32)
+    feats = np.zeros(mask.shape + (F,), np.float32)
+    # body models trained with hand points at the body's edge (their card says so) also
+    # see the hand points the segmentation is unsure about; the labels they give them are
+    # kept aside as a fallback for when the hand labeller leaves the point null
+    extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
+    fallback = label_part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
+                          extra, extra)
+    fb_scores = fb_feats = None  # same for every pass of a take: it depends on the card only
+    if extra is not None:
+        fb_scores, fb_feats = scores * fallback[..., None], feats * fallback[..., None]
+        scores[fallback], feats[fallback] = 0, 0
+    fit = body_fit(scores, parts, mask)
+    return dict(scores=scores, feats=feats, parts=parts, seg_p=seg_p, R=R, pk=pk, fit=fit,
+                fallback=fallback, fb_scores=fb_scores, fb_feats=fb_feats)
+
+
+def body_fit(scores, parts, mask) -> np.ndarray:
+    """[B]: how well each frame's labelling fits, the mean matched (non-null) probability of
+    its body points (scores [B, P, N+1], parts [B, P], mask [B, P])."""
+    body = (parts == 0) & mask
+    return np.where(body, 1.0 - scores[..., -1].astype(np.float32), 0).sum(1) / np.maximum(body.sum(1), 1)
+
+
+def _pad_to_min_points(points, mask):
+    """Frames padded with masked rows to MIN_POINTS (kNN needs more points than neighbours)."""
+    B, P = mask.shape
+    if P >= MIN_POINTS:
+        return points, mask
+    return (np.concatenate([points, np.zeros((B, MIN_POINTS - P, 3), np.float32)], 1),
+            np.concatenate([mask, np.zeros((B, MIN_POINTS - P), bool)], 1))
+
+
+def single_network_frames(points, mask, layout, model_dir=None):
+    """The baseline: every marker labelled by one network on the centred world cloud (no
+    alignment, no segmentation), as SOMA does. Same outputs as ``label_frames``."""
+    B, P = mask.shape
+    points, mask = _pad_to_min_points(points, mask)
+    pts, _ = centre(points.astype(np.float32), mask)
+    sess, _ = load_model(layout, SINGLE, model_dir)
+    z, f = _run(sess, pts, mask)
+    scores = np.where(mask[..., None], np.exp(z[:, :-1]), 0).astype(np.float32)
+    lab = scores.argmax(2)
+    parts = np.where(mask & (lab < layout.n_markers), layout.part_index[np.minimum(lab, layout.n_markers - 1)], -1)
+    R = np.tile(np.eye(3, dtype=np.float32), (B, 1, 1))
+    return scores[:, :P], f[:, :P], parts[:, :P].astype(np.int8), R
+
+
+def default_headings(align_card: dict) -> int:
+    """Heading candidates of the flip guard for an alignment model (its card): HEADINGS for
+    a heading-frame model, 1 (no guard) for a root-frame one (see label_frames)."""
+    return HEADINGS if align_card.get("align_target", "heading") == "heading" else 1
+
+
+def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
+                 headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
+                 rotations: Optional[np.ndarray] = None):
+    """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
+    ``rotations`` [B, 3, 3] replaces the alignment network's (and the guard's) rotations.
+
+    ``headings`` > 1 is a guard against the alignment's front/back flips: frames whose
+    body fit (mean matched probability of the body points) is more than ``retry_margin``
+    below the batch's 90th-percentile fit (a well-aligned frame's, unless nearly the whole
+    batch is misaligned) are labelled again with the aligned heading turned by
+    multiples of 360/headings degrees, and each keeps the turn that fits best. The fit of
+    a well-aligned frame depends on the model (~0.88-0.90 for the shipped ones), hence
+    the relative test; frames that fit well run once, so the guard costs little on clean
+    takes (a negative margin tries every turn on every frame). By default (None) the guard
+    runs for heading-frame alignment models (HEADINGS turns) and not for root-frame ones:
+    those estimate the full rotation and have no front/back flip to catch, and on the real
+    CMU and HDM05 takes the turns only found confident wrong fits (tracklet F1 97.1 / 92.2
+    with the guard, 99.5 / 95.1 without; synthetic cmu41 takes within 0.2 either way).
+    Returns (scores [B, P, N+1], features [B, P, F], parts int8 [B, P], heading [B, 3, 3])."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    st = stages(layout)
+    B, P = mask.shape
+    N = layout.n_markers
+    points, mask = _pad_to_min_points(points, mask)
+    pts, _ = centre(points.astype(np.float32), mask)
+    sess, acard = load_model(layout, "align", model_dir)
+    _, card = load_model(layout, "body", model_dir)
+    if acard.get("align_target", "heading") != card.get("align_target", "heading"):
+        raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
+                        "frames (align_target in their cards); retrain or restore them together")
+    R0 = project_so3(_run(sess, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
+    out = _body_pass(layout, st, pts, mask, R0, model_dir)
+    K = 1 if rotations is not None else max(1, int(default_headings(acard) if headings is None else headings))
+    fit = out["fit"]
+    retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
+    if len(retry):
+        turns = yaw_matrices(2 * np.pi * np.arange(1, K) / K)
+        n = len(retry)
+        Rk = np.einsum("bij,kjl->kbil", R0[retry], turns).reshape(len(turns) * n, 3, 3)
+        alt = _body_pass(layout, st, np.tile(pts[retry], (len(turns), 1, 1)), np.tile(mask[retry], (len(turns), 1)),
+                         Rk, model_dir)
+        fits = np.concatenate([out["fit"][retry][None], alt["fit"].reshape(len(turns), n)])
+        best = fits.argmax(0)
+        won = np.nonzero(best > 0)[0]
+        src = (best[won] - 1) * n + won
+        for k in out:
+            if out[k] is not None:
+                out[k][retry[won]] = alt[k][src]
+    scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
+    if "hand" in st:
+        sess, hcard = load_model(layout, "hand", model_dir)
+        radius = hcard.get("hand_context_m")  # models trained with wrist context say so
+        left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
+        seg_p = out["seg_p"]
+        for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
+            if not radius:
+                label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats)
+                continue
+            ctx = with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
+            # a context point the segmentation gave to the body while unsure may be this hand's
+            # (the other hand's unsure points are left out: far ones shift the cloud's centre)
+            claim = ctx & (seg_p[..., p] > SEG_UNSURE)
+            claimed = label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
+            parts = np.where(claimed, p, parts)
+        # a hand point the body labeller labelled and its hand leaves null becomes body
+        if out["fb_scores"] is not None:
+            fb = out["fallback"] & (parts > 0) & (scores[..., N] >= scores[..., :N].max(2))
+            scores[fb], feats[fb] = out["fb_scores"][fb], out["fb_feats"][fb]
+            parts = np.where(fb, 0, parts)
+    scores[~mask] = 0
+    parts = np.where(mask, parts, -1).astype(np.int8)
+    return scores[:, :P], feats[:, :P], parts[:, :P], R
+
+
+def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[str] = None,
+                  tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
+                  headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
+                  pipeline: str = "romo") -> LabelResult:
+    """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
+
+    Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
+    and run ``chunk`` at a time. Labels go through tracklets (the per-point features and
+    Sinkhorn scores) unless ``per_frame``, which returns the networks' per-frame labels.
+    ``progress(done, total)`` is called per chunk.
+    ``pipeline="single"`` runs the single-network baseline instead (evaluation only).
+    """
+    if pipeline not in PIPELINES:
+        raise RomoError(f"unknown labelling pipeline {pipeline!r} (use {' or '.join(PIPELINES)})")
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    pos = np.asarray(capture.positions, dtype=np.float32)
+    T, P = pos.shape[:2]
+    N = layout.n_markers
+    vis = np.isfinite(pos).all(2)
+    labels = np.full((T, P), -1, np.int32)
+    conf = np.full((T, P), np.nan, np.float32)
+    # a take's scores and features are stored float16 (a 10-minute take's would take 3.7 GB
+    # in float32); the tracklet stage computes with them in float32, batch by batch
+    scores = np.zeros((T, P, N + 1), np.float16)
+    parts = np.full((T, P), -1, np.int8)
+    heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
+    feats = None
+
+    def run(frames, rotations=None):
+        """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
+        m = vis[frames]
+        order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max(initial=0))]
+        rows = np.arange(len(frames))[:, None]
+        cm = m[rows, order]
+        cp = np.where(cm[..., None], pos[frames][rows, order], 0)
+        if pipeline == SINGLE:
+            return (order, cm) + single_network_frames(cp, cm, layout, model_dir)
+        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations)
+
+    def store(frames, order, cm, s, f, pt, R):
+        nonlocal feats
+        if feats is None:
+            feats = np.zeros((T, P, f.shape[2]), np.float16)
+        lab = one_to_one(s, cm)
+        r, c = np.nonzero(cm)
+        t, dst = frames[r], order[r, c]  # every visible point of the frames: a relabel overwrites all
+        scores[t, dst], feats[t, dst], labels[t, dst], parts[t, dst] = s[r, c], f[r, c], lab[r, c], pt[r, c]
+        heading[frames] = R
+
+    for a in range(0, T, chunk):
+        frames = np.arange(a, min(T, a + chunk))
+        if vis[frames].any():
+            store(frames, *run(frames))
+        if progress is not None:
+            progress(frames[-1] + 1, T)
+    if pipeline != SINGLE and feats is not None:
+        # frames whose alignment jumps away from its neighbours' are labelled again with their
+        # neighbourhood's median rotation, kept unless the network's fits clearly better
+        suspect, median = alignment_outliers(heading, vis.any(1), capture.frame_rate)
+        todo = np.flatnonzero(suspect)
+        for a in range(0, len(todo), chunk):
+            frames = todo[a:a + chunk]
+            order, cm, s, f, pt, R = run(frames, median[frames])
+            rows = np.arange(len(frames))[:, None]
+            old_fit = body_fit(scores[frames][rows, order], parts[frames][rows, order], cm)
+            better = body_fit(s, pt, cm) > old_fit - ALIGN_FIT_MARGIN
+            if better.any():
+                store(frames[better], order[better], cm[better], s[better], f[better], pt[better], R[better])
+    if feats is None:
+        feats = np.zeros((T, P, 1), np.float16)
+    conf = _confidence(scores, labels, vis)
+    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
+    if per_frame:
+        return result
+    return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes)
+
+
+def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None) -> LabelResult:
+    """A per-frame result relabelled through tracklets (its features and scores), as a
+    new LabelResult; the per-frame one is left as it is (evaluation compares both)."""
+    from dataclasses import replace
+
+    from ..tracking.tracklets import label_tracklets
+    pos = np.asarray(capture.positions, dtype=np.float32)
+    vis = np.isfinite(pos).all(2)
+    positions = np.where(vis[..., None], pos, np.nan)
+    lab, ids, tconf = label_tracklets(positions, result.features, result.scores, capture.frame_rate,
+                                      tracklet_params, fixes)
+    return replace(result, labels=lab.astype(np.int32), tracklet_ids=ids, per_frame=False,
+                   confidence=np.where(vis, tconf, np.nan).astype(np.float32))
+
+
+def _confidence(scores, labels, vis):
+    N = scores.shape[2] - 1
+    col = np.where(labels >= 0, labels, N)
+    c = np.take_along_axis(scores, col[..., None], 2)[..., 0].astype(np.float32)
+    return np.where(vis, c, np.nan).astype(np.float32)
+
+
+def label(capture, layout, **kw) -> LabelResult:
+    """Alias of :func:`label_capture` (the issue's ``romo_blender.label``)."""
+    return label_capture(capture, layout, **kw)

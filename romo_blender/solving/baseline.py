@@ -1,0 +1,218 @@
+"""Optimisation-based baseline solver (what classic solvers do), for the evaluation.
+
+Per frame, damped Gauss-Newton (Levenberg-Marquardt) fits the root translation and every
+joint's local rotation of a given skeleton to the labelled markers, with the markers at
+per-take offsets in their joints' frames. Jacobians are analytic: a local update
+``R_j <- R_j exp(d)`` moves a point x below joint j by ``(G_j d) x (x - p_j)``.
+
+Vectorised over the frames of a chunk; chunks run in time order, each warm-started from
+the previous chunk's last pose (the first from the rest pose turned onto the pelvis
+markers). After a pass the per-take marker offsets are re-calibrated (closed form: mean
+of each marker in its joint's frame) and the take is fitted again.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import Optional, Tuple
+
+import numpy as np
+
+from ..blas import single_thread_blas
+from ..body.layouts import Layout, load_layout
+from ..body.rotations import kabsch, rotvec_to_matrix, skew
+from ..body.skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
+
+
+# Threads for the refinement's chunks: numpy releases the GIL in the batched products and
+# solves, so two chunks run side by side (each with single-threaded BLAS).
+REFINE_THREADS = 2
+
+
+def _ancestors(parents, joints):
+    """bool [M, J]: joint j is marker m's joint or one of its ancestors."""
+    A = np.zeros((len(joints), len(parents)), dtype=bool)
+    for m, j in enumerate(joints):
+        while j >= 0:
+            A[m, j] = True
+            j = parents[j]
+    return A
+
+
+def _initial_root(X, vis, layout, skel, mo):
+    """Rest pose turned and moved onto the visible pelvis-joint markers (all markers as fallback)."""
+    rest = skel.rest_positions()
+    rest_m = rest[layout.joints] + mo
+    sel = np.asarray(layout.joints) == 0
+    for t in range(len(X)):
+        w = (vis[t] & sel).astype(float)
+        if w.sum() < 3:
+            w = vis[t].astype(float)
+        if w.sum() >= 3:
+            cx = (X[t] * w[:, None]).sum(0) / w.sum()
+            cr = (rest_m * w[:, None]).sum(0) / w.sum()
+            R = kabsch(rest_m - cr, np.where(w[:, None] > 0, X[t] - cx, 0.0), w)
+            return R, cx - R @ cr + R @ rest[0]
+    return np.eye(3), rest[0]
+
+
+def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
+              joint_weight=0.0, free=None, fix_root=False, dof=None):
+    """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
+    root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
+    ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
+    put them). ``free`` [J] bool: the joints that may turn (default all); ``fix_root``
+    keeps the root translation; ``dof`` [J, 3] bool: the local axes each joint turns
+    about (default all; joints with fewer are kept on them, e.g. finger hinges).
+    Returns (root, L, rms marker residual)."""
+    T, M = X.shape[:2]
+    J = skel.n_joints
+    parents = np.asarray(skel.parents)
+    A = _ancestors(parents, joints)
+    if joint_targets is not None:  # a joint's position moves with its strict ancestors
+        Aj = _ancestors(parents, np.arange(J))
+        Aj[np.arange(J), np.arange(J)] = False
+        A = np.concatenate([A, Aj])
+        known = np.isfinite(joint_targets).all(-1)  # NaN: no estimate for that joint
+        X = np.concatenate([X, np.where(known[..., None], joint_targets, 0.0)], 1)
+        W = np.concatenate([W, known * joint_weight], 1)
+    rows = (W > 0).any(0)  # residuals that count somewhere in the chunk
+    A, X, W = A[rows], X[:, rows], W[:, rows]
+    sel = np.flatnonzero(rows)
+    n_mark = int((sel < len(joints)).sum())
+    joints, mo = joints[sel[:n_mark]], np.asarray(mo)[sel[:n_mark]]
+    jsel = sel[n_mark:] - len(rows) + J if joint_targets is not None else None
+    used = A.any(0) & (True if free is None else np.asarray(free, bool))  # joints that move a residual
+    ju = np.flatnonzero(used)
+    dof = np.ones((J, 3), bool) if dof is None else np.asarray(dof, bool)
+    axes = [np.flatnonzero(dof[j]) for j in ju]  # each joint's unknowns: its free axes
+    col = np.cumsum([0] + [len(a) for a in axes])
+    constrained = [j for j in ju if not dof[j].all()]
+    r0 = 0 if fix_root else 3
+    n = r0 + int(col[-1])
+    M = X.shape[1]
+    for _ in range(iters):
+        G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
+        x = attach(G, P, joints, mo)  # [T, M, 3]
+        if joint_targets is not None:
+            x = np.concatenate([x, P[:, jsel]], 1)
+        r = (x - X) * W[..., None]
+        # Jacobian [T, M, 3, n]: root translation, then each used joint's local rotation
+        Jac = np.zeros((T, M, 3, n), dtype=np.float32)  # float32 halves the normal-equation cost
+        if not fix_root:
+            Jac[:, :, :, :3] = np.eye(3) * W[..., None, None]
+        for k, j in enumerate(ju):
+            ms = np.flatnonzero(A[:, j])
+            d = x[:, ms] - P[:, j][:, None]  # [T, m, 3]
+            blk = (-skew(d) @ G[:, j][:, None])[..., axes[k]]  # [T, m, 3, free axes]
+            Jac[:, ms, :, r0 + col[k]:r0 + col[k + 1]] = blk * W[:, ms, None, None]
+        Jf = Jac.reshape(T, M * 3, n)
+        H = np.swapaxes(Jf, 1, 2) @ Jf
+        g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1).astype(np.float32))[..., 0]
+        H[:, np.arange(n), np.arange(n)] += lam * (1.0 + H[:, np.arange(n), np.arange(n)])
+        delta = -np.linalg.solve(H.astype(np.float64), g[..., None].astype(np.float64))[..., 0]
+        if not fix_root:
+            root = root + delta[:, :3]
+        step = np.zeros((T, len(ju), 3))
+        for k, a in enumerate(axes):
+            step[:, k, a] = delta[:, r0 + col[k]:r0 + col[k + 1]]
+        L = L.copy()
+        L[:, ju] = L[:, ju] @ rotvec_to_matrix(step)
+        for j in constrained:  # a step about free axes leaves a second-order turn about the others
+            L[:, j] = project_joint(L[:, j], dof[j])
+    G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
+    x = attach(G, P, joints, mo)
+    m0 = x.shape[1]
+    res = np.linalg.norm(x - X[:, :m0], axis=-1)
+    w = W[:, :m0] > 0
+    rms = float(np.sqrt((res ** 2 * w).sum() / max(w.sum(), 1)))
+    return root, L, rms
+
+
+def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
+           joint_weight=0.3, iters=4, chunk=256, finger_iters=None, dof=None):
+    """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
+    markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
+    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's)."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    meas = np.asarray(measured, bool)
+    X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
+    W = meas.astype(np.float64)
+    joints = np.asarray(layout.joints)
+    root, L = np.array(root, dtype=np.float64), np.array(local_rot, dtype=np.float64)
+    # body first (hand markers and finger priors left out), then the hands with the rest of
+    # the body fixed: two small block problems instead of one large one (5x less work with
+    # hands). The wrists turn in both: the finger markers see the hand's roll best, and
+    # hinged fingers (dof), which cannot turn about their bones, must not absorb a wrist error.
+    fingers = np.zeros(skel.n_joints, bool)
+    fingers[N_BODY:] = True
+    hands = fingers.copy()
+    hands[np.asarray(skel.parents)[N_BODY:]] = True
+    hand_m = np.array([p != "body" for p in layout.parts])
+    hand_pass_m = hand_m | hands[joints]
+    passes = [(~fingers, ~hand_m, False, iters)] + \
+        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
+    spans = [(a, min(len(X), a + chunk)) for a in range(0, len(X), chunk)]
+    with single_thread_blas(), ThreadPoolExecutor(max(1, min(REFINE_THREADS, len(spans)))) as pool:
+        for free, mk, fix, n_iter in passes:
+            Wp = W * mk
+            jt = None
+            if joint_targets is not None:
+                jt = np.where(free[None, :, None], joint_targets, np.nan)
+
+            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter):
+                a, b = span
+                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
+                                 joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
+                                 free=free, fix_root=fix, dof=dof)
+
+            # chunks are independent (no warm start across them): same result on any thread count
+            for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):
+                root[a:b], L[a:b] = r, l
+    return root, L
+
+
+def fit_take(markers: np.ndarray, visible: np.ndarray, layout, skel: Skeleton,
+             marker_offsets: Optional[np.ndarray] = None, chunk: int = 30, iters: int = 6,
+             first_iters: int = 40, passes: int = 2) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Baseline solve of layout-order markers [T, M, 3] with ``visible`` [T, M] on ``skel``.
+    ``marker_offsets`` [M, 3] default: the layout's placement scaled to the skeleton.
+    Returns (root translation [T, 3], local rotations [T, J, 3, 3], marker offsets [M, 3])."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    X = np.where(np.asarray(visible)[..., None], np.asarray(markers, dtype=np.float64), 0.0)
+    W = np.asarray(visible, dtype=np.float64)
+    joints = np.asarray(layout.joints)
+    if marker_offsets is None:
+        from ..body.subject import place_markers
+        mo = place_markers(layout, skel)
+    else:
+        mo = np.asarray(marker_offsets, dtype=np.float64)
+    with single_thread_blas():
+        return _fit_take(X, W, layout, skel, mo, joints, chunk, iters, first_iters, passes)
+
+
+def _fit_take(X, W, layout, skel, mo, joints, chunk, iters, first_iters, passes):
+    T, J = len(X), skel.n_joints
+    root = np.zeros((T, 3))
+    L = np.broadcast_to(np.eye(3), (T, J, 3, 3)).copy()
+    for pss in range(passes):
+        prev_root, prev_L = None, None
+        for a in range(0, T, chunk):
+            b = min(T, a + chunk)
+            if pss > 0:  # later passes start from the previous pass
+                r0, L0, it = root[a:b], L[a:b], iters
+            elif prev_L is None:
+                R0, p0 = _initial_root(X[a:b], W[a:b] > 0, layout, skel, mo)
+                L0 = np.broadcast_to(np.eye(3), (b - a, J, 3, 3)).copy()
+                L0[:, 0] = R0
+                r0, it = np.broadcast_to(p0, (b - a, 3)).copy(), first_iters
+            else:
+                r0 = np.broadcast_to(prev_root, (b - a, 3)).copy()
+                L0 = np.broadcast_to(prev_L, (b - a, J, 3, 3)).copy()
+                it = iters
+            root[a:b], L[a:b], _ = fit_chunk(X[a:b], W[a:b], skel, joints, mo, r0, L0, it)
+            prev_root, prev_L = root[b - 1], L[b - 1]
+        if pss < passes - 1:  # per-take marker calibration
+            G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
+            local = np.einsum("tmji,tmj->tmi", G[:, joints], X - P[:, joints])
+            n = np.maximum(W.sum(0), 1)
+            mo = (local * W[..., None]).sum(0) / n[:, None]
+    return root, L, mo

@@ -1,0 +1,75 @@
+"""Label, swap fix and re-label through the operators, with the shipped networks."""
+
+import numpy as np
+import pytest
+
+from conftest import addon_module, import_synthetic_take
+
+pytestmark = pytest.mark.blender
+
+
+@pytest.fixture
+def synthetic_take(scene, tmp_path):
+    return import_synthetic_take(tmp_path, "synthetic", 360, 1003)
+
+
+def accuracy(labels, truth, visible):
+    real = visible & (truth >= 0)
+    return float((labels[real] == truth[real]).mean())
+
+
+def test_label_swap_and_relabel(label_models, synthetic_take):
+    import bpy
+    coll, truth = synthetic_take
+    scene = bpy.context.scene
+    scene.romo.layout = "production"
+    raw_before = {o.name: o.animation_data.action.name for o in bpy.data.collections["synthetic raw"].objects}
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert len(bpy.data.collections["synthetic labelled"].objects) == 77
+    LabelState = addon_module("label_state").LabelState
+    state = LabelState.load(coll)
+    vis = state.raw.visible
+    acc = accuracy(state.labels, truth, vis)
+    # the raw points are untouched
+    assert {o.name: o.animation_data.action.name for o in bpy.data.collections["synthetic raw"].objects} == raw_before
+    # inject a swap of two labels from frame 200, as a tracker's mistake
+    a, b = state.layout.names.index("LKNE"), state.layout.names.index("RKNE")
+    before = state.labels.copy()
+    wrong = state.labels.copy()
+    wrong[200:][state.labels[200:] == a] = b
+    wrong[200:][state.labels[200:] == b] = a
+    state.labels = wrong
+    state.rebuild(bpy.context)
+    scene.frame_set(int(state.frames()[200]))
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o.get("romo_label") in ("LKNE", "RKNE") and o.name in
+                     bpy.data.collections["synthetic labelled"].objects)
+    bpy.context.view_layer.objects.active = bpy.data.collections["synthetic labelled"].objects["LKNE"]
+    assert bpy.ops.romo.swap_labels() == {"FINISHED"}
+    assert bpy.ops.romo.relabel() == {"FINISHED"}
+    fixed = LabelState.load(coll)
+    agree = lambda labels, m: np.mean((labels[vis] == m) == (truth[vis] == m))
+    for m in (a, b):  # the two swapped markers match the truth again, at least as well as the
+        # networks' own labels did before the swap (a sample or two they miss on their own)
+        assert agree(fixed.labels, m) >= agree(before, m) >= 0.999
+        assert agree(wrong, m) < 0.99  # (the injected swap was far from that)
+    # and nothing else got worse: the take is as right as before the injected swap
+    assert accuracy(fixed.labels, truth, vis) >= acc
+
+
+def test_process_file_operator_writes_everything(label_models, scene, tmp_path):
+    import bpy
+    from romo_blender.io.c3d_io import read_c3d, write_c3d
+    from romo_blender.synth.takes import generate_take
+    src = tmp_path / "take.c3d"
+    write_c3d(generate_take("production", n_frames=120, seed=7).capture, src)
+    out = tmp_path / "out"
+    scene.romo.layout = "production"
+    assert bpy.ops.romo.process_file(filepath=str(src), output_dir=str(out), export_fbx=True) == {"FINISHED"}
+    for name in ("take.labelled.c3d", "take.bvh", "take.fbx", "take.blend"):
+        assert (out / name).is_file(), name
+    labelled = read_c3d(out / "take.labelled.c3d")
+    assert labelled.labels[:3] == ["ARIEL", "LFHD", "LBHD"]
+    assert b"HIERARCHY" in (out / "take.bvh").read_bytes()[:20]
+    with pytest.raises(RuntimeError, match="missing.c3d"):
+        bpy.ops.romo.process_file(filepath=str(tmp_path / "missing.c3d"), output_dir=str(out))

@@ -1,0 +1,122 @@
+"""process: a folder of takes, one of them corrupt, -j 2."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+MODELS = os.path.join(ROOT, "models")
+
+
+@pytest.fixture
+def models():
+    need = ["production_align.onnx", "production_seg.onnx", "production_body.onnx",
+            "production_hand.onnx", "solve_production.onnx"]
+    missing = [n for n in need if not os.path.isfile(os.path.join(MODELS, n))]
+    if missing:
+        pytest.skip(f"models not built: {', '.join(missing)}")
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "romo_blender", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_batch_with_a_corrupt_take(tmp_path, models):
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
+    takes = tmp_path / "takes"
+    takes.mkdir()
+    for seed in (1, 2):
+        write_c3d(generate_take("production", n_frames=240, seed=seed).capture, takes / f"t{seed}.c3d")
+    (takes / "broken.c3d").write_bytes(b"\x50" * 700)
+    out = tmp_path / "out"
+    proc = run_cli("process", *sorted(glob.glob(str(takes / "*.c3d"))), "-o", out, "-j", "2")
+    assert proc.returncode == 2
+    errors = [l for l in proc.stderr.splitlines() if l.startswith("error: ")]
+    assert len(errors) == 1 and "broken.c3d" in errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    for seed in (1, 2):
+        report = json.loads((out / f"t{seed}.report.json").read_text())
+        assert report["frames"] == 240 and os.path.isfile(report["bvh"])
+        assert os.path.isfile(out / f"t{seed}.labelled.c3d") and os.path.isfile(out / f"t{seed}.quality.png")
+
+
+def test_bad_arguments_fail_clearly(tmp_path):
+    proc = run_cli("process", "x.c3d", "-o", tmp_path, "--layout", "nope")
+    assert proc.returncode == 2 and proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+    proc = run_cli("process", "x.c3d", "-o", tmp_path, "--null-threshold", "3")
+    assert proc.returncode == 2 and "null-threshold" in proc.stderr
+    proc = run_cli("process", "x.c3d", "-o", tmp_path, "-j", "0")
+    assert proc.returncode == 2 and "-j" in proc.stderr
+    proc = run_cli("process", "x.c3d", "-o", tmp_path, "--outlier-distance", "-0.1")
+    assert proc.returncode == 2 and "outlier-distance" in proc.stderr
+
+
+def _truncated_take(tmp_path):
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
+    whole = tmp_path / "whole.c3d"
+    write_c3d(generate_take("production", n_frames=300, seed=3).capture, whole)
+    data = whole.read_bytes()
+    short = tmp_path / "short.c3d"
+    short.write_bytes(data[:len(data) * 2 // 3])  # two thirds of the frames
+    return short
+
+
+def test_truncated_take_is_refused_then_processed_when_allowed(tmp_path, models):
+    short = _truncated_take(tmp_path)
+    out = tmp_path / "out"
+    proc = run_cli("process", short, "-o", out, "--no-solve")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"error: {short}: truncated: header declares 300 frames, the file holds" in proc.stderr
+    assert not list(out.glob("short*"))  # nothing written for a refused take
+    proc = run_cli("process", short, "-o", out, "--no-solve", "--allow-truncated")
+    assert proc.returncode == 0, proc.stderr
+    assert "warning:" in proc.stderr and "header declares 300 frames" in proc.stderr
+    report = json.loads((out / "short.report.json").read_text())
+    assert report["frames_declared"] == 300 and 150 < report["frames_read"] < 300 == report["frames_declared"]
+    assert report["frames"] == report["frames_read"]
+
+
+def test_failure_half_way_leaves_no_output_under_its_final_name(tmp_path, models, monkeypatch):
+    """A take whose BVH write fails (disk full, here an injected OSError after half the
+    file): neither its labelled C3D nor a half BVH appears, and no temporary file stays."""
+    from romo_blender.commands import process
+    from romo_blender.io import bvh_write
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.solving.params import SolveParams
+    from romo_blender.synth.takes import generate_take
+    from romo_blender.tracking.tracklets import TrackletParams
+    take = tmp_path / "t.c3d"
+    write_c3d(generate_take("production", n_frames=120, seed=4).capture, take)
+    real_open = bvh_write.atomic_open
+
+    def failing_open(path, mode="w"):
+        class Half:
+            def __enter__(self):
+                self.cm = real_open(path, mode)
+                self.fh = self.cm.__enter__()
+                return self
+
+            def write(self, text):
+                self.fh.write(text[:len(text) // 2])
+                raise OSError(28, "No space left on device")
+
+            def __exit__(self, *exc):
+                return self.cm.__exit__(*exc)
+        return Half()
+
+    monkeypatch.setattr(bvh_write, "atomic_open", failing_open)
+    out = tmp_path / "out"
+    out.mkdir()
+    options = {"layout": "production", "per_frame": False, "no_solve": False, "blend": False,
+               "params": TrackletParams(), "solve": SolveParams(), "null_threshold": 0.5}
+    report = process.process_one(str(take), str(out), options)
+    assert "cannot write its outputs (No space left on device)" in report["error"]
+    assert os.listdir(out) == []
