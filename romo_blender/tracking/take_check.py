@@ -1,0 +1,172 @@
+"""Whole-take label swaps, found against the layout's anatomy rather than the take's labels.
+
+The rigid check (rigid_check.py) learns its marker pairs from the take's own labels, so a
+label that is wrong for the whole take (a thigh marker placed low and labelled as the
+knee, one left/right pair exchanged) teaches it the wrong partners and stays. This check
+trusts only the layout: in the template subject (the layout's offsets on the reference
+skeleton) every marker is nearer some markers than its swap partner is. For a candidate
+pair A, B (neighbours on the body, or left/right counterparts) each reference marker x
+votes whether the take agrees: is x nearer A than B, as in the template? Votes are the
+template's distance difference (capped), only where it is clear (> ``margin``), and
+count less the further x sits from A and B in the skeleton (limbs far away move about).
+An ordering of distances survives what real labs change (a marker higher on the thigh,
+wider waist markers, another subject's size), which a template distance does not. A
+pair whose agreement is below -``threshold`` is swapped for the whole take, the most
+contradicted first, and the votes are taken again.
+
+Measured with true labels and one injected swap per take (thigh/knee, shin/ankle, the
+two wrist markers, front/back waist, upper arm/elbow and every left/right pair of one
+marker; 28 pairs, cmu41): see the README's take-level check paragraph. The two wrist
+markers are not found: they are the ends of one bar, 6 cm apart, and nothing but the
+side the thumb is on tells them apart, which distances do not show.
+"""
+
+from dataclasses import dataclass
+from typing import List, Optional
+
+import numpy as np
+
+from ..body.skeleton import PARENTS
+from ..body.subject import reference_subject
+
+# Chosen on validation data only (synthetic seeds 2000-2002 and the five shared real
+# cmu41 takes, each with every injected swap): restored 75 / 84 and 127 / 140, no clean
+# take changed; threshold 0.3 changed clean takes, 0.5 restored fewer.
+THRESHOLD = 0.4
+MARGIN_M = 0.06  # template distance differences smaller than this do not vote
+CAP_M = 0.2  # nor does one vote count for more than this
+HOP_WEIGHT = 2.0  # a vote counts 1 / (1 + HOP_WEIGHT * joints between x and the pair)
+NEIGHBOUR_M = 0.35  # candidate pairs: markers this near in the template, or counterparts
+MIN_VOTES = 5
+SAMPLE_FRAMES = 600  # median distances from this many evenly spaced frames
+MAX_SWAPS = 8
+
+
+@dataclass
+class TakeSwap:
+    """Two labels exchanged for the whole take (names of the layout's markers)."""
+
+    a: str
+    b: str
+    agreement: float  # of the take with the template before the swap, -1..1
+    votes: int
+
+    def message(self) -> str:
+        return f"{self.a} and {self.b} look swapped for the whole take: swapped"
+
+
+@dataclass
+class TakeTemplate:
+    names: List[str]
+    distances: np.ndarray  # [M, M] template marker distances, metres
+    hops: np.ndarray  # [M, M] joints between the markers' segments
+    pairs: List[tuple]  # candidate (a, b)
+
+
+def _joint_hops(n_joints: int) -> np.ndarray:
+    adj = [[] for _ in range(n_joints)]
+    for j, p in enumerate(PARENTS):
+        if p >= 0:
+            adj[j].append(p)
+            adj[p].append(j)
+    hops = np.full((n_joints, n_joints), n_joints, np.int64)
+    for s in range(n_joints):
+        hops[s, s] = 0
+        queue = [s]
+        while queue:
+            u = queue.pop(0)
+            for v in adj[u]:
+                if hops[s, v] > hops[s, u] + 1:
+                    hops[s, v] = hops[s, u] + 1
+                    queue.append(v)
+    return hops
+
+
+def _counterparts(a: str, b: str) -> bool:
+    return len(a) > 1 and a[1:] == b[1:] and {a[0], b[0]} == {"L", "R"}
+
+
+def take_template(layout) -> TakeTemplate:
+    """The layout's markers on its reference subject, standing in the rest pose."""
+    subject = reference_subject(layout)
+    rest = subject.skeleton.rest_positions()
+    joints = np.asarray(layout.joints)
+    X = rest[joints] + subject.marker_offsets
+    D = np.linalg.norm(X[:, None] - X[None], axis=-1)
+    hops = _joint_hops(len(PARENTS))[np.ix_(joints, joints)]
+    names = list(layout.names)
+    pairs = [(a, b) for a in range(len(names)) for b in range(a + 1, len(names))
+             if D[a, b] < NEIGHBOUR_M or _counterparts(names[a], names[b])]
+    return TakeTemplate(names, D, hops, pairs)
+
+
+def _median_distances(positions, labels, n_markers) -> np.ndarray:
+    """[M, M] median distance between the points of two labels over sampled frames."""
+    T = positions.shape[0]
+    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
+    Y = np.full((len(rows), n_markers, 3), np.nan, np.float32)
+    lab = labels[rows]
+    r, c = np.nonzero((lab >= 0) & (lab < n_markers))
+    Y[r, lab[r, c]] = positions[rows][r, c]
+    with np.errstate(invalid="ignore"):
+        d = np.linalg.norm(Y[:, :, None] - Y[:, None], axis=-1)
+    import warnings
+    with warnings.catch_warnings():  # a label never seen gives an all-NaN column
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(d, axis=0)
+
+
+def agreement(median: np.ndarray, template: TakeTemplate, a: int, b: int):
+    """(agreement -1..1, votes) of the take's distance ordering with the template's for
+    labels a and b; agreement None with fewer than MIN_VOTES votes."""
+    dt = template.distances[a] - template.distances[b]  # > 0: x is nearer b in the template
+    do = median[a] - median[b]
+    ok = (np.abs(dt) > MARGIN_M) & np.isfinite(do)
+    ok[[a, b]] = False
+    votes = int(ok.sum())
+    if votes < MIN_VOTES:
+        return None, votes
+    hops = np.minimum(template.hops[a], template.hops[b])[ok]
+    w = np.minimum(np.abs(dt[ok]), CAP_M) / (1.0 + HOP_WEIGHT * hops)
+    return float(np.sum(w * np.sign(dt[ok]) * np.sign(do[ok])) / w.sum()), votes
+
+
+def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float = THRESHOLD,
+                    locked: Optional[np.ndarray] = None):
+    """(permutation [M]: label a's points are those labelled perm[a], swaps made).
+
+    positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none. ``locked``: bool
+    [M], labels the artist fixed somewhere in the take, never swapped."""
+    M = len(template.names)
+    median = _median_distances(np.asarray(positions, np.float32), np.asarray(labels), M)
+    perm = np.arange(M)
+    swaps = []
+    done = set()
+    pairs = [(a, b) for a, b in template.pairs if locked is None or not (locked[a] or locked[b])]
+    for _ in range(MAX_SWAPS):
+        med = median[np.ix_(perm, perm)]
+        worst = None
+        for a, b in pairs:
+            if (a, b) in done:
+                continue
+            g, n = agreement(med, template, a, b)
+            if g is not None and g < -threshold and (worst is None or g < worst[0]):
+                worst = (g, a, b, n)
+        if worst is None:
+            break
+        g, a, b, n = worst
+        perm[a], perm[b] = perm[b], perm[a]
+        done.add((a, b))
+        swaps.append(TakeSwap(template.names[a], template.names[b], round(g, 3), n))
+    return perm, swaps
+
+
+def apply_permutation(labels: np.ndarray, perm: np.ndarray) -> np.ndarray:
+    """Labels with each label a given to the points that held perm[a]."""
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(len(perm))
+    labels = np.asarray(labels)
+    out = labels.copy()
+    known = (labels >= 0) & (labels < len(perm))
+    out[known] = inverse[labels[known]]
+    return out
