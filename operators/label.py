@@ -7,6 +7,8 @@ changes nothing (Blender data is created only once the networks are done).
 corrections as hard constraints.
 """
 
+import json
+
 import bpy
 import numpy as np
 
@@ -52,7 +54,13 @@ class LabelJob(JobOperator):
         labels = drop_unsure(result.labels, result.confidence, self._null_threshold)
         state = LabelState(self._take, self._layout, self._raw, labels, result.confidence,
                            self._fixes, result.tracklet_ids)
-        return summary(state, state.rebuild(context), self.bl_label)
+        message = summary(state, state.rebuild(context), self.bl_label)
+        # The take check's swaps, shown first in Review & Fix; Ctrl+Z undoes them with the step.
+        self._take["romo_take_swaps"] = json.dumps([vars(s) for s in result.take_swaps])
+        for swap in result.take_swaps:
+            self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "
+                                     "turn off Take Check to keep the labels)")
+        return message
 
 
 class ROMO_OT_label(LabelJob, bpy.types.Operator):

@@ -85,6 +85,15 @@ class StepSettings:
         name="Accept Below", default=_DEFAULTS.rigid_accept, min=0.001, soft_max=0.03, unit="LENGTH",
         description="Rigid check: an unlabelled point takes a missing label when it misses that label's "
                     "partners' distances by less than this")
+    take_check: BoolProperty(
+        name="Take Check", default=_DEFAULTS.take_check,
+        description="After labelling, look for two labels swapped for the whole take (a thigh marker "
+                    "taken for the knee, one left/right pair exchanged) against the layout's anatomy, "
+                    "and swap them back; the report names every swap (Ctrl+Z undoes it)")
+    take_check_threshold: FloatProperty(
+        name="Swap Above", default=_DEFAULTS.take_check_threshold, min=0.05, max=1.0, subtype="FACTOR",
+        description="Take check: how clearly (0-1) the take's marker distances must contradict the "
+                    "layout's before two labels are swapped")
     null_threshold: FloatProperty(
         name="Null Below", default=DEFAULT_NULL_THRESHOLD, min=0.0, max=1.0, subtype="FACTOR",
         description="A point whose best label confidence is below this stays unlabelled")
@@ -115,7 +124,7 @@ class StepSettings:
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
-                     "rigid", "rigid_release", "rigid_accept")
+                     "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold")
 SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 

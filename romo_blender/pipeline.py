@@ -31,6 +31,7 @@ class TakeResult:
     take: LabelledTake  # layout-order markers and the unlabelled columns
     solved: Optional[SolveResult] = None  # None when not solved
     timings: Dict[str, float] = field(default_factory=dict)  # read_s, label_s, solve_s
+    take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap the labelling made
 
     @property
     def present(self) -> np.ndarray:
@@ -59,7 +60,8 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     timings["label_s"] = time.perf_counter() - t
     labels = drop_unsure(result.labels, result.confidence, null_threshold)
     take = assemble(raw, labels, layout.names, result.confidence)
-    out = TakeResult(raw, layout, labels, result.confidence, result.tracklet_ids, take, timings=timings)
+    out = TakeResult(raw, layout, labels, result.confidence, result.tracklet_ids, take, timings=timings,
+                     take_swaps=result.take_swaps)
     if on_labelled is not None:
         on_labelled(out)
     if solve:

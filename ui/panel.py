@@ -11,6 +11,18 @@ def takes():
     return [c for c in bpy.data.collections if "romo_source" in c]
 
 
+def take_swaps(context) -> list:
+    """The active take's take-check swaps (the Label step stores them), [] when none."""
+    import json
+
+    from ..operators.take_store import take_collection
+    from ..romo_blender.errors import RomoError
+    try:
+        return json.loads(take_collection(context).get("romo_take_swaps", "[]"))
+    except (RomoError, ValueError, TypeError):
+        return []
+
+
 def step_button(layout, idname, text, icon="NONE"):
     module, name = idname.split(".", 1)
     cls_name = f"{module.upper()}_OT_{name}"
@@ -82,6 +94,11 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         sub.active = settings.rigid
         sub.prop(settings, "rigid_release")
         sub.prop(settings, "rigid_accept")
+        col = self.layout.column(align=True)
+        col.prop(settings, "take_check")
+        sub = col.column(align=True)
+        sub.active = settings.take_check
+        sub.prop(settings, "take_check_threshold")
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
 
@@ -106,6 +123,12 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
         header = layout.row()
         for text in ("Label", "Present", "Conf.", "Problems"):
             header.label(text=text)
+        swaps = take_swaps(context)
+        if swaps:  # the take-level suspicions come first: each one moved every frame of two labels
+            box = layout.box()
+            box.label(text="Take check swapped (whole take):", icon="ERROR")
+            for swap in swaps:
+                box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
         layout.template_list("ROMO_UL_labels", "", settings, "label_items", settings, "label_index", rows=6)
         layout.operator("romo.next_problem", icon="FORWARD")
         col = layout.column(align=True)

@@ -23,9 +23,22 @@ def add_arguments(p):
 def print_metrics(metrics: dict):
     width = max((len(k) for k in metrics), default=0)
     for key, value in metrics.items():
+        if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            print(f"{key}:")  # a table: per-take rows, confusions
+            print_table(value)
+            continue
         if isinstance(value, float):
             value = f"{value:.4g}"
         print(f"{key:<{width}}  {value}")
+
+
+def print_table(rows: list):
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    text = [[str(r.get(c, "")) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(t[i]) for t in text)) for i, c in enumerate(cols)]
+    print("  " + "  ".join(c.ljust(w) for c, w in zip(cols, widths)))
+    for t in text:
+        print("  " + "  ".join(v.ljust(w) for v, w in zip(t, widths)))
 
 
 def run(args) -> int:

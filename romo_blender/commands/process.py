@@ -83,6 +83,7 @@ def write_outputs(path, outdir, options, outputs):
         "markers_present_percent": result.markers_present_percent(),
         "mean_confidence": round(float(np.nanmean(take.confidence)), 4) if present.any() else None,
         "unlabelled_trajectories": take.unlabelled.n_points,
+        "take_swaps": [vars(s) for s in result.take_swaps],  # the take check's whole-take swaps
     }
     if res is not None:
         from ..io.bvh_write import write_bvh
@@ -153,9 +154,10 @@ def process_one(path, outdir, options) -> dict:
         if os.path.abspath(os.path.dirname(path)) == os.path.abspath(outdir) and path.endswith(".labelled.c3d"):
             raise RomoError("this is an output of process; pick the original take", path)
         report, result = write_outputs(path, outdir, options, outputs)
+        report["warnings"] = [f"{path}: {s.message()}" for s in result.take_swaps]
         if report["frames_read"] < report["frames_declared"]:
-            report["warnings"] = [f"{path}: truncated: header declares {report['frames_declared']} frames, "
-                                  f"the file holds {report['frames_read']}; processed what is there"]
+            report["warnings"].append(f"{path}: truncated: header declares {report['frames_declared']} "
+                                      f"frames, the file holds {report['frames_read']}; processed what is there")
         if options["blend"]:
             with stdout_to_stderr():  # Blender's report lines stay off the JSON output
                 report.update(build_blend(path, outdir, options, result))

@@ -23,7 +23,7 @@ Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, Optional
 
 import numpy as np
@@ -233,6 +233,7 @@ class LabelResult:
     heading: np.ndarray  # float32 [T, 3, 3]: the alignment rotation per frame
     per_frame: bool = True
     tracklet_ids: Optional[np.ndarray] = None  # int32 [T, P] when labelled through tracklets
+    take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap made
 
 
 def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -505,22 +506,51 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
     if per_frame:
         return result
-    return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes)
+    return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes,
+                             layout)
 
 
-def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None) -> LabelResult:
+def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None, layout=None) -> LabelResult:
     """A per-frame result relabelled through tracklets (its features and scores), as a
-    new LabelResult; the per-frame one is left as it is (evaluation compares both)."""
+    new LabelResult; the per-frame one is left as it is (evaluation compares both).
+    With ``layout`` (and ``take_check`` on) labels swapped for the whole take against
+    the layout's anatomy are exchanged back (``take_swaps`` says which)."""
     from dataclasses import replace
 
-    from ..tracking.tracklets import label_tracklets
+    from ..tracking.tracklets import TrackletParams, label_tracklets
+    params = tracklet_params or TrackletParams()
     pos = np.asarray(capture.positions, dtype=np.float32)
     vis = np.isfinite(pos).all(2)
     positions = np.where(vis[..., None], pos, np.nan)
     lab, ids, tconf = label_tracklets(positions, result.features, result.scores, capture.frame_rate,
-                                      tracklet_params, fixes)
+                                      params, fixes)
+    swaps = []
+    if layout is not None and params.take_check:
+        lab, swaps = take_checked(positions, lab, layout, params.take_check_threshold, fixes)
     return replace(result, labels=lab.astype(np.int32), tracklet_ids=ids, per_frame=False,
-                   confidence=np.where(vis, tconf, np.nan).astype(np.float32))
+                   confidence=np.where(vis, tconf, np.nan).astype(np.float32), take_swaps=swaps)
+
+
+_TEMPLATES = {}  # layout name -> TakeTemplate (the reference subject is built once)
+
+
+def take_checked(positions, labels, layout, threshold, fixes=None):
+    """(labels, swaps) after the take-level anatomy check; labels the artist fixed stay."""
+    from ..tracking.take_check import apply_permutation, find_take_swaps, take_template
+    key = (layout.name, tuple(layout.names))
+    if key not in _TEMPLATES:
+        _TEMPLATES[key] = take_template(layout)
+    locked = None
+    if fixes is not None:
+        from ..tracking.tracklets import fixes_array
+        from ..tracking.votes import FIX_NONE
+        fixed = fixes_array(fixes, labels.shape, layout.n_markers)
+        has = fixed != FIX_NONE
+        locked = np.zeros(layout.n_markers, bool)
+        locked[fixed[has & (fixed >= 0)]] = True  # a label the artist gave or took away
+        locked[labels[has & (labels >= 0)]] = True
+    perm, swaps = find_take_swaps(positions, labels, _TEMPLATES[key], threshold, locked)
+    return (apply_permutation(labels, perm) if swaps else labels), swaps
 
 
 def _confidence(scores, labels, vis):

@@ -29,6 +29,7 @@ from ..constants import REFERENCE_RATE
 from ..errors import RomoError
 from .graph import FeatureCosine, chain_ids, flatten_nodes, link_chains
 from .rigid_check import RigidParams, rigid_relabel
+from .take_check import THRESHOLD as TAKE_CHECK_THRESHOLD
 from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores, resolve_conflicts, split_cuts,
                     tracklet_scores)
 
@@ -78,6 +79,10 @@ class TrackletParams:
         body / hand border errors the networks make (held-out seeds 1000-1019,
         tracklet F1: production body 99.62 -> 99.91, hand 99.46 -> 99.72; grab
         99.15 -> 99.56, 97.45 -> 98.63; HDM05 95.64 -> 96.31).
+    take_check: after the rigid check, look for labels swapped for the whole take
+        against the layout's anatomy (``take_check``; needs the layout, so it runs in
+        ``labelling.through_tracklets``): a pair whose distance ordering contradicts
+        the template by more than take_check_threshold (-1..1 agreement) is swapped.
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -94,6 +99,8 @@ class TrackletParams:
     rigid: bool = True
     rigid_release: float = RigidParams.release  # one source for the check's defaults
     rigid_accept: float = RigidParams.accept
+    take_check: bool = True
+    take_check_threshold: float = TAKE_CHECK_THRESHOLD
 
     def check(self):
         if self.th_pos <= 0:
@@ -107,6 +114,8 @@ class TrackletParams:
         if self.split_run < 0 or self.candidates < 1:
             raise RomoError("split_run must be >= 0 and candidates >= 1")
         self.rigid_params().check()
+        if not 0.0 < self.take_check_threshold <= 1.0:
+            raise RomoError(f"take_check_threshold must be in (0, 1], got {self.take_check_threshold}")
 
     def rigid_params(self) -> RigidParams:
         return RigidParams(release=self.rigid_release, accept=self.rigid_accept)
@@ -126,7 +135,9 @@ _FLAGS = (("lambda_fet", float, "feature weight in the edge weight, metres"),
           ("window", int, "largest frame gap bridged, in 120 Hz frames"),
           ("split_run", int, "120 Hz frames a new label must hold to split a tracklet (0 never)"),
           ("rigid_release", float, "rigid check: median miss (m) that releases a label"),
-          ("rigid_accept", float, "rigid check: largest miss (m) at which a point takes a free label"))
+          ("rigid_accept", float, "rigid check: largest miss (m) at which a point takes a free label"),
+          ("take_check_threshold", float, "take check: disagreement with the layout's anatomy (0-1) "
+                                          "that swaps two labels for the whole take"))
 
 
 def add_tracklet_arguments(parser) -> None:
@@ -142,6 +153,9 @@ def add_tracklet_arguments(parser) -> None:
     parser.add_argument("--rigid", action=argparse.BooleanOptionalAction, default=None,
                         help="check labels against the take's rigid marker pairs "
                              "(default: the layout's, else on)")
+    parser.add_argument("--take-check", action=argparse.BooleanOptionalAction, default=None,
+                        help="swap labels that contradict the layout's anatomy for the whole take "
+                             "(default: the layout's, else on)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
@@ -149,7 +163,7 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    for flag in ("motion", "rigid"):
+    for flag in ("motion", "rigid", "take_check"):
         if getattr(args, flag) is not None:
             given[flag] = bool(getattr(args, flag))
     params = replace(base, **given)

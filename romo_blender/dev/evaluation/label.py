@@ -40,7 +40,8 @@ HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D
 def add_arguments(p):
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--synth", action="store_true", help="held-out synthetic takes")
-    src.add_argument("--c3d", metavar="FILE", help="real labelled C3D")
+    src.add_argument("--c3d", metavar="FILE", nargs="+",
+                     help="real labelled C3D files or folders of them (several: a per-take table too)")
     p.add_argument("--layout", default=None, help="layout (default: production for --synth, cmu41 for --c3d)")
     p.add_argument("--noise", default="production", help="noise preset of the synthetic takes")
     p.add_argument("--seeds", default="1000-1019", help="seed range A-B or comma list (default 1000-1019)")
@@ -53,6 +54,11 @@ def add_arguments(p):
                         "per_frame_rigid from one network pass")
     p.add_argument("--models", default=None, help="model folder (default models/)")
     p.add_argument("--shuffle-seed", type=int, default=0, help="seed of the per-frame point shuffle (--c3d)")
+    p.add_argument("--confusions", type=int, nargs="?", const=10, default=0, metavar="N",
+                   help="list the N most frequent true -> predicted label pairs and their frame spans (default 10)")
+    p.add_argument("--inject-swap", metavar="A,B", action="append", default=[],
+                   help="swap two markers' labels for the whole take after the tracklets (the take check "
+                        "off), then run the take check: does it find them? Repeatable")
     p.add_argument("--headings", type=int, default=None,
                    help=f"heading candidates of the flip guard (default {HEADINGS} for heading-frame alignment "
                         "models, 1 for root-frame ones; 1 = alignment only)")
@@ -156,20 +162,51 @@ def load_cases(args):
             cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {})}
-    from ...io.c3d_io import read_c3d
     layout = load_layout(args.layout or "cmu41")
-    cap = read_c3d(args.c3d)
+    cases, sources = [], []
+    for path in c3d_paths(args.c3d):
+        case, source = c3d_case(path, layout, args.shuffle_seed)
+        cases.append(case)
+        sources.append(source)
+    if len(sources) == 1:
+        return layout, cases, sources[0]
+    return layout, cases, {"source": "c3d", "takes": len(cases), "files": [s["source"] for s in sources]}
+
+
+def c3d_paths(items) -> list:
+    """The .c3d files named, folders expanded (sorted), each once."""
+    import glob
+    import os
+    items = [items] if isinstance(items, str) else list(items)
+    out = []
+    for item in items:
+        if os.path.isdir(item):
+            found = sorted(glob.glob(os.path.join(item, "*.c3d")) + glob.glob(os.path.join(item, "*.C3D")))
+            if not found:
+                raise RomoError("no .c3d files in this folder", item)
+            out += found
+        else:
+            out.append(item)
+    return list(dict.fromkeys(out))
+
+
+def c3d_case(path, layout, shuffle_seed):
+    """(Case, source description) of one real labelled take: labels stripped, points shuffled."""
+    from ...io.c3d_io import read_c3d
+    from ...io.capture import Capture
+    cap = read_c3d(path)
     idx = {n: i for i, n in enumerate(layout.names)}
     truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
     missing = [n for n in layout.names if n not in cap.labels]
     if len(missing) == layout.n_markers:
-        raise RomoError(f"no label of layout {layout.name!r} in the file", args.c3d)
+        raise RomoError(f"no label of layout {layout.name!r} in the file", path)
     vis = np.isfinite(cap.positions).all(2)
     truth = np.where(vis, truth_col[None], -2)
     alias = coincident_alias(np.asarray(cap.positions), truth)
-    pos, truth, alias = _shuffle(cap.positions, truth, alias, np.random.default_rng(args.shuffle_seed))
-    blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate)
-    return layout, [Case(blind, truth, alias if (alias >= 0).any() else None)], {"source": args.c3d,
+    pos, truth, alias = _shuffle(cap.positions, truth, alias, np.random.default_rng(shuffle_seed))
+    blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate,
+                    name=cap.name)
+    return Case(blind, truth, alias if (alias >= 0).any() else None), {"source": path,
                                           "coincident_points": int((alias >= 0).sum()),
                                           "unlabelled_or_unknown_points": sum(1 for l in cap.labels if l not in idx),
                                           "layout_markers_absent": missing}
@@ -183,10 +220,84 @@ def label_cases(cases, layout, **opts):
     return results, time.time() - t
 
 
-def through_tracklets(case, result, params):
-    """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does)."""
+def through_tracklets(case, result, params, layout=None):
+    """Tracklet labels [T, P] of a case from its per-frame result (as label_capture does;
+    with ``layout`` the take check runs too)."""
+    return relabelled(case, result, params, layout).labels
+
+
+def relabelled(case, result, params, layout=None):
+    """The LabelResult through tracklets (its ``take_swaps`` say what the take check did)."""
     from ...labelling.networks import through_tracklets as relabel
-    return relabel(case.capture, result, params).labels
+    return relabel(case.capture, result, params, layout=layout)
+
+
+def _name(case, i):
+    return case.capture.name or f"take{i}"
+
+
+def confusions(cases, labels, layout, top: int) -> list:
+    """The ``top`` most frequent true -> predicted label pairs among the errors, each with
+    its sample count and frame spans (runs of frames, gaps of up to 5 frames joined)."""
+    from collections import Counter, defaultdict
+    names = list(layout.names)
+    count, frames = Counter(), defaultdict(list)
+    for i, (case, lab) in enumerate(zip(cases, labels)):
+        pred = as_one(case.truth, case.alias, lab) if case.alias is not None else np.asarray(lab)
+        wrong = (case.truth != -2) & (pred != case.truth) & ((case.truth >= 0) | (pred >= 0))
+        t, p = np.nonzero(wrong)
+        for f, true, got in zip(t, case.truth[t, p], pred[t, p]):
+            key = (names[true] if true >= 0 else "ghost", names[got] if got >= 0 else "null")
+            count[key] += 1
+            frames[key].append((i, int(f)))
+    out = []
+    for (true, got), n in count.most_common(top):
+        spans = []
+        for take, f in sorted(set(frames[(true, got)])):
+            if spans and spans[-1][0] == take and f - spans[-1][2] <= 6:
+                spans[-1][2] = f
+            else:
+                spans.append([take, f, f])
+        spans.sort(key=lambda s: s[1] - s[2])  # longest first
+        out.append({"true": true, "predicted": got, "samples": n, "spans": len(spans),
+                    "longest_spans": [f"{_name(cases[k], k)}:{a}-{b}" for k, a, b in spans[:5]]})
+    return out
+
+
+def injected_swaps(cases, results, params, layout, pairs) -> dict:
+    """For each take and pair A,B: the labels through tracklets with the take check off, A and
+    B exchanged for the whole take, then the take check: did it give them back?"""
+    from ...labelling.networks import take_checked
+    off = replace(params, take_check=False)
+    rows, restored = [], 0
+    for i, (case, result) in enumerate(zip(cases, results)):
+        clean = through_tracklets(case, result, off)
+        positions = np.where(np.isfinite(case.capture.positions), case.capture.positions, np.nan)
+        for a, b in pairs:
+            ia, ib = layout.index(a), layout.index(b)
+            bad = clean.copy()
+            bad[clean == ia], bad[clean == ib] = ib, ia
+            fixed, swaps = take_checked(positions, bad, layout, params.take_check_threshold)
+            ok = bool((fixed == clean).all())
+            restored += ok
+            rows.append({"take": _name(case, i), "pair": f"{a},{b}", "restored": ok,
+                         "swaps": [f"{s.a},{s.b}" for s in swaps],
+                         "body_f1_injected": round(score([case], [bad], layout)["body_f1"], 3),
+                         "body_f1_after": round(score([case], [fixed], layout)["body_f1"], 3)})
+    return {"restored": restored, "injected": len(rows), "rows": rows}
+
+
+def parse_pairs(items, layout) -> list:
+    pairs = []
+    for item in items:
+        names = [n.strip() for n in item.split(",")]
+        if len(names) != 2 or names[0] == names[1]:
+            raise RomoError(f"--inject-swap takes two different marker names A,B, got {item!r}")
+        for n in names:
+            if n not in layout.names:
+                raise RomoError(f"--inject-swap: {n!r} is not a marker of layout {layout.name!r}")
+        pairs.append(tuple(names))
+    return pairs
 
 
 def rigid_checked(case, result, params):
@@ -227,6 +338,10 @@ def score(cases, labels, layout) -> dict:
 def run(args) -> dict:
     t0 = time.time()
     layout, cases, source = load_cases(args)
+    pairs = parse_pairs(args.inject_swap, layout)  # a bad name fails before the networks run
+    if pairs and (args.per_frame or args.compare):
+        raise RomoError("--inject-swap tests the take check, which runs after the tracklets: "
+                        "drop --per-frame / --compare")
     params = tracklet_params_from_args(args, tracklet_defaults(layout, args.models))
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline)
@@ -239,15 +354,33 @@ def run(args) -> dict:
     if args.compare:  # the labelling table's rows from one network pass
         rows = {"per_frame": per_frame}
         for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params),
-                        ("tracklets_no_rigid", replace(params, rigid=False))):
-            rows[name] = score(cases, [through_tracklets(c, r, p) for c, r in zip(cases, results)], layout)
+                        ("tracklets_no_rigid", replace(params, rigid=False)),
+                        ("tracklets_no_take_check", replace(params, take_check=False))):
+            rows[name] = score(cases, [through_tracklets(c, r, p, layout) for c, r in zip(cases, results)], layout)
         rows["per_frame_rigid"] = score(cases, [rigid_checked(c, r, params) for c, r in zip(cases, results)], layout)
         return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
     if args.per_frame:
         out = {**per_frame, "per_frame": True, "tracklets": None}
     else:
         t = time.time()
-        labels = [through_tracklets(c, r, params) for c, r in zip(cases, results)]
+        relabels = [relabelled(c, r, params, layout) for c, r in zip(cases, results)]
+        labels = [r.labels for r in relabels]
         common["label_fps"] = round(frames / max(label_s + time.time() - t, 1e-9), 1)
-        out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params)}
+        out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params),
+               "take_swaps": [f"{_name(c, i)}: {s.a},{s.b}" for i, (c, r) in enumerate(zip(cases, relabels))
+                              for s in r.take_swaps]}
+    if len(cases) > 1:  # the per-take table
+        out["per_take"] = []
+        for i, (c, lab) in enumerate(zip(cases, labels)):
+            one = score([c], [lab], layout)
+            row = {"take": _name(c, i), "frames": c.capture.n_frames, "body_f1": round(one["body_f1"], 3)}
+            if one.get("hand_f1") is not None:
+                row["hand_f1"] = round(one["hand_f1"], 3)
+            if "coincident_as_one" in one:
+                row["body_f1_as_one"] = round(one["coincident_as_one"]["body_f1"], 3)
+            out["per_take"].append(row)
+    if args.confusions:
+        out["confusions"] = confusions(cases, labels, layout, args.confusions)
+    if pairs:
+        out["injected_swaps"] = injected_swaps(cases, results, params, layout, pairs)
     return {"layout": layout.name, **out, **common, "seconds": round(time.time() - t0, 1)}

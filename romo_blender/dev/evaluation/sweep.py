@@ -73,7 +73,7 @@ def run(args) -> dict:
     per_frame = {noise: score(cases, [r.labels for r in res], layout) for noise, cases, res in sets}
     rows = []
     for p in grid:
-        by_noise = {noise: score(cases, [through_tracklets(c, r, p) for c, r in zip(cases, res)], layout)
+        by_noise = {noise: score(cases, [through_tracklets(c, r, p, layout) for c, r in zip(cases, res)], layout)
                     for noise, cases, res in sets}
         row = {name: getattr(p, name) for name in GRID}
         row["objective"] = float(np.mean([objective(m) for m in by_noise.values()]))

@@ -1,0 +1,58 @@
+"""eval label on labelled C3D files: the per-take table, confusions and injected swaps."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+
+def labelled_c3d(path, seed):
+    """A synthetic cmu41 take written as a labelled C3D (one column per marker, gaps invalid)."""
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.labelling.labelled_take import assemble
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("cmu41")
+    take = generate_take(layout, n_frames=240, seed=seed, noise="production")
+    truth = take.truth["point_marker"].astype(np.int64)
+    markers = assemble(take.capture, np.where(truth >= 0, truth, -1), layout.names).markers
+    write_c3d(markers, path)
+    return path
+
+
+@pytest.fixture
+def cmu41_models():
+    for name in ("cmu41_align.onnx", "cmu41_body.onnx"):
+        if not os.path.isfile(os.path.join(ROOT, "models", name)):
+            pytest.skip(f"model {name} not built")
+
+
+def test_folder_per_take_table_confusions_and_injected_swaps(tmp_path, cmu41_models):
+    for seed in (5, 6):
+        labelled_c3d(tmp_path / f"take{seed}.c3d", seed)
+    proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--c3d", str(tmp_path),
+                           "--confusions", "3", "--inject-swap", "LTHI,LKNE", "--inject-swap", "LELB,RELB",
+                           "--json"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert [r["take"] for r in out["per_take"]] == ["take5", "take6"]
+    assert all(r["frames"] == 240 and 90 < r["body_f1"] <= 100 for r in out["per_take"])
+    assert len(out["confusions"]) <= 3 and all("longest_spans" in c for c in out["confusions"])
+    inj = out["injected_swaps"]
+    assert inj["injected"] == 4 and len(inj["rows"]) == 4
+    for row in inj["rows"]:  # the injected swap costs F1; the take check gives it back
+        assert row["body_f1_injected"] < row["body_f1_after"], row
+        assert row["restored"] and row["swaps"] == [row["pair"]], row
+
+
+def test_bad_inject_swap_names_the_problem(tmp_path, cmu41_models):
+    labelled_c3d(tmp_path / "t.c3d", 5)
+    proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--c3d", str(tmp_path / "t.c3d"),
+                           "--inject-swap", "LTHI,NOPE"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and "'NOPE' is not a marker of layout 'cmu41'" in proc.stderr
+    assert "Traceback" not in proc.stderr
