@@ -360,6 +360,7 @@ def run(args) -> dict:
         rows["per_frame_rigid"] = score(cases, [rigid_checked(c, r, params) for c, r in zip(cases, results)], layout)
         return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
     if args.per_frame:
+        labels = [r.labels for r in results]
         out = {**per_frame, "per_frame": True, "tracklets": None}
     else:
         t = time.time()
