@@ -16,7 +16,8 @@ contradicted first, and the votes are taken again.
 
 Measured with true labels and one injected swap per take (thigh/knee, shin/ankle, the
 two wrist markers, front/back waist, upper arm/elbow and every left/right pair of one
-marker; 28 pairs, cmu41): see the README's take-level check paragraph. The two wrist
+marker; 28 pairs, cmu41): see the README's take-level check paragraph. Only body markers
+take part (pairs and votes). The two wrist
 markers are not found: they are the ends of one bar, 6 cm apart, and nothing but the
 side the thumb is on tells them apart, which distances do not show.
 """
@@ -61,6 +62,7 @@ class TakeTemplate:
     distances: np.ndarray  # [M, M] template marker distances, metres
     hops: np.ndarray  # [M, M] joints between the markers' segments
     pairs: List[tuple]  # candidate (a, b)
+    voters: np.ndarray  # bool [M]: markers whose distances vote (the body's)
 
 
 def _joint_hops(n_joints: int) -> np.ndarray:
@@ -95,9 +97,12 @@ def take_template(layout) -> TakeTemplate:
     D = np.linalg.norm(X[:, None] - X[None], axis=-1)
     hops = _joint_hops(len(PARENTS))[np.ix_(joints, joints)]
     names = list(layout.names)
+    # Body markers only: fingers bend through their whole range in a take, so no distance
+    # ordering of hand markers holds (with them, production hand F1 fell 99.82 -> 98.84).
+    body = np.array([p == "body" for p in layout.parts])
     pairs = [(a, b) for a in range(len(names)) for b in range(a + 1, len(names))
-             if D[a, b] < NEIGHBOUR_M or _counterparts(names[a], names[b])]
-    return TakeTemplate(names, D, hops, pairs)
+             if body[a] and body[b] and (D[a, b] < NEIGHBOUR_M or _counterparts(names[a], names[b]))]
+    return TakeTemplate(names, D, hops, pairs, body)
 
 
 def _median_distances(positions, labels, n_markers) -> np.ndarray:
@@ -119,16 +124,29 @@ def _median_distances(positions, labels, n_markers) -> np.ndarray:
 def agreement(median: np.ndarray, template: TakeTemplate, a: int, b: int):
     """(agreement -1..1, votes) of the take's distance ordering with the template's for
     labels a and b; agreement None with fewer than MIN_VOTES votes."""
-    dt = template.distances[a] - template.distances[b]  # > 0: x is nearer b in the template
+    g, n = agreements(median, template, np.array([a]), np.array([b]))
+    return (None if np.isnan(g[0]) else float(g[0])), int(n[0])
+
+
+def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
+    """``agreement`` of many pairs at once: (agreement [K], NaN under MIN_VOTES; votes [K])."""
+    dt = template.distances[a] - template.distances[b]  # [K, M]; > 0: x is nearer b in the template
     do = median[a] - median[b]
-    ok = (np.abs(dt) > MARGIN_M) & np.isfinite(do)
-    ok[[a, b]] = False
-    votes = int(ok.sum())
-    if votes < MIN_VOTES:
-        return None, votes
-    hops = np.minimum(template.hops[a], template.hops[b])[ok]
-    w = np.minimum(np.abs(dt[ok]), CAP_M) / (1.0 + HOP_WEIGHT * hops)
-    return float(np.sum(w * np.sign(dt[ok]) * np.sign(do[ok])) / w.sum()), votes
+    ok = (np.abs(dt) > MARGIN_M) & np.isfinite(do) & template.voters[None]
+    k = np.arange(len(a))
+    ok[k, a] = False
+    ok[k, b] = False
+    hops = np.minimum(template.hops[a], template.hops[b])
+    w = np.where(ok, np.minimum(np.abs(dt), CAP_M) / (1.0 + HOP_WEIGHT * hops), 0.0)
+    votes = ok.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.sum(w * np.sign(dt) * np.sign(np.nan_to_num(do)), 1) / w.sum(1)
+    return np.where(votes >= MIN_VOTES, g, np.nan), votes
+
+
+def _contradiction(g: np.ndarray) -> float:
+    """How much the take contradicts the template over all candidate pairs."""
+    return float(np.nansum(np.maximum(-g, 0.0)))
 
 
 def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float = THRESHOLD,
@@ -136,28 +154,38 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
     """(permutation [M]: label a's points are those labelled perm[a], swaps made).
 
     positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none. ``locked``: bool
-    [M], labels the artist fixed somewhere in the take, never swapped."""
+    [M], labels the artist fixed somewhere in the take, never swapped. Of the pairs
+    contradicted by more than ``threshold``, the swap made is the one that lowers the
+    take's contradiction over all candidate pairs the most (a left/right ankle swap also
+    contradicts ankle/heel, whose swap would leave the rest wrong)."""
     M = len(template.names)
     median = _median_distances(np.asarray(positions, np.float32), np.asarray(labels), M)
     perm = np.arange(M)
     swaps = []
-    done = set()
-    pairs = [(a, b) for a, b in template.pairs if locked is None or not (locked[a] or locked[b])]
+    if not template.pairs:
+        return perm, swaps
+    A = np.array([a for a, _ in template.pairs])
+    B = np.array([b for _, b in template.pairs])
+    movable = np.ones(len(A), bool) if locked is None else ~(locked[A] | locked[B])
+    done = np.zeros(len(A), bool)
     for _ in range(MAX_SWAPS):
         med = median[np.ix_(perm, perm)]
-        worst = None
-        for a, b in pairs:
-            if (a, b) in done:
-                continue
-            g, n = agreement(med, template, a, b)
-            if g is not None and g < -threshold and (worst is None or g < worst[0]):
-                worst = (g, a, b, n)
-        if worst is None:
+        g, votes = agreements(med, template, A, B)
+        now = _contradiction(g)
+        best = None
+        for k in np.flatnonzero((g < -threshold) & movable & ~done):
+            trial = perm.copy()
+            trial[A[k]], trial[B[k]] = trial[B[k]], trial[A[k]]
+            after = _contradiction(agreements(median[np.ix_(trial, trial)], template, A, B)[0])
+            if after < now and (best is None or after < best[0]):
+                best = (after, k)
+        if best is None:
             break
-        g, a, b, n = worst
+        k = best[1]
+        a, b = A[k], B[k]
         perm[a], perm[b] = perm[b], perm[a]
-        done.add((a, b))
-        swaps.append(TakeSwap(template.names[a], template.names[b], round(g, 3), n))
+        done[k] = True
+        swaps.append(TakeSwap(template.names[a], template.names[b], round(float(g[k]), 3), int(votes[k])))
     return perm, swaps
 
 
