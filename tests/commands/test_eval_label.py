@@ -56,3 +56,14 @@ def test_bad_inject_swap_names_the_problem(tmp_path, cmu41_models):
                            "--inject-swap", "LTHI,NOPE"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "'NOPE' is not a marker of layout 'cmu41'" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_take_check_alone_on_true_labels_with_every_standard_swap():
+    proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--synth", "--layout", "cmu41",
+                           "--seeds", "7", "--frames", "300", "--truth-labels", "--inject-swap", "all", "--json"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    inj = json.loads(proc.stdout)["injected_swaps"]
+    assert inj["injected"] == 28 and inj["clean_changed"] == []
+    # The wrist-bar pairs (2 of 28) are out of its reach (README); nearly all the rest come back.
+    assert inj["restored"] >= 24, inj["missed"]

@@ -58,7 +58,12 @@ def add_arguments(p):
                    help="list the N most frequent true -> predicted label pairs and their frame spans (default 10)")
     p.add_argument("--inject-swap", metavar="A,B", action="append", default=[],
                    help="swap two markers' labels for the whole take after the tracklets (the take check "
-                        "off), then run the take check: does it find them? Repeatable")
+                        "off), then run the take check: does it find them? Repeatable; 'all' = the "
+                        "standard swaps (thigh/knee, shin/ankle, wrist markers, front/back waist, upper "
+                        "arm/elbow, every left/right pair)")
+    p.add_argument("--truth-labels", action="store_true",
+                   help="with --inject-swap: start from the true labels instead of the networks' "
+                        "(the take check alone, in seconds)")
     p.add_argument("--headings", type=int, default=None,
                    help=f"heading candidates of the flip guard (default {HEADINGS} for heading-frame alignment "
                         "models, 1 for root-frame ones; 1 = alignment only)")
@@ -159,6 +164,7 @@ def load_cases(args):
         cases = []
         for seed in parse_seeds(args.seeds):
             take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
+            take.capture.name = f"seed{seed}"
             cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {})}
@@ -264,15 +270,17 @@ def confusions(cases, labels, layout, top: int) -> list:
     return out
 
 
-def injected_swaps(cases, results, params, layout, pairs) -> dict:
-    """For each take and pair A,B: the labels through tracklets with the take check off, A and
-    B exchanged for the whole take, then the take check: did it give them back?"""
+def injected_swaps(cases, cleans, params, layout, pairs) -> dict:
+    """For each take and pair A,B: its labels (``cleans``: through tracklets with the take check
+    off, or the truth), A and B exchanged for the whole take, then the take check: did it give
+    them back? ``clean_changed``: takes whose labels the check changed with nothing injected."""
     from ...labelling.networks import take_checked
-    off = replace(params, take_check=False)
-    rows, restored = [], 0
-    for i, (case, result) in enumerate(zip(cases, results)):
-        clean = through_tracklets(case, result, off)
+    rows, restored, changed = [], 0, []
+    for i, (case, clean) in enumerate(zip(cases, cleans)):
         positions = np.where(np.isfinite(case.capture.positions), case.capture.positions, np.nan)
+        _, swaps = take_checked(positions, clean, layout, params.take_check_threshold)
+        if swaps:
+            changed.append(f"{_name(case, i)}: " + ", ".join(f"{s.a},{s.b}" for s in swaps))
         for a, b in pairs:
             ia, ib = layout.index(a), layout.index(b)
             bad = clean.copy()
@@ -284,12 +292,30 @@ def injected_swaps(cases, results, params, layout, pairs) -> dict:
                          "swaps": [f"{s.a},{s.b}" for s in swaps],
                          "body_f1_injected": round(score([case], [bad], layout)["body_f1"], 3),
                          "body_f1_after": round(score([case], [fixed], layout)["body_f1"], 3)})
-    return {"restored": restored, "injected": len(rows), "rows": rows}
+    missed = [r for r in rows if not r["restored"]]
+    return {"restored": restored, "injected": len(rows), "clean_takes": len(cases),
+            "clean_changed": changed, "missed": [f"{r['take']}: {r['pair']} -> {r['swaps']}" for r in missed],
+            "rows": rows}
+
+
+# The issue's whole-take swaps (#18): thigh/knee, shin/ankle, the two wrist markers, front/back
+# waist, upper arm/elbow (both sides), then every left/right pair of one body marker.
+STANDARD_SWAPS = (("THI", "KNE"), ("SHN", "ANK"), ("WRA", "WRB"), ("FWT", "BWT"), ("UPA", "ELB"))
+
+
+def standard_pairs(layout) -> list:
+    names = set(layout.names)
+    pairs = [(s + a, s + b) for a, b in STANDARD_SWAPS for s in "LR" if s + a in names and s + b in names]
+    body = [n for n, part in zip(layout.names, layout.parts) if part == "body"]
+    return pairs + [(n, "R" + n[1:]) for n in body if n.startswith("L") and "R" + n[1:] in names]
 
 
 def parse_pairs(items, layout) -> list:
     pairs = []
     for item in items:
+        if item == "all":
+            pairs += standard_pairs(layout)
+            continue
         names = [n.strip() for n in item.split(",")]
         if len(names) != 2 or names[0] == names[1]:
             raise RomoError(f"--inject-swap takes two different marker names A,B, got {item!r}")
@@ -343,6 +369,14 @@ def run(args) -> dict:
         raise RomoError("--inject-swap tests the take check, which runs after the tracklets: "
                         "drop --per-frame / --compare")
     params = tracklet_params_from_args(args, tracklet_defaults(layout, args.models))
+    if args.truth_labels:
+        if not pairs:
+            raise RomoError("--truth-labels goes with --inject-swap")
+        cleans = [np.where(c.truth >= 0, c.truth, -1) for c in cases]
+        return {"layout": layout.name, **source, "truth_labels": True,
+                "take_check_threshold": params.take_check_threshold,
+                "injected_swaps": injected_swaps(cases, cleans, params, layout, pairs),
+                "seconds": round(time.time() - t0, 1)}
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline)
     frames = sum(c.capture.n_frames for c in cases)
@@ -383,5 +417,7 @@ def run(args) -> dict:
     if args.confusions:
         out["confusions"] = confusions(cases, labels, layout, args.confusions)
     if pairs:
-        out["injected_swaps"] = injected_swaps(cases, results, params, layout, pairs)
+        off = replace(params, take_check=False)
+        cleans = [through_tracklets(c, r, off) for c, r in zip(cases, results)]
+        out["injected_swaps"] = injected_swaps(cases, cleans, params, layout, pairs)
     return {"layout": layout.name, **out, **common, "seconds": round(time.time() - t0, 1)}
