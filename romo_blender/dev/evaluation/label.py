@@ -61,6 +61,15 @@ def add_arguments(p):
                         "off), then run the take check: does it find them? Repeatable; 'all' = the "
                         "standard swaps (thigh/knee, shin/ankle, wrist markers, front/back waist, upper "
                         "arm/elbow, every left/right pair)")
+    p.add_argument("--alias", metavar="FILE",
+                   help="TOML file whose [aliases] table maps the file's label names to the layout's "
+                        "(e.g. LIEL = \"LBEL\"), for a take of another naming (--c3d)")
+    p.add_argument("--up-axis", default="auto", choices=("auto", "Z", "Y"),
+                   help="the files' up axis, as the import's Up Axis (--c3d; some writers declare Z up "
+                        "for a Y-up lab, the vicon53 takes among them)")
+    p.add_argument("--shared-only", action="store_true",
+                   help="score only the points of markers the file and the layout share (--c3d): a "
+                        "marker the layout lacks is left out of the score instead of counted as a ghost")
     p.add_argument("--truth-labels", action="store_true",
                    help="with --inject-swap: start from the true labels instead of the networks' "
                         "(the take check alone, in seconds)")
@@ -170,8 +179,10 @@ def load_cases(args):
                                **({"acro": acro} if acro else {})}
     layout = load_layout(args.layout or "cmu41")
     cases, sources = [], []
+    aliases = read_aliases(args.alias, layout) if getattr(args, "alias", None) else {}
     for path in c3d_paths(args.c3d):
-        case, source = c3d_case(path, layout, args.shuffle_seed)
+        case, source = c3d_case(path, layout, args.shuffle_seed, aliases, getattr(args, "shared_only", False),
+                                getattr(args, "up_axis", "auto"))
         cases.append(case)
         sources.append(source)
     if len(sources) == 1:
@@ -196,25 +207,48 @@ def c3d_paths(items) -> list:
     return list(dict.fromkeys(out))
 
 
-def c3d_case(path, layout, shuffle_seed):
-    """(Case, source description) of one real labelled take: labels stripped, points shuffled."""
+def read_aliases(path, layout) -> dict:
+    """{file name: layout name} from a TOML file's [aliases] table (or its top level)."""
+    import tomllib
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise RomoError(f"cannot read ({exc.strerror})", path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise RomoError(f"not valid TOML ({exc})", path) from None
+    table = data.get("aliases", data)
+    bad = [f"{k} = {v!r}" for k, v in table.items() if not isinstance(v, str) or v not in layout.names]
+    if bad:
+        raise RomoError(f"aliases name no marker of layout {layout.name!r}: {', '.join(bad[:5])}", path)
+    return dict(table)
+
+
+def c3d_case(path, layout, shuffle_seed, aliases=None, shared_only=False, up_axis="auto"):
+    """(Case, source description) of one real labelled take: labels stripped, points shuffled.
+    ``aliases`` renames the file's labels first; ``shared_only`` leaves the points of markers
+    the layout lacks out of the score (absent in the truth) instead of counting them as ghosts."""
     from ...io.c3d_io import read_c3d
     from ...io.capture import Capture
-    cap = read_c3d(path)
+    cap = read_c3d(path, up_axis=up_axis)
+    labels = [(aliases or {}).get(l, l) for l in cap.labels]
     idx = {n: i for i, n in enumerate(layout.names)}
-    truth_col = np.array([idx.get(l, -1) for l in cap.labels], dtype=np.int64)
-    missing = [n for n in layout.names if n not in cap.labels]
+    unknown = -2 if shared_only else -1
+    truth_col = np.array([idx.get(l, -1 if l.startswith("*") or not l else unknown) for l in labels],
+                         dtype=np.int64)
+    missing = [n for n in layout.names if n not in labels]
     if len(missing) == layout.n_markers:
         raise RomoError(f"no label of layout {layout.name!r} in the file", path)
     vis = np.isfinite(cap.positions).all(2)
     truth = np.where(vis, truth_col[None], -2)
+    # -2 also marks a shared-only run's unscored markers: absent for the score, present for the labeller
     alias = coincident_alias(np.asarray(cap.positions), truth)
     pos, truth, alias = _shuffle(cap.positions, truth, alias, np.random.default_rng(shuffle_seed))
     blind = Capture(positions=pos, labels=[f"*{i}" for i in range(pos.shape[1])], frame_rate=cap.frame_rate,
                     name=cap.name)
     return Case(blind, truth, alias if (alias >= 0).any() else None), {"source": path,
                                           "coincident_points": int((alias >= 0).sum()),
-                                          "unlabelled_or_unknown_points": sum(1 for l in cap.labels if l not in idx),
+                                          "unlabelled_or_unknown_points": sum(1 for l in labels if l not in idx),
                                           "layout_markers_absent": missing}
 
 
