@@ -67,3 +67,21 @@ def test_take_check_alone_on_true_labels_with_every_standard_swap():
     assert inj["injected"] == 28 and inj["clean_changed"] == []
     # The wrist-bar pairs (2 of 28) are out of its reach (README); nearly all the rest come back.
     assert inj["restored"] >= 24, inj["missed"]
+
+
+def test_a_take_in_other_names_evaluates_identically_through_alias(tmp_path, cmu41_models):
+    from romo_blender.io.c3d_io import read_c3d, write_c3d
+    plain = labelled_c3d(tmp_path / "plain.c3d", 8)
+    cap = read_c3d(plain)
+    cap.labels = ["L_Knee" if l == "LKNE" else "Head_Front_L" if l == "LFHD" else l for l in cap.labels]
+    write_c3d(cap, tmp_path / "renamed.c3d")
+    (tmp_path / "names.toml").write_text('[aliases]\nL_Knee = "LKNE"\nHead_Front_L = "LFHD"\n')
+
+    def f1(*extra):
+        proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--json", *map(str, extra)],
+                              capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)["body_f1"]
+
+    assert f1("--c3d", plain) == f1("--c3d", tmp_path / "renamed.c3d", "--alias", tmp_path / "names.toml")
+    assert f1("--c3d", tmp_path / "renamed.c3d") < f1("--c3d", plain)  # without: two markers count as ghosts
