@@ -113,12 +113,24 @@ def _median_distances(positions, labels, n_markers) -> np.ndarray:
     lab = labels[rows]
     r, c = np.nonzero((lab >= 0) & (lab < n_markers))
     Y[r, lab[r, c]] = positions[rows][r, c]
+    i, j = np.triu_indices(n_markers, 1)  # each pair once: the matrix is symmetric
     with np.errstate(invalid="ignore"):
-        d = np.linalg.norm(Y[:, :, None] - Y[:, None], axis=-1)
-    import warnings
-    with warnings.catch_warnings():  # a label never seen gives an all-NaN column
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(d, axis=0)
+        d = np.linalg.norm(Y[:, i] - Y[:, j], axis=-1).T  # [pairs, frames], contiguous per pair
+    med = np.full((n_markers, n_markers), np.nan, np.float32)
+    med[i, j] = med[j, i] = nanmedian_rows(d)
+    np.fill_diagonal(med, 0.0)
+    return med
+
+
+def nanmedian_rows(d: np.ndarray) -> np.ndarray:
+    """np.nanmedian over each row by one sort (NaN sorts last), without its all-NaN warnings."""
+    n = np.isfinite(d).sum(1)
+    s = np.sort(d, axis=1)
+    if s.shape[1] == 0:
+        return np.full(len(d), np.nan, np.float32)
+    lo = np.take_along_axis(s, np.maximum((n - 1) // 2, 0)[:, None], 1)[:, 0]
+    hi = np.take_along_axis(s, np.minimum(n // 2, s.shape[1] - 1)[:, None], 1)[:, 0]
+    return np.where(n > 0, (lo + hi) / 2, np.nan)
 
 
 def agreement(median: np.ndarray, template: TakeTemplate, a: int, b: int):
