@@ -57,6 +57,7 @@ class LabelJob(JobOperator):
         message = summary(state, state.rebuild(context), self.bl_label)
         # The take check's swaps, shown first in Review & Fix; Ctrl+Z undoes them with the step.
         self._take["romo_take_swaps"] = json.dumps([vars(s) for s in result.take_swaps])
+        self._take["romo_take_swaps_shown"] = 0  # Next Problem shows them first
         for swap in result.take_swaps:
             self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "
                                      "turn off Take Check to keep the labels)")

@@ -128,11 +128,35 @@ class ROMO_OT_quick_label(ReviewOperator, bpy.types.Operator):
 
 
 class ROMO_OT_next_problem(bpy.types.Operator):
-    """Jump to the next frame where the chosen label is missing or unsure"""
+    """Jump to the next frame where the chosen label is missing or unsure; the take check's
+    whole-take swaps come first, one per press"""
 
     bl_idname = "romo.next_problem"
     bl_label = "Next Problem"
     bl_options = {"REGISTER"}
+
+    def show_take_swap(self, context, state) -> bool:
+        """Select the next take-check swap not yet shown and go to its first frame."""
+        import json
+        take = state.take
+        try:
+            swaps = json.loads(take.get("romo_take_swaps", "[]"))
+        except ValueError:
+            return False
+        shown = int(take.get("romo_take_swaps_shown", 0))
+        if shown >= len(swaps):
+            return False
+        swap = swaps[shown]
+        take["romo_take_swaps_shown"] = shown + 1
+        names = [item.name for item in context.scene.romo.label_items]
+        if swap["a"] in names:
+            context.scene.romo.label_index = names.index(swap["a"])
+        seen = (state.labels == state.layout.names.index(swap["a"])).any(1)
+        if seen.any():
+            context.scene.frame_set(int(round(state.frames()[int(seen.argmax())])))
+        self.report({"WARNING"}, f"Take check: {swap['a']} and {swap['b']} were swapped for the whole take; "
+                                 f"check them ({shown + 1} of {len(swaps)})")
+        return True
 
     def execute(self, context):
         state = active_state(self, context)
@@ -141,6 +165,8 @@ class ROMO_OT_next_problem(bpy.types.Operator):
         settings = context.scene.romo
         if not settings.label_items:
             state.update_list(context.scene)
+        if self.show_take_swap(context, state):
+            return {"FINISHED"}
         name = settings.label_items[min(settings.label_index, len(settings.label_items) - 1)].name
         stats = label_edits.label_stats(state.labels, state.confidence, state.layout.names, UNSURE)
         s = stats[state.layout.names.index(name)]

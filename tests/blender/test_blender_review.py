@@ -110,3 +110,20 @@ def test_quality_report_from_the_panel(labelled_take):
     image = bpy.data.images["RoMo quality truth"]
     assert image.size[0] > 0 and image.size[1] == 77 * 6
     assert os.path.isfile(bpy.path.abspath(image.filepath)[:-4] + ".json")
+
+
+def test_next_problem_shows_the_take_checks_swaps_first(labelled_take):
+    import json
+
+    import bpy
+    coll, _, _ = labelled_take
+    coll["romo_take_swaps"] = json.dumps([{"a": "LTHI", "b": "LKNE", "agreement": -0.9, "votes": 30}])
+    coll["romo_take_swaps_shown"] = 0
+    settings = bpy.context.scene.romo
+    settings.label_index = 0
+    assert bpy.ops.romo.next_problem() == {"FINISHED"}
+    assert settings.label_items[settings.label_index].name == "LTHI"
+    assert coll["romo_take_swaps_shown"] == 1
+    # shown once: the next press is the chosen label's own next problem, as before
+    assert bpy.ops.romo.next_problem() in ({"FINISHED"}, {"CANCELLED"})
+    assert coll["romo_take_swaps_shown"] == 1
