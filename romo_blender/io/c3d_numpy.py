@@ -140,7 +140,7 @@ def _trial_frames(params: dict):
 def _declared_frames(header_n: int, params: dict, holds: int) -> int:
     """The frame count the file claims: the header's, POINT:FRAMES (unsigned or float:
     takes past 32767 frames) or Vicon's TRIAL fields. Writers get one of them wrong
-    (Optotrak: header 1149, POINT:FRAMES 29, 29 held), so the largest count the data
+    (c3d.org's PhoeniX dance sample: header 499, POINT:FRAMES 500, 499 held), so the largest count the data
     backs is the take; when the data backs none, the file is truncated and the
     smallest claim is the one reported."""
     claims = [header_n]
