@@ -22,8 +22,8 @@ REAL = os.path.join(os.path.dirname(ROOT), "shared", "data", "c3d", "real")
 ROWS = (("per_frame", "per frame"), ("per_frame_rigid", "per frame + rigid check (no tracklets)"),
         ("positions_only", "tracklets, positions only (lambda_fet 0)"),
         ("tracklets_no_rigid", "tracklets without the rigid check"),
-        ("tracklets_no_take_check", "tracklets + rigid check, no take check"),
-        ("tracklets", "tracklets + rigid check + take check (default)"))
+        ("tracklets", "tracklets + rigid check (default)"),
+        ("tracklets_take_check", "tracklets + rigid check + take check (option)"))
 
 
 def run(argv):

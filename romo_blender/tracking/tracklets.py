@@ -99,7 +99,9 @@ class TrackletParams:
     rigid: bool = True
     rigid_release: float = RigidParams.release  # one source for the check's defaults
     rigid_accept: float = RigidParams.accept
-    take_check: bool = True
+    # Off by default: on held-out production seeds 9000-9019 it made one wrong swap (seed 9005,
+    # LMT1/RMT1: body F1 99.94 -> 99.76) though it made none on the validation takes.
+    take_check: bool = False
     take_check_threshold: float = TAKE_CHECK_THRESHOLD
 
     def check(self):
@@ -155,7 +157,7 @@ def add_tracklet_arguments(parser) -> None:
                              "(default: the layout's, else on)")
     parser.add_argument("--take-check", action=argparse.BooleanOptionalAction, default=None,
                         help="swap labels that contradict the layout's anatomy for the whole take "
-                             "(default: the layout's, else on)")
+                             "(default: the layout's, else off)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:

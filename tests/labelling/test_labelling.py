@@ -302,7 +302,7 @@ def test_eval_label_rows_and_sweep_from_one_network_pass():
     p = argparse.ArgumentParser()
     ev_label.add_arguments(p)
     rows = ev_label.run(p.parse_args(["--synth", "--seeds", "1000", "--frames", "60", "--compare"]))["rows"]
-    assert set(rows) == {"per_frame", "positions_only", "tracklets", "tracklets_no_rigid", "tracklets_no_take_check",
+    assert set(rows) == {"per_frame", "positions_only", "tracklets", "tracklets_no_rigid", "tracklets_take_check",
                          "per_frame_rigid"}
     assert all(0 <= r["body_f1"] <= 100 and 0 <= r["hand_f1"] <= 100 for r in rows.values())
     p = argparse.ArgumentParser()

@@ -423,7 +423,7 @@ def run(args) -> dict:
         rows = {"per_frame": per_frame}
         for name, p in (("positions_only", replace(params, lambda_fet=0.0)), ("tracklets", params),
                         ("tracklets_no_rigid", replace(params, rigid=False)),
-                        ("tracklets_no_take_check", replace(params, take_check=False))):
+                        ("tracklets_take_check", replace(params, take_check=True))):
             rows[name] = score(cases, [through_tracklets(c, r, p, layout) for c, r in zip(cases, results)], layout)
         rows["per_frame_rigid"] = score(cases, [rigid_checked(c, r, params) for c, r in zip(cases, results)], layout)
         return {**common, "tracklets": vars(params), "rows": rows, "seconds": round(time.time() - t0, 1)}
