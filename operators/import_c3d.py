@@ -93,8 +93,7 @@ class ROMO_OT_import_c3d(bpy.types.Operator, ImportHelper):
                     wm.progress_end()
                 imported.append(coll.name)
                 if capture.truncated:
-                    truncated.append(f"{path}: truncated: header declares {capture.frames_declared} frames, "
-                                     f"the file holds {capture.n_frames}; imported what is there")
+                    truncated.append(f"{path}: {capture.truncation_note()}; imported what is there")
                 names = capture.full_labels()
                 doubles += [f"{coll.name}: {names[c]} repeats {names[k]}" for c, k, _ in duplicate_columns(capture)]
             except RomoError as exc:

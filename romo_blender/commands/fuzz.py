@@ -3,7 +3,7 @@
 import json
 import sys
 
-from ..dev.fuzz import KINDS, fuzz
+from ..dev.fuzz import KINDS, PROBLEMS, fuzz
 from ..errors import RomoError
 
 HELP = "read N damaged copies of the C3D files under SEED_DIR; count ok / error / crash / hang / traceback"
@@ -35,5 +35,4 @@ def run(args) -> int:
     summary = fuzz(args.seed_dir, args.n, args.seed, args.timeout, keep_dir=args.keep,
                    kinds=kinds, jobs=args.jobs, progress=progress)
     print(json.dumps(summary, indent=2))
-    o = summary["outcomes"]
-    return 1 if o["crash"] or o["hang"] or o["traceback"] else 0
+    return 1 if any(summary["outcomes"][k] for k in PROBLEMS) else 0

@@ -49,6 +49,5 @@ def run(args) -> int:
         print(path)
         print(summary(cap, args.all_labels))
         if cap.truncated:
-            print(f"warning: {path}: truncated: header declares {cap.frames_declared} frames, "
-                  f"the file holds {cap.n_frames}", file=sys.stderr)
+            print(f"warning: {path}: {cap.truncation_note()}", file=sys.stderr)
     return 2 if failed else 0

@@ -155,9 +155,8 @@ def process_one(path, outdir, options) -> dict:
             raise RomoError("this is an output of process; pick the original take", path)
         report, result = write_outputs(path, outdir, options, outputs)
         report["warnings"] = [f"{path}: {s.message()}" for s in result.take_swaps]
-        if report["frames_read"] < report["frames_declared"]:
-            report["warnings"].append(f"{path}: truncated: header declares {report['frames_declared']} "
-                                      f"frames, the file holds {report['frames_read']}; processed what is there")
+        if result.raw.truncated:
+            report["warnings"].append(f"{path}: {result.raw.truncation_note()}; processed what is there")
         if options["blend"]:
             with stdout_to_stderr():  # Blender's report lines stay off the JSON output
                 report.update(build_blend(path, outdir, options, result))

@@ -59,8 +59,7 @@ def run(args) -> int:
     layout = load_layout(args.layout)
     cap = read_c3d(args.input, allow_truncated=args.allow_truncated)
     if cap.truncated:
-        print(f"warning: {args.input}: truncated: header declares {cap.frames_declared} frames, "
-              f"the file holds {cap.n_frames}", file=sys.stderr)
+        print(f"warning: {args.input}: {cap.truncation_note()}", file=sys.stderr)
     params = SolveParams(max_fill_gap=args.max_gap, repair_flips=not args.no_flip_repair,
                          finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
                          fill=not args.no_fill, fk_correction=not args.no_fk_correction)

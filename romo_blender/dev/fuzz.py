@@ -19,6 +19,7 @@ from collections import Counter, defaultdict
 BLOCK = 512
 KINDS = ("truncate", "bitflip", "header", "params", "zero_block", "dup_block")
 OUTCOMES = ("ok", "error", "crash", "hang", "traceback")
+PROBLEMS = OUTCOMES[2:]  # what the fuzz is looking for
 # Values that break naive readers: zero, negative, the int16 extremes, one block.
 _EXTREMES = (0, 1, -1, 2, 255, 256, 512, 32767, -32768, 65535)
 
@@ -160,7 +161,7 @@ def fuzz(seed_dir, n: int, seed: int = 0, timeout: float = 20.0, workdir=None, k
         with open(mutant, "wb") as fh:
             fh.write(mutate(cache[src], kind, r))
         outcome, detail, secs = run_mutant(mutant, timeout)
-        if outcome in ("crash", "hang", "traceback") and keep_dir:
+        if outcome in PROBLEMS and keep_dir:
             os.makedirs(keep_dir, exist_ok=True)
             shutil.copy(mutant, os.path.join(keep_dir, os.path.basename(mutant)))
         os.remove(mutant)
@@ -173,7 +174,7 @@ def fuzz(seed_dir, n: int, seed: int = 0, timeout: float = 20.0, workdir=None, k
                 counts[outcome] += 1
                 by_kind[kind][outcome] += 1
                 slow.append((secs, src, kind))
-                if outcome in ("crash", "hang", "traceback"):
+                if outcome in PROBLEMS:
                     problems.append({"mutant": i, "seed_file": src, "kind": kind, "outcome": outcome,
                                      "detail": detail})
                 if progress:

@@ -14,9 +14,11 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from .capture import Capture
 from ..errors import RomoError
+from .atomic_files import part_path
 from .c3d_native import MODEL_OUTPUT_GROUPS, short_reason
+from .c3d_numpy import clean_text, truncation_message
+from .capture import Capture
 
 UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "in": 0.0254}
 # Spelled-out and cut-off units as writers store them ("mete" is "meters" in 4 chars).
@@ -125,7 +127,7 @@ def _read_fallback(path: str, allow_truncated: bool, own_reason: str) -> RawC3D:
         held = raw.points.shape[0]
         if declared and held < declared:
             if not allow_truncated:
-                raise RomoError(f"truncated: header declares {declared} frames, the file holds {held}", path)
+                raise RomoError(truncation_message(declared, held), path)
         raw.frames_declared, raw.frames_read = declared or held, held
         return raw
     raise RomoError(f"cannot read C3D ({own_reason}; {'; '.join(reasons)})", path)
@@ -166,7 +168,7 @@ def read_raw(path, allow_truncated: bool = False) -> RawC3D:
 def canonical_units(text: str) -> str:
     """POINT:UNITS as a key of UNIT_SCALE: padding stripped, spelled-out and cut-off
     names understood ("millimeters", "mete"), empty = mm; anything else is an error."""
-    units = text.replace("\x00", " ").strip().lower() or "mm"
+    units = clean_text(text).lower() or "mm"
     if units in UNIT_SCALE:
         return units
     for prefix, unit in _UNIT_PREFIXES:
@@ -320,7 +322,7 @@ def write_c3d(capture: Capture, path, units: Optional[str] = None) -> None:
         c["data"]["meta_points"]["residuals"] = res.T[None]
         c["data"]["meta_points"]["camera_masks"] = np.zeros((7, P, T), dtype=bool)
     c["header"]["points"]["first_frame"] = max(capture.first_frame - 1, 0)
-    tmp = path[:-4] + ".part.c3d" if path.lower().endswith(".c3d") else path + ".part.c3d"
+    tmp = part_path(path)
     try:
         # ezc3d fails silently on an unwritable path: probe it ourselves first.
         with open(tmp, "wb"):

@@ -122,7 +122,7 @@ def read_in_child(path: str, reader: str, timeout: float = None) -> dict:
             raise ChildReadError(f"{reader} crashed on this file (signal {-proc.returncode})")
         if proc.returncode != 0:
             lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
-            raise ChildReadError(lines[-1] if lines else f"{reader} failed (exit {proc.returncode})")
+            raise ChildReadError(short_reason(lines[-1]) if lines else f"{reader} failed (exit {proc.returncode})")
         with np.load(out, allow_pickle=False) as z:
             meta = {k: z[k] for k in z.files}
         groups = {g: [str(s) for s in meta[f"group_{g}"]] for g in MODEL_OUTPUT_GROUPS}

@@ -53,6 +53,22 @@ def _int16(buf: bytes, proc: int, count: int = None) -> np.ndarray:
     return np.frombuffer(buf, ">i2" if proc == MIPS else "<i2", count=-1 if count is None else count)
 
 
+def truncation_message(declared: int, held: int) -> str:
+    """The one wording of a data section shorter than declared (errors and warnings alike)."""
+    return f"truncated: header declares {declared} frames, the file holds {held}"
+
+
+def _unsigned_words(header: bytes, proc: int) -> np.ndarray:
+    """The header block's 16-bit words, unsigned (counts and frame numbers are, in practice)."""
+    return _int16(header[:BLOCK], proc).astype(np.int64) % 65536
+
+
+def _header_frames(words: np.ndarray) -> int:
+    """Frames from the header's first and last frame numbers (0 when last < first)."""
+    first, last = int(words[3]), int(words[4])
+    return last - first + 1 if last >= first else 0
+
+
 def clean_text(text: str) -> str:
     """A char parameter as other readers give it: NUL and space padding stripped."""
     return text.replace("\x00", " ").strip()
@@ -180,8 +196,7 @@ def read_points(path, allow_truncated: bool = False):
     proc = data[pstart + 3]
     if proc not in (INTEL, DEC, MIPS):
         raise C3DFormatError(f"unknown processor type {proc}")
-    words = _int16(data[:BLOCK], proc)
-    uwords = words.astype(np.int64) % 65536  # counts and frame numbers are unsigned in practice
+    uwords = _unsigned_words(data, proc)
     # The parameter section ends where the data starts (header word 9), else at its own block count.
     header_data_block = int(uwords[8])
     if header_data_block > pblock and (header_data_block - 1) * BLOCK <= size:
@@ -218,15 +233,12 @@ def read_points(path, allow_truncated: bool = False):
     frame_bytes = (4 * n_points + analog_words) * word
     # A file of no points and no analog samples holds its frames in no bytes.
     holds = (size - offset) // frame_bytes if frame_bytes else 2 ** 31
-    header_n = last - first + 1 if last >= first else 0
-    declared = _declared_frames(header_n, params, holds)
+    declared = _declared_frames(_header_frames(uwords), params, holds)
     if declared <= 0:
         raise C3DDamaged(f"header declares frames {first} to {last}: no frames")
-    if holds < declared and not allow_truncated:
-        raise C3DDamaged(f"truncated: header declares {declared} frames, the file holds {holds}")
+    if holds < declared and (not allow_truncated or holds == 0):
+        raise C3DDamaged(truncation_message(declared, holds))
     n_frames = min(declared, holds)
-    if n_frames <= 0:
-        raise C3DDamaged(f"truncated: header declares {declared} frames, the file holds 0")
     block = data[offset:offset + n_frames * frame_bytes]
     vals = (_float32(block, proc) if is_float else _int16(block, proc).astype(np.float32))
     vals = vals.reshape(n_frames, -1)[:, :4 * n_points].reshape(n_frames, n_points, 4)
@@ -250,16 +262,11 @@ def declared_frames(path):
     try:
         with open(path, "rb") as fh:
             head = fh.read(BLOCK)
-        if len(head) < BLOCK or head[1] != 0x50:
-            return None
-        words = np.frombuffer(head, "<i2").astype(np.int64) % 65536
-        first, last = int(words[3]), int(words[4])
-        if head[0] >= 1:
-            with open(path, "rb") as fh:
-                fh.seek((head[0] - 1) * BLOCK + 3)
-                if fh.read(1) == bytes([MIPS]):
-                    words = np.frombuffer(head, ">i2").astype(np.int64) % 65536
-                    first, last = int(words[3]), int(words[4])
-        return last - first + 1 if last >= first else None
+            if len(head) < BLOCK or head[1] != 0x50 or head[0] < 1:
+                return None
+            fh.seek((head[0] - 1) * BLOCK + 3)
+            proc = fh.read(1)
+        n = _header_frames(_unsigned_words(head, MIPS if proc == bytes([MIPS]) else INTEL))
+        return n or None
     except OSError:
         return None

@@ -84,6 +84,11 @@ class Capture:
         """The file held fewer frames than its header declared (read with allow_truncated)."""
         return self.frames_declared is not None and self.frames_declared > self.n_frames
 
+    def truncation_note(self) -> Optional[str]:
+        """The warning line's reason for a truncated take, None for a whole one."""
+        from .c3d_numpy import truncation_message
+        return truncation_message(self.frames_declared, self.n_frames) if self.truncated else None
+
     @property
     def duration_s(self) -> float:
         return self.n_frames / self.frame_rate

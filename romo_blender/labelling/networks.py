@@ -531,15 +531,9 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
                    confidence=np.where(vis, tconf, np.nan).astype(np.float32), take_swaps=swaps)
 
 
-_TEMPLATES = {}  # layout name -> TakeTemplate (the reference subject is built once)
-
-
 def take_checked(positions, labels, layout, threshold, fixes=None):
     """(labels, swaps) after the take-level anatomy check; labels the artist fixed stay."""
-    from ..tracking.take_check import apply_permutation, find_take_swaps, take_template
-    key = (layout.name, tuple(layout.names))
-    if key not in _TEMPLATES:
-        _TEMPLATES[key] = take_template(layout)
+    from ..tracking.take_check import apply_permutation, find_take_swaps, template_for
     locked = None
     if fixes is not None:
         from ..tracking.tracklets import fixes_array
@@ -549,7 +543,7 @@ def take_checked(positions, labels, layout, threshold, fixes=None):
         locked = np.zeros(layout.n_markers, bool)
         locked[fixed[has & (fixed >= 0)]] = True  # a label the artist gave or took away
         locked[labels[has & (labels >= 0)]] = True
-    perm, swaps = find_take_swaps(positions, labels, _TEMPLATES[key], threshold, locked)
+    perm, swaps = find_take_swaps(positions, labels, template_for(layout), threshold, locked)
     return (apply_permutation(labels, perm) if swaps else labels), swaps
 
 

@@ -105,6 +105,17 @@ def take_template(layout) -> TakeTemplate:
     return TakeTemplate(names, D, hops, pairs, body)
 
 
+_TEMPLATES = {}  # (layout name, marker names) -> TakeTemplate: the reference subject is built once
+
+
+def template_for(layout) -> TakeTemplate:
+    """``take_template(layout)``, built once per layout."""
+    key = (layout.name, tuple(layout.names))
+    if key not in _TEMPLATES:
+        _TEMPLATES[key] = take_template(layout)
+    return _TEMPLATES[key]
+
+
 def _median_distances(positions, labels, n_markers) -> np.ndarray:
     """[M, M] median distance between the points of two labels over sampled frames."""
     T = positions.shape[0]
