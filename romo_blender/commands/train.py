@@ -22,12 +22,15 @@ def add_arguments(p):
     t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
     t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (resumed from; default checkpoints/)")
     t.add_argument("--fresh", action="store_true", help="ignore existing checkpoints")
-    t.add_argument("--init-from", metavar="LAYOUT|DIR",
+    t.add_argument("--from", "--init-from", dest="init_from", metavar="LAYOUT|DIR",
                    help="start each stage from that layout's shipped ONNX model (or a model folder's) "
-                        "instead of random weights: fine-tuning without checkpoints (a resumed checkpoint wins)")
+                        "instead of random weights: fine-tuning without checkpoints (a resumed checkpoint wins). "
+                        "Another layout (a new marker set from cmu41) is mapped marker by marker: shared "
+                        "markers keep their heads, new ones get new heads; --align follows its models")
     t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
-    t.add_argument("--align", choices=("heading", "root"), default="heading",
-                   help="canonical frame: heading (about +Z) or the root's full rotation (default heading)")
+    t.add_argument("--align", choices=("heading", "root"), default=None,
+                   help="canonical frame: heading (about +Z) or the root's full rotation (default heading, "
+                        "or what the --from models use)")
     t.add_argument("--tilt-prob", type=float, default=0.0,
                    help="share of frames turned about a horizontal axis (flips, lying; default 0)")
     t.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
@@ -76,6 +79,21 @@ def _shares(text, n, flag, form):
     return vals
 
 
+def _align_of(source):
+    """The canonical frame a --from layout's shipped alignment model was trained in, or None."""
+    import json
+    import os
+
+    from ..labelling.networks import model_paths
+    if not source or os.path.isdir(source):
+        return None
+    try:
+        with open(model_paths(source, "align")[1]) as fh:
+            return json.load(fh).get("align_target")
+    except (OSError, ValueError):
+        return None
+
+
 def run_label(args) -> int:
     from ..training import import_torch
     import_torch(args.threads)
@@ -98,10 +116,11 @@ def run_label(args) -> int:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
     from ..io.c3d_io import c3d_paths
     real = c3d_paths(args.real) if args.real else []
+    align = args.align or _align_of(args.init_from) or "heading"
     for s in wanted:
         train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
-                    eval_every=args.eval_every, align=args.align, tilt_prob=args.tilt_prob,
+                    eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
                     init_from=args.init_from, real_takes=real, real_share=args.real_share if real else 0.0,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))

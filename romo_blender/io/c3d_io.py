@@ -24,7 +24,10 @@ UNIT_SCALE = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "in": 0.0254}
 # Spelled-out and cut-off units as writers store them ("mete" is "meters" in 4 chars).
 _UNIT_PREFIXES = (("milli", "mm"), ("centi", "cm"), ("deci", "dm"), ("met", "m"), ("inch", "in"))
 # Plug-in Gait segment axes (origin/anterior/lateral/proximal) and centre-of-mass points.
-_BONE_POINT = re.compile(r"^(HED|TRX|PEL|[LR](CL|FE|FO|HN|HU|RA|TI|TO))[OALP]$|^CentreOfMass")
+# Vicon model outputs stored as points: Plug-in Gait's segment axes (PELO...), its joint centres
+# (LHJC ... RWJC) and the static pelvis points (LPelvis), the centre of mass
+_BONE_POINT = re.compile(r"^(HED|TRX|PEL|[LR](CL|FE|FO|HN|HU|RA|TI|TO))[OALP]$|^CentreOfMass"
+                         r"|^[LR][HKASEWFT]JC$|^[LR]Pelvis$")
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 

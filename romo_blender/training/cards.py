@@ -12,3 +12,9 @@ def write_card(card: dict, card_path: str, onnx_path: str) -> dict:
     with open(card_path, "w") as f:
         json.dump(card, f, indent=1)
     return card
+
+
+def eta(started: float, budget_s: float, now: float) -> str:
+    """' ETA 21:07 (12.0 min left)': when a time-budgeted run ends, for its progress lines."""
+    left = max(0.0, started + budget_s - now)
+    return f" ETA {datetime.datetime.fromtimestamp(now + left).strftime('%H:%M')} ({left / 60:.1f} min left)"

@@ -22,7 +22,7 @@ from ..labelling import networks as L
 from ..synth.motion import ACRO_KINDS, OPT_IN, opt_in_weights
 from ..synth.takes import MotionPool, noise_config, sample_frames
 from . import real_frames
-from .cards import write_card
+from .cards import eta, write_card
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
 CONFIGS = {
@@ -230,9 +230,10 @@ def export_onnx(stage, model, path):
     model.train()
 
 
-def start_from_onnx(model, layout, stage, source) -> dict:
+def start_from_onnx(model, layout, stage, source, local=True) -> dict:
     """Load the ONNX model of ``stage`` from ``source`` (a layout name: the shipped models; or a
-    model folder) into ``model``; returns what it was (path, its training minutes and steps)."""
+    model folder) into ``model``; returns what it was (path, its training minutes and steps).
+    A source layout other than ``layout`` is mapped marker by marker (training.layout_transfer)."""
     from .onnx_init import load_onnx_weights
     folder = source if os.path.isdir(source) else MODEL_DIR
     name = layout.name if os.path.isdir(source) else source
@@ -241,7 +242,20 @@ def start_from_onnx(model, layout, stage, source) -> dict:
         raise RomoError(f"no {stage} model to start from (looked for {onnx_path})")
     rng = np.random.default_rng(0)
     probe = ((rng.normal(size=(2, 40, 3)) * 0.3).astype(np.float32), np.ones((2, 40), np.float32))
-    load_onnx_weights(model, onnx_path, probe)
+    shared = None
+    if name == layout.name:
+        load_onnx_weights(model, onnx_path, probe)
+    else:  # another layout's network: load it as itself, then map its label heads
+        from . import layout_transfer as T
+        src_layout = load_layout(name)
+        src, _ = build(stage, src_layout, local)
+        load_onnx_weights(src, onnx_path, probe)
+        mapping = T.marker_map(layout, src_layout)
+        new_labels, src_labels = L.stage_labels(layout, stage), L.stage_labels(src_layout, stage)
+        state = T.label_state({k: v.numpy() for k, v in src.state_dict().items()},
+                              {k: v.numpy() for k, v in model.state_dict().items()}, src_labels, new_labels, mapping)
+        model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
+        shared = T.describe(mapping, new_labels if new_labels is not None else layout.names)
     try:
         with open(card_path) as fh:
             trained = json.load(fh).get("training", {})
@@ -249,8 +263,9 @@ def start_from_onnx(model, layout, stage, source) -> dict:
         trained = {}
     if isinstance(trained, str):  # older cards hold it as text
         trained = {}
-    return {"model": os.path.relpath(onnx_path, os.path.dirname(MODEL_DIR)),
-            "minutes": trained.get("minutes"), "steps": trained.get("steps")}
+    out = {"model": os.path.relpath(onnx_path, os.path.dirname(MODEL_DIR)),
+           "minutes": trained.get("minutes"), "steps": trained.get("steps")}
+    return out | ({"layout": name, "markers": shared} if shared else {})
 
 
 def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_frames=512,
@@ -278,7 +293,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
     elif init_from:
-        state["started_from"] = start_from_onnx(model, layout, stage, init_from)
+        state["started_from"] = start_from_onnx(model, layout, stage, init_from, local)
         log(f"started from {state['started_from']['model']} (its training: {state['started_from']['minutes']} min)")
     mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else [])
     mode += [["acro", acro, list(ACRO_KINDS)]] if acro else []
@@ -335,7 +350,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
             last_eval = now
             shown = " ".join(f"{k} {v:.3f}" for k, v in metrics.items() if k != "score" and v is not None)
             log(f"{layout.name}/{stage} step {state['step']} {state['seconds'] / 60:.1f} min "
-                f"loss {np.mean(losses[-50:]):.4f} val {shown}", flush=True)
+                f"loss {np.mean(losses[-50:]):.4f} val {shown}" + eta(t0, budget, now), flush=True)
             state["history"].append([state["step"], round(state["seconds"]), float(np.mean(losses[-50:])), metrics])
             if metrics["score"] >= state["best"]:
                 state["best"] = metrics["score"]

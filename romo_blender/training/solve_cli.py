@@ -17,13 +17,28 @@ def add_parser(sub):
     t.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
     t.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
     t.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default checkpoints/)")
-    t.add_argument("--body-frame", default="yaw", choices=["yaw", "rigid"],
+    t.add_argument("--body-frame", default=None, choices=["yaw", "rigid"],
                    help="body normalisation: heading only (yaw) or the pelvis markers' full frame (rigid: "
-                        "lying, flips)")
+                        "lying, flips); default yaw, or the --from solver's")
     t.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
                    help="share of the motion segments that are acrobatics (inverted poses; default 0)")
+    t.add_argument("--from", dest="init_from", metavar="LAYOUT",
+                   help="start from that layout's shipped solver (a new marker set from cmu41): shared markers "
+                        "keep their input weights, new ones start at zero; --body-frame follows its card")
     t.add_argument("--resume", action="store_true", help="continue from the checkpoint (e.g. with a lower --lr)")
     return t
+
+
+def _body_frame_of(source):
+    """The body frame of layout ``source``'s shipped solver (its card), or None."""
+    import json
+
+    from ..solving.solve import model_path
+    try:
+        with open(model_path(source)[1]) as fh:
+            return json.load(fh).get("body_frame")
+    except (OSError, ValueError):
+        return None
 
 
 def run(args) -> int:
@@ -35,15 +50,16 @@ def run(args) -> int:
     from .solve_train import train_solver
 
     layout = load_layout(args.layout)
+    body_frame = args.body_frame or (_body_frame_of(args.init_from) if args.init_from else None) or "yaw"
     acro_weights(args.acro)  # a bad share is refused before training starts
-    have = list(part_specs(layout, args.body_frame))
+    have = list(part_specs(layout, body_frame))
     parts = have if args.parts == "all" else [p.strip() for p in args.parts.split(",")]
     bad = [p for p in parts if p not in have]
     if bad:
         raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
     train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
                  eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume,
-                 body_frame=args.body_frame, acro=args.acro)
+                 body_frame=body_frame, acro=args.acro, init_from=args.init_from)
     return 0
 
 

@@ -21,7 +21,7 @@ from ..constants import MODEL_DIR
 from ..solving import solve as S
 from ..synth.motion import acro_weights
 from ..synth.takes import MotionPool, noise_config, sample_frames
-from .cards import write_card
+from .cards import eta, write_card
 
 CONFIGS = {"body": dict(width=512, blocks=3), "hand": dict(width=256, blocks=3)}
 LAMBDA = {"pos": 1.0, "tw": 10.0, "skel": 1.0}
@@ -170,11 +170,69 @@ def fit_stats(model, b):
     model.o_std.copy_((o - o.mean(0)).std().clamp(min=1e-4).reshape(1))
 
 
+def onnx_solver_state(path) -> dict:
+    """{parameter name: float32 array} of an exported solver (weights stored float16 are cast back)."""
+    import onnx
+    from onnx import numpy_helper
+    from ..errors import RomoError
+    try:
+        model = onnx.load(path)
+    except Exception as exc:  # a missing, cut or foreign file: onnx raises its own errors
+        raise RomoError(f"cannot read the ONNX solver ({exc})", path) from None
+    out = {}
+    for init in model.graph.initializer:
+        name = init.name[:-len("_fp16")] if init.name.endswith("_fp16") else init.name
+        out[name] = numpy_helper.to_array(init).astype(np.float32)
+    return out
+
+
+def start_from(models, layout, specs, source, body_frame, log=print) -> dict:
+    """Load layout ``source``'s shipped solver into ``models`` (the parts both have), mapping
+    input markers by training.layout_transfer; checks the loaded source reproduces its ONNX."""
+    import onnxruntime as ort
+
+    from ..errors import RomoError
+    from . import layout_transfer as T
+    src_layout = load_layout(source)
+    path, _ = S.model_path(src_layout.name)
+    if not os.path.isfile(path):
+        raise RomoError(f"no solver to start from (looked for {path})")
+    src_specs = S.part_specs(src_layout, body_frame)
+    state = onnx_solver_state(path)
+    mapping = T.marker_map(layout, src_layout)
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    have = {i.name[:-2] for i in sess.get_inputs() if i.name.endswith("_x")}
+    done = {}
+    for p, model in models.items():
+        if p not in have or p not in src_specs:
+            continue
+        sp = src_specs[p]
+        src = build(sp, "body" if p == "body" else "hand")
+        src_state = {k: state[f"parts.{p}.{k}"] for k in src.state_dict()}
+        src.load_state_dict({k: torch.from_numpy(v) for k, v in src_state.items()})
+        feeds = {f"{q}_x": np.zeros((2, src_specs[q].n_in, 3), np.float32) for q in have}
+        feeds |= {f"{q}_vis": np.ones((2, src_specs[q].n_in), np.float32) for q in have}
+        feeds[f"{p}_x"] = np.random.default_rng(0).normal(size=(2, sp.n_in, 3)).astype(np.float32) * 0.2
+        want = sess.run([f"{p}_points"], feeds)[0]
+        with torch.no_grad():
+            got = src.eval()(torch.from_numpy(feeds[f"{p}_x"]), torch.from_numpy(feeds[f"{p}_vis"]))[0].numpy()
+        if not np.max(np.abs(got - want)) < 1e-3:
+            raise RomoError(f"the {p} network loaded from the solver differs from it", path)
+        new = T.solver_state(src_state, {k: v.numpy() for k, v in model.state_dict().items()},
+                             [src_layout.names[i] for i in sp.markers], [layout.names[i] for i in specs[p].markers], mapping)
+        model.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in new.items()})
+        done[p] = T.describe(mapping, [layout.names[i] for i in specs[p].markers])
+        log(f"{layout.name}/{p}: started from {os.path.basename(path)} ({len(done[p]['shared'])} markers shared, "
+            f"new: {', '.join(done[p]['new']) or 'none'})")
+    return {"model": os.path.relpath(path, os.path.dirname(MODEL_DIR)), "layout": src_layout.name, "parts": done}
+
+
 def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk=4096, log=print,
-                eval_every=60.0, ckpt=None, resume=False, body_frame="yaw", acro=0.0):
+                eval_every=60.0, ckpt=None, resume=False, body_frame="yaw", acro=0.0, init_from=None):
     """Train the parts' networks together on shared synthetic frames for ``minutes``
     (one step of each per batch). ``ckpt``: checkpoint file written at every validation
-    (and read first with ``resume``). Returns (models, metrics, training info) per part."""
+    (and read first with ``resume``). ``init_from``: a layout whose shipped solver the parts
+    start from (a resumed checkpoint wins). Returns (models, metrics, training info) per part."""
     torch.manual_seed(seed)
     sub = {p: specs[p] for p in parts}
     models = {p: build(specs[p], "body" if p == "body" else "hand") for p in parts}
@@ -204,6 +262,8 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
     for p in parts:
         if p not in done:  # resumed models keep their standardisation
             fit_stats(models[p], data[p])
+    started = start_from({p: m for p, m in models.items() if p not in done}, layout, specs, init_from,
+                         body_frame, log) if init_from and not done else None
     opts = {p: torch.optim.AdamW(models[p].parameters(), lr=lr, weight_decay=1e-5) for p in parts}
     budget = minutes * 60.0
     t0 = last = time.time()
@@ -236,7 +296,7 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
                 r = np.mean(run[p][-100:], 0)
                 log(f"{layout.name}/{p} step {step} {(last - t0) / 60:.1f} min loss {r[0]:.3f} "
                     f"(pos {r[1]:.3f} tw {r[2]:.4f} skel {r[3]:.3f}) val " +
-                    " ".join(f"{k} {v:.3f}" for k, v in m.items()), flush=True)
+                    " ".join(f"{k} {v:.3f}" for k, v in m.items()) + eta(t0, budget, last), flush=True)
                 hist[p].append([step, round(last - t0), float(r[0]), m])
             if ckpt:
                 os.makedirs(os.path.dirname(os.path.abspath(ckpt)), exist_ok=True)
@@ -247,7 +307,8 @@ def train_parts(layout, specs, parts, minutes, batch=256, lr=1e-3, seed=0, chunk
         if best[p][1] is not None:
             models[p].load_state_dict(best[p][1])
         metrics[p] = evaluate(models[p], val[p])
-        info[p] = {"steps": done.get(p, 0) + step, "steps_this_run": step, "minutes": round((time.time() - t0) / 60, 1), "history": hist[p]}
+        info[p] = {"steps": done.get(p, 0) + step, "steps_this_run": step, "minutes": round((time.time() - t0) / 60, 1),
+                   "history": hist[p]} | ({"started_from": started} if started else {})
     return models, metrics, info
 
 
@@ -293,14 +354,15 @@ def weights_to_fp16(path, min_size=1024):
 
 
 def train_solver(layout_name, minutes=20.0, batch=256, lr=1e-3, seed=0, out_dir=None, log=print,
-                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False, body_frame="yaw", acro=0.0):
+                 eval_every=60.0, parts=None, ckpt_dir="checkpoints", resume=False, body_frame="yaw", acro=0.0,
+                 init_from=None):
     layout = load_layout(layout_name)
     specs = S.part_specs(layout, body_frame)
     parts = parts or list(specs)
     ckpt = os.path.join(ckpt_dir, f"solve_{layout.name}.pt") if ckpt_dir else None
     models, metrics, training = train_parts(layout, specs, parts, minutes, batch, lr, seed, log=log,
                                             eval_every=eval_every, ckpt=ckpt, resume=resume, body_frame=body_frame,
-                                            acro=acro)
+                                            acro=acro, init_from=init_from)
     out_dir = out_dir or MODEL_DIR
     os.makedirs(out_dir, exist_ok=True)
     onnx_path, card_path = S.model_path(layout.name, out_dir)

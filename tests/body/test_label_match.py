@@ -59,5 +59,5 @@ def test_solve_reads_a_capture_in_alias_names():
     X, _ = capture_markers(Capture(positions=pos, labels=labels, frame_rate=120.0), layout)
     assert np.allclose(X[:, layout.names.index("LKNE")], pos[:, labels.index("L_Knee")])
     with pytest.raises(RomoError, match="closest to layout cmu41"):
-        capture_markers(Capture(positions=pos[:, :3], labels=["LHEE", "RHEE", "LFIN"], frame_rate=120.0),
+        capture_markers(Capture(positions=pos[:, :3], labels=["LHEE", "RBAC", "LFIN"], frame_rate=120.0),
                         "production")

@@ -67,6 +67,13 @@ def test_model_outputs_dropped_labels_unique_subjects_split(tmp_path):
     assert read_c3d(path, keep_model_outputs=True).n_points == 6
 
 
+def test_plug_in_gait_outputs_dropped_props_kept(tmp_path):
+    # Plug-in Gait writes its joint centres and static pelvis points as points; props are markers
+    labels = ["LASI", "LHJC", "RKJC", "LWJC", "LPelvis", "Club1", "Ball1", "LKNE"]
+    path = write_raw_c3d(tmp_path / "p.c3d", walk(points=len(labels)), labels)
+    assert read_c3d(path).labels == ["LASI", "Club1", "Ball1", "LKNE"]
+
+
 def test_write_then_read_round_trips(tmp_path):
     pts = walk(points=3)
     pts[10:15, 0] = np.nan
