@@ -57,6 +57,18 @@ def add_arguments(p):
     t.add_argument("--real-share", type=float, default=0.3, metavar="SHARE",
                    help="share of the batches made of --real frames (default 0.3)")
     t.set_defaults(_train=run_label)
+    s = sub.add_parser("layout", help="a new layout's whole model set (labelling stages + solver) in one budget")
+    s.add_argument("--layout", required=True, help="layout name or .toml")
+    s.add_argument("--from", dest="init_from", metavar="LAYOUT",
+                   help="shipped layout whose models every stage starts from (e.g. cmu41 for a body set, "
+                        "production for one with hands); without it, random weights in the same budget")
+    s.add_argument("--minutes", type=float, default=55.0, help="budget of the whole set (default 55)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    s.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
+    s.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default checkpoints/)")
+    s.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
+    s.set_defaults(_train=run_set)
     try:  # training/ is left out of the extension zip
         from ..training import solve_cli
     except ImportError:
@@ -77,6 +89,21 @@ def _shares(text, n, flag, form):
     if len(vals) != n or min(vals) < 0 or vals[-1] > 1:
         raise RomoError(f"{flag}: expected {form}, got {text!r}")
     return vals
+
+
+def run_set(args) -> int:
+    from ..training import import_torch
+    import_torch(args.threads)
+    from ..body.layouts import load_layout
+    from ..training.layout_set import train_set
+    layout = load_layout(args.layout)
+    if args.minutes <= 0:
+        raise RomoError(f"--minutes must be positive, got {args.minutes:g}")
+    if args.init_from:
+        load_layout(args.init_from)  # an unknown source is one line before anything trains
+    train_set(layout, args.minutes, args.init_from,
+              args.out, args.checkpoints, args.seed, eval_every=args.eval_every)
+    return 0
 
 
 def _align_of(source):
@@ -118,7 +145,7 @@ def run_label(args) -> int:
     real = c3d_paths(args.real) if args.real else []
     align = args.align or _align_of(args.init_from) or "heading"
     for s in wanted:
-        train_stage(layout.name, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
+        train_stage(layout, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,

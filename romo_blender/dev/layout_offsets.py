@@ -26,9 +26,9 @@ from ..io.c3d_io import c3d_paths
 from .evaluation.placement import real_offsets
 
 
-def measure(paths, via, aliases):
+def measure(paths, via, aliases, up_axis="auto"):
     """{file name: [M, 3] offsets of the ``via`` layout's markers (NaN where the take lacks one)}."""
-    return {os.path.basename(p): real_offsets(p, via, aliases)[0] for p in paths}
+    return {os.path.basename(p): real_offsets(p, via, aliases, up_axis)[0] for p in paths}
 
 
 def combined(per_take: dict, groups) -> np.ndarray:
@@ -50,12 +50,13 @@ def main(argv=None) -> int:
     ap.add_argument("--via", default="cmu41", help="shipped layout whose solver measures them (default cmu41)")
     ap.add_argument("--alias", help="TOML [aliases]: the takes' names -> the via layout's names")
     ap.add_argument("--group", default="", help="comma list of file-name prefixes that are one lab each")
+    ap.add_argument("--up-axis", default="auto", choices=("auto", "Y", "Z"), help="the takes' up axis (as the import's)")
     ap.add_argument("--json", help="write {marker: offset} (via layout's names) here")
     args = ap.parse_args(argv)
     try:
         via = load_layout(args.via)
         aliases = read_alias_file(args.alias, via) if args.alias else None
-        per_take = measure(c3d_paths(args.c3d), via, aliases)
+        per_take = measure(c3d_paths(args.c3d), via, aliases, args.up_axis)
     except RomoError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -57,7 +57,7 @@ def run(args) -> int:
     bad = [p for p in parts if p not in have]
     if bad:
         raise RomoError(f"layout {layout.name!r} has no part {bad[0]!r} (it has {', '.join(have)})")
-    train_solver(layout.name, args.minutes, args.batch, args.lr, args.seed, args.out,
+    train_solver(layout, args.minutes, args.batch, args.lr, args.seed, args.out,
                  eval_every=args.eval_every, parts=parts, ckpt_dir=args.checkpoints, resume=args.resume,
                  body_frame=body_frame, acro=args.acro, init_from=args.init_from)
     return 0

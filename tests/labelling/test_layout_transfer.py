@@ -78,3 +78,23 @@ def test_from_a_layout_without_models_is_refused():
     model, _ = build("body", load_layout("pig"))
     with pytest.raises(RomoError, match="no body model to start from"):
         start_from_onnx(model, load_layout("pig"), "body", "nonexistent_layout")
+
+
+def test_train_layout_makes_a_custom_layouts_whole_set_from_cmu41(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    import json
+
+    from romo_blender.cli import main
+    from romo_blender.constants import LAYOUT_DIR
+    toml = (open(f"{LAYOUT_DIR}/pig.toml").read().replace('name = "pig"', 'name = "studio_pig"'))
+    (tmp_path / "studio_pig.toml").write_text(toml)
+    out = tmp_path / "m"
+    rc = main(["train", "layout", "--layout", str(tmp_path / "studio_pig.toml"), "--from", "cmu41",
+               "--minutes", "0.1", "--eval-every", "2", "--out", str(out), "--checkpoints", str(tmp_path / "ck")])
+    assert rc == 0
+    for name in ("studio_pig_align", "studio_pig_body", "solve_studio_pig"):
+        card = json.loads((out / f"{name}.json").read_text())
+        assert card["set"]["from"] == "cmu41" and card["set"]["wall_clock_minutes"] > 0
+        assert (out / f"{name}.onnx").is_file()
+    assert json.loads((out / "studio_pig_align.json").read_text())["align_target"] == "root"  # cmu41's frame
