@@ -5,6 +5,7 @@ from ..errors import RomoError
 
 HELP = "train networks (label, solve) on synthetic data with torch on the CPU; export ONNX to models/"
 STAGES = ("align", "seg", "body", "hand")
+ABSENT = "0.25,10"  # train layout's default: new layouts' labellers learn takes without some markers
 
 
 def add_arguments(p):
@@ -51,6 +52,9 @@ def add_arguments(p):
     t.add_argument("--no-local", action="store_true",
                    help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
                         "folders of its own)")
+    t.add_argument("--absent", default="0,0", metavar="SHARE,MOST",
+                   help="share of the training frames that lack 1 to MOST body markers altogether (reduced "
+                        "marker sets, a marker that fell off; default 0,0 = off)")
     t.add_argument("--real", nargs="+", default=[], metavar="LABELLED.c3d",
                    help="real labelled takes (files or folders) whose frames join the training batches "
                         "(validation stays synthetic)")
@@ -63,6 +67,9 @@ def add_arguments(p):
                    help="shipped layout whose models every stage starts from (e.g. cmu41 for a body set, "
                         "production for one with hands); without it, random weights in the same budget")
     s.add_argument("--minutes", type=float, default=55.0, help="budget of the whole set (default 55)")
+    s.add_argument("--absent", default=ABSENT, metavar="SHARE,MOST",
+                   help=f"share of the labellers' training frames that lack 1 to MOST body markers altogether "
+                        f"(reduced sets, a marker that fell off; default {ABSENT}; 0,0 = off)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     s.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
@@ -91,6 +98,17 @@ def _shares(text, n, flag, form):
     return vals
 
 
+def _absent(text):
+    """--absent SHARE,MOST -> (share 0-1, most markers: a whole number), or a RomoError."""
+    try:
+        share, most = (float(v) for v in text.split(","))
+    except ValueError:
+        share = most = -1.0
+    if not 0.0 <= share <= 1.0 or most < 0 or most != int(most) or (share > 0 and most < 1):
+        raise RomoError(f"--absent: expected SHARE,MOST (a share 0-1, a whole number of markers), got {text!r}")
+    return share, int(most)
+
+
 def run_set(args) -> int:
     from ..training import import_torch
     import_torch(args.threads)
@@ -101,8 +119,8 @@ def run_set(args) -> int:
         raise RomoError(f"--minutes must be positive, got {args.minutes:g}")
     if args.init_from:
         load_layout(args.init_from)  # an unknown source is one line before anything trains
-    train_set(layout, args.minutes, args.init_from,
-              args.out, args.checkpoints, args.seed, eval_every=args.eval_every)
+    train_set(layout, args.minutes, args.init_from, args.out, args.checkpoints, args.seed,
+              eval_every=args.eval_every, absent=_absent(args.absent))
     return 0
 
 
@@ -138,6 +156,7 @@ def run_label(args) -> int:
         raise RomoError("--no-local ablates the labellers' local aggregation: use it with --stages body, hand or single")
     yaw = _shares(args.yaw_noise, 3, "--yaw-noise", "SD,SD_WIDE,SHARE (degrees, degrees, 0-1)")
     body_ctx = _shares(args.body_context, 2, "--body-context", "M,SHARE (metres, 0-1)")
+    absent = _absent(args.absent)
     opt_in_weights(args.acro, args.hard_poses)  # a bad share is refused before any stage trains
     if not 0.0 <= args.real_share <= 1.0:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
@@ -149,6 +168,6 @@ def run_label(args) -> int:
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,
                     eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
-                    init_from=args.init_from, real_takes=real, real_share=args.real_share if real else 0.0,
+                    init_from=args.init_from, absent=absent, real_takes=real, real_share=args.real_share if real else 0.0,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

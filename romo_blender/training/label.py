@@ -85,22 +85,38 @@ def axis_angle(axis, angle):
     return (np.eye(3)[None] + s * K + (1 - c) * K @ K).astype(np.float32)
 
 
+def drop_absent(points, mask, lab, body, absent, rng):
+    """Markers a lab never placed or that fell off: in a share ``absent[0]`` of the frames, 1 to
+    ``absent[1]`` random body markers are not in the cloud at all (a reduced Plug-in Gait set has
+    no thigh or shank markers; with its shank marker gone a knee marker was taken for it)."""
+    hit = rng.random(len(points)) < absent[0]
+    gone = np.zeros_like(mask)
+    for b in np.flatnonzero(hit):
+        k = rng.integers(1, int(absent[1]) + 1)
+        gone[b] = np.isin(lab[b], rng.choice(body, size=min(k, len(body)), replace=False))
+    mask = mask & ~gone
+    return np.where(mask[..., None], points, 0.0).astype(points.dtype), mask
+
+
 def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None,
                yaw_noise=YAW_NOISE_DEG, hand_context=HAND_CONTEXT_M, body_context=None,
-               real=None, real_share=0.0):
+               real=None, real_share=0.0, absent=(0.0, 0)):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
     root joint's full global rotation). ``tilt_prob``: share of frames turned as a whole
     about a random horizontal axis by up to 180 degrees (flips, cartwheels, lying down:
     poses the procedural motion doesn't make). ``real``: RealFrames, whose frames make a
-    batch with probability ``real_share`` (training.real_frames)."""
+    batch with probability ``real_share`` (training.real_frames). ``absent`` (share, most): that
+    share of the synthetic frames lacks 1 to ``most`` body markers altogether (``drop_absent``)."""
     if real is not None and rng.random() < real_share:
         points, mask, lab, root = real_frames.sample(real, n, rng, layout.n_markers + 3 * len(L.stages(layout)))
     else:
         cfg = noise_config(noise or NOISE_MIX[rng.integers(len(NOISE_MIX))])
         fb = sample_frames(layout, n, rng, noise=cfg, frames_per_subject=8, pool=pool)
         points, mask, lab, root = fb.points, fb.mask, fb.labels.astype(np.int64), fb.local_rot[:, 0]
+        if absent[0] > 0:
+            points, mask = drop_absent(points, mask, lab, layout.part_markers("body"), absent, rng)
     pts, _ = L.centre(points, mask)
     if tilt_prob > 0:
         phi = rng.uniform(0, 2 * np.pi, n)
@@ -272,7 +288,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
-                real_takes=(), real_share=0.0):
+                real_takes=(), real_share=0.0, absent=(0.0, 0)):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
@@ -299,6 +315,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     mode += [["acro", acro, list(ACRO_KINDS)]] if acro else []
     mode += [["hard", hard, list(OPT_IN["hard"])]] if hard else []
     mode += [["placement", layout.placement]] if layout.placement else []
+    mode += [["absent", list(absent)]] if absent[0] > 0 else []
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
@@ -335,7 +352,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         for g in opt.param_groups:  # warm-up then cosine decay within this run's budget
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
         b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, pool, yaw_noise=yaw_noise,
-                       hand_context=hand_context, body_context=body_context, real=real, real_share=real_share)
+                       hand_context=hand_context, body_context=body_context, real=real, real_share=real_share,
+                       absent=absent)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -393,7 +411,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "threads": torch.get_num_threads(), "torch": torch.__version__,
                      "started_from": state.get("started_from"),
                      "real_takes": [os.path.basename(p) for p in real_takes] if real is not None else [],
-                     "real_share": real_share if real is not None else 0.0},
+                     "real_share": real_share if real is not None else 0.0,
+                     "absent_markers": {"share": absent[0], "most": absent[1]} if absent[0] > 0 else None},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},
     }

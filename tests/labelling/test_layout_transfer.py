@@ -98,3 +98,17 @@ def test_train_layout_makes_a_custom_layouts_whole_set_from_cmu41(tmp_path):
         assert card["set"]["from"] == "cmu41" and card["set"]["wall_clock_minutes"] > 0
         assert (out / f"{name}.onnx").is_file()
     assert json.loads((out / "studio_pig_align.json").read_text())["align_target"] == "root"  # cmu41's frame
+
+
+def test_absent_markers_leave_the_cloud_whole_frames_at_a_time():
+    pytest.importorskip("torch")
+    from romo_blender.training.label import drop_absent
+    rng = np.random.default_rng(0)
+    lab = np.tile(np.arange(10), (400, 1))
+    pts = rng.normal(size=(400, 10, 3)).astype(np.float32)
+    mask = np.ones((400, 10), bool)
+    p2, m2 = drop_absent(pts, mask, lab, np.arange(6), (0.5, 3), rng)
+    gone = (~m2).sum(1)
+    assert 0.4 < np.mean(gone > 0) < 0.6 and gone.max() <= 3  # half the frames, 1-3 markers each
+    assert m2[:, 6:].all()  # only the given (body) markers go
+    assert not p2[~m2].any() and np.array_equal(p2[m2], pts[m2])
