@@ -38,8 +38,8 @@ def add_arguments(p):
                    help="share of the motion segments that are acrobatics (somersaults, handsprings, "
                         "cartwheels, handstands: inverted poses; default 0)")
     t.add_argument("--hard-poses", type=float, default=0.0, metavar="SHARE",
-                   help="share of the motion segments that are high kicks, crossed-leg turns and lying "
-                        "(default 0)")
+                   help="share of the motion segments that are high kicks, crossed-leg turns, lying and "
+                        "static calibration poses (default 0)")
     t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
                    help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
                         "with it (default 5,20,0.3; match it to the alignment model's error)")
@@ -70,6 +70,9 @@ def add_arguments(p):
     s.add_argument("--absent", default=ABSENT, metavar="SHARE,MOST",
                    help=f"share of the labellers' training frames that lack 1 to MOST body markers altogether "
                         f"(reduced sets, a marker that fell off; default {ABSENT}; 0,0 = off)")
+    s.add_argument("--hard-poses", type=float, default=0.1, metavar="SHARE",
+                   help="share of the labellers' motion segments that are kicks, crossed-leg turns, lying and "
+                        "static calibration poses (default 0.1)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     s.add_argument("--out", default=None, help="model folder (default: the repository's models/)")
@@ -119,8 +122,10 @@ def run_set(args) -> int:
         raise RomoError(f"--minutes must be positive, got {args.minutes:g}")
     if args.init_from:
         load_layout(args.init_from)  # an unknown source is one line before anything trains
+    from ..synth.motion import opt_in_weights
+    opt_in_weights(0.0, args.hard_poses)  # a bad share too
     train_set(layout, args.minutes, args.init_from, args.out, args.checkpoints, args.seed,
-              eval_every=args.eval_every, absent=_absent(args.absent))
+              eval_every=args.eval_every, absent=_absent(args.absent), hard=args.hard_poses)
     return 0
 
 

@@ -22,13 +22,13 @@ from ..body.skeleton import (JOINT_DOF, JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_
 from ..errors import RomoError
 
 ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
-              "floor", "acro", "kick", "crossturn", "lying")
+              "floor", "acro", "kick", "crossturn", "lying", "static")
 HAND_ACTIVITIES = ("relaxed", "grasp", "point", "spread", "pinch", "single", "wave")
 DEFAULT_WEIGHTS = {"walk": 3, "run": 1.5, "turn": 1.5, "reach": 2.5, "squat": 1, "jump": 1,
                    "bend": 1, "idle": 1.2, "rom": 1, "random": 1.5, "dance": 2.5, "floor": 0.8,
-                   "acro": 0.0, "kick": 0.0, "crossturn": 0.0, "lying": 0.0}
+                   "acro": 0.0, "kick": 0.0, "crossturn": 0.0, "lying": 0.0, "static": 0.0}
 # acrobatics and the hard poses only when asked for (weights=, opt_in_weights): takes stay as they were
-OPT_IN = {"acro": ("acro",), "hard": ("kick", "crossturn", "lying")}
+OPT_IN = {"acro": ("acro",), "hard": ("kick", "crossturn", "lying", "static")}
 J = JOINT_INDEX
 FADE_S = 0.45  # cross-fade between activities, seconds
 _LEGS = [J[f"{s}_{n}"] for s in ("left", "right") for n in ("hip", "knee", "ankle", "foot")]
@@ -490,12 +490,27 @@ def act_lying(t, dur, rng):
     return rv, np.zeros(n), np.zeros(n), np.zeros(n), turn
 
 
-_BODY_FUNCS = {"kick": act_kick, "crossturn": act_crossturn, "lying": act_lying, "acro": act_acro, "floor": act_floor, "dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
+def act_static(t, dur, rng):
+    """A calibration pose held still, as every lab records one (a static trial): arms raised
+    to a T- or A-pose, forearms turned palms down to palms forward, elbows nearly straight,
+    feet apart; only sway. The walking and reaching poses never hold the arms out like this."""
+    n = len(t)
+    e = (smoothstep(t / 0.6) * smoothstep((dur - t) / 0.6))[:, None]
+    rv = 0.01 * smooth_noise(t, (N_JOINTS, 3), rng, fmax=0.5)
+    lift = rng.uniform(0.25, 1.3)  # from the hanging arm: 0.25 an arm still low, 1.3 a T-pose
+    for right in (False, True):
+        _side(rv, "left_shoulder", e * _xyz(0, -lift * rng.uniform(0.92, 1.08), rng.uniform(-0.2, 0.2)), right)
+        _side(rv, "left_elbow", e * _xyz(rng.uniform(-0.9, 0.7), 0, rng.uniform(0.0, 0.35)), right)
+        _side(rv, "left_hip", e * _xyz(0, -rng.uniform(0.0, 0.15)), right)
+    return rv, np.zeros(n), np.zeros(n), np.zeros(n)
+
+
+_BODY_FUNCS = {"static": act_static, "kick": act_kick, "crossturn": act_crossturn, "lying": act_lying, "acro": act_acro, "floor": act_floor, "dance": act_dance, "walk": act_walk, "run": act_run, "turn": act_turn, "reach": act_reach, "squat": act_squat,
                "jump": act_jump, "bend": act_bend, "idle": act_idle, "rom": act_rom, "random": act_random}
 _DURATIONS = {"floor": (3.0, 7.0), "dance": (3.0, 8.0), "walk": (2.0, 6.0), "run": (1.5, 4.0), "turn": (1.0, 3.0), "reach": (1.5, 5.0),
               "squat": (2.0, 5.0), "jump": (1.6, 2.8), "bend": (2.0, 4.0), "idle": (1.0, 4.0),
               "rom": (2.0, 6.0), "random": (2.0, 5.0), "acro": (2.5, 4.5), "kick": (2.0, 5.0),
-              "crossturn": (1.2, 3.0), "lying": (3.5, 7.0)}
+              "crossturn": (1.2, 3.0), "lying": (3.5, 7.0), "static": (2.0, 5.0)}
 
 
 # ---------------------------------------------------------------- fingers

@@ -43,7 +43,7 @@ def plan(layout, minutes):
 
 
 def train_set(layout_name, minutes, source=None, out_dir=None, ckpt_dir="checkpoints", seed=0, log=print,
-              eval_every=60.0, absent=(0.0, 0)):
+              eval_every=60.0, absent=(0.0, 0), hard=0.0):
     from ..solving.solve import model_path
     from .label import train_stage
     from .solve_cli import _body_frame_of
@@ -65,13 +65,13 @@ def train_set(layout_name, minutes, source=None, out_dir=None, ckpt_dir="checkpo
         else:
             card = train_stage(layout, stage, m, lr=lr if stage != "hand" else lr * 2 / 3, seed=seed,
                                out_dir=out_dir, ckpt_dir=ckpt_dir, fresh=True, log=log, eval_every=eval_every,
-                               align=align, tilt_prob=tilt, acro=acro, init_from=source, absent=absent)
+                               align=align, tilt_prob=tilt, acro=acro, init_from=source, absent=absent, hard=hard)
             base = L.model_paths(layout.name, stage, out_dir)[0][:-len(".onnx")]
             cards[stage] = (card, base)
         done_min += m
     wall = (time.time() - t0) / 60.0
     record = {"command": f"train layout --layout {layout.name} --minutes {minutes:g}" + (f" --from {source}" if source else "")
-              + f" --absent {absent[0]:g},{absent[1]}",
+              + f" --absent {absent[0]:g},{absent[1]} --hard-poses {hard:g}",
               "from": source, "wall_clock_minutes": round(wall, 1), "budget_minutes": minutes,
               "stages": {s: round(m, 1) for s, m in steps}, "threads": _threads()}
     for stage, (card, base) in cards.items():

@@ -237,9 +237,10 @@ def test_fingers_move_in_their_anatomical_axes_only():
         assert np.abs(m.rotvec[:, JOINT_DOF.all(1)]).max() > 0.1
 
 
-def test_hard_poses_kick_cross_and_lie():
+def test_hard_poses_kick_cross_lie_and_hold():
     """The opt-in pose families do what they say: a kicking foot rises above the hips, a crossed
-    leg's ankle passes the other, lying puts the trunk near horizontal and the pelvis low."""
+    leg's ankle passes the other, lying puts the trunk near horizontal and the pelvis low, a
+    static calibration pose holds the arms raised."""
     from romo_blender.body.rotations import rotvec_to_matrix
     from romo_blender.body.skeleton import JOINT_INDEX as J, forward_kinematics, make_skeleton
     from romo_blender.synth.motion import opt_in_weights, procedural_motion
@@ -258,8 +259,15 @@ def test_hard_poses_kick_cross_and_lie():
     up = P[:, J["head"]] - P[:, J["pelvis"]]
     tilt = np.degrees(np.arccos(up[:, 2] / np.linalg.norm(up, axis=1)))
     assert tilt.max() > 70 and P[:, J["pelvis"], 2].min() < 0.3
+    def arms(activity):  # how far the elbows hang below the shoulders, and the wrists' speed
+        G, P = joints(activity)
+        drop = [P[:, J[f"{s}_shoulder"], 2] - P[:, J[f"{s}_elbow"], 2] for s in ("left", "right")]
+        speed = np.linalg.norm(np.diff(P[:, [J["left_wrist"], J["right_wrist"]]], axis=0), axis=-1) * 120
+        return np.median(drop), np.median(speed)
+    (held, still), (hang, _) = arms("static"), arms("idle")  # a calibration pose: arms raised, held
+    assert held < hang - 0.05 and still < 0.5
     w = opt_in_weights(0.1, 0.3)
-    assert set(w) == {"acro", "kick", "crossturn", "lying"} and np.isclose(w["kick"], w["lying"])
+    assert set(w) == {"acro", "kick", "crossturn", "lying", "static"} and np.isclose(w["kick"], w["static"])
 
 
 @pytest.mark.parametrize("frames", [2, 3, 7])

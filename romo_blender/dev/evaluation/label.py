@@ -49,7 +49,7 @@ def add_arguments(p):
     p.add_argument("--acro", type=float, default=0.0, metavar="SHARE",
                    help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
     p.add_argument("--hard-poses", type=float, default=0.0, metavar="SHARE",
-                   help="share of the synthetic motion that is high kicks, crossed-leg turns and lying (default 0)")
+                   help="share of the synthetic motion that is high kicks, crossed-leg turns, lying and static calibration poses (default 0)")
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
     p.add_argument("--compare", action="store_true",
                    help="rows per_frame, positions_only (lambda_fet 0), tracklets, tracklets_no_rigid and "
