@@ -10,7 +10,7 @@ from ..errors import stdout_to_stderr
 HELP = "measure speed and peak memory of each stage (prints a table, or JSON)"
 
 # Each stage has a module in romo_blender.dev.benchmarks with run(report, args).
-STAGES = ["take_import", "synth", "tracklets", "pipeline", "report"]
+STAGES = ["take_import", "synth", "tracklets", "pipeline", "process", "report"]
 MODULES = {"synth": "batches"}  # a stage's module in romo_blender.dev.benchmarks, where not its name
 
 
@@ -22,6 +22,8 @@ def add_arguments(p):
     p.add_argument("--naive-points", type=int, default=1, help="points the naive keyframe_insert import runs on")
     p.add_argument("--tracklet-frames", type=int, default=72000, help="frames of the tracklet stage's take")
     p.add_argument("--pipeline-frames", type=int, default=2400, help="frames of the label/solve/bake take")
+    p.add_argument("--repeats", type=int, default=2,
+                   help="runs of each path timed against today's (pipeline and process stages; the best kept)")
 
 
 def peak_mb() -> float:

@@ -24,17 +24,18 @@ Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Optional
 
 import numpy as np
 
+from ..onnx_sessions import run as run_network, session as open_session
 from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
-CHUNK = 256  # frames per onnxruntime call (with two threads 256 ran faster than 64 or 128)
+CHUNK = 256  # frames labelled together (the flip guard's batch); onnx_sessions splits its calls
 HEADINGS = 4  # heading candidates tried per frame by heading-frame models (see label_frames)
 SEG_UNSURE = 0.03  # a point at least this probably of another part may change to it (see label_frames)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
@@ -159,17 +160,15 @@ def stage_labels(layout: Layout, stage: str):
 
 # ---------------------------------------------------------------- models
 
-_SESSIONS: Dict[str, object] = {}
-
-
 def model_paths(layout_name: str, stage: str, model_dir: Optional[str] = None):
     base = os.path.join(model_dir or MODEL_DIR, f"{layout_name}_{stage}")
     return base + ".onnx", base + ".json"
 
 
 def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
-    """(onnxruntime session, card) for a stage; cached. Refuses a card whose layout or
-    label order differs from ``layout``."""
+    """(model, card) for a stage: the model's ONNX path, which ``_run`` runs through
+    ``onnx_sessions`` (sessions cached there). Refuses a card whose layout or label order
+    differs from ``layout``."""
     onnx_path, card_path = model_paths(layout.name, stage, model_dir)
     for p in (onnx_path, card_path):
         if not os.path.isfile(p):
@@ -183,18 +182,8 @@ def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
     want = stage_labels(layout, stage)
     if want is not None and card.get("label_order") != want:
         raise RomoError("model label order differs from the layout's", card_path)
-    key = os.path.abspath(onnx_path)
-    sess = _SESSIONS.get(key)
-    if sess is None:
-        import onnxruntime as ort
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(os.environ.get("ROMO_THREADS", "0"))
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.log_severity_level = 3
-        sess = ort.InferenceSession(onnx_path, sess_options=opts, providers=["CPUExecutionProvider"])
-        _SESSIONS[key] = sess
-    return sess, card
+    open_session(onnx_path)  # opened (and checked) now, not at the first frame
+    return onnx_path, card
 
 
 def tracklet_defaults(layout, model_dir: Optional[str] = None):
@@ -217,8 +206,8 @@ def tracklet_defaults(layout, model_dir: Optional[str] = None):
     return params
 
 
-def _run(sess, pts, mask):
-    return sess.run(None, {"points": pts.astype(np.float32), "mask": mask.astype(np.float32)})
+def _run(model, pts, mask):
+    return run_network(model, {"points": pts.astype(np.float32), "mask": mask.astype(np.float32)})
 
 
 # ---------------------------------------------------------------- per-frame labelling
@@ -259,14 +248,14 @@ def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.where(lab < N, lab, -1).astype(np.int32)
 
 
-def label_part(sess, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
+def label_part(net, pts, mask, sel, mirror, cols, N, scores, feats, context=None, claim=None):
     """Run one part network and scatter its probabilities / features into the frame arrays.
     ``context`` [B, P]: extra points the network sees but does not label (not scattered).
     ``claim`` [B, P] (within ``context``): points the segmentation was unsure about; one
     becomes this part's when the network gives it a label more probable than null and than
     the label it holds so far (its rows are overwritten). Returns the claimed points [B, P]."""
     q, qm, idx = gather_part(pts, mask, sel if context is None else sel | context, mirror)
-    z, f = _run(sess, q, qm)
+    z, f = _run(net, q, qm)
     prob = np.exp(z[:, :-1])  # drop the dustbin row
     at = np.clip(idx, 0, sel.shape[1] - 1)
     own = qm & np.take_along_axis(sel, at, 1)
@@ -291,7 +280,7 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     each frame's heading: the mean matched (non-null) probability of its body points."""
     N = layout.n_markers
     pk = rotate_into(pts, mask, R)
-    sess, card = load_model(layout, "body", model_dir)
+    net, card = load_model(layout, "body", model_dir)
     unsure = (card.get("body_context") or {}).get("seg_unsure")  # body models trained so say so
     if "seg" in st:
         seg, _ = load_model(layout, "seg", model_dir)
@@ -310,7 +299,7 @@ def _body_pass(layout, st, pts, mask, R, model_dir):
     # see the hand points the segmentation is unsure about; the labels they give them are
     # kept aside as a fallback for when the hand labeller leaves the point null
     extra = mask & (parts != 0) & (seg_p[..., 0] > unsure) if unsure else None
-    fallback = label_part(sess, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
+    fallback = label_part(net, pk, mask, parts == 0, False, layout.part_markers("body"), N, scores, feats,
                           extra, extra)
     fb_scores = fb_feats = None  # same for every pass of a take: it depends on the card only
     if extra is not None:
@@ -343,8 +332,8 @@ def single_network_frames(points, mask, layout, model_dir=None):
     B, P = mask.shape
     points, mask = _pad_to_min_points(points, mask)
     pts, _ = centre(points.astype(np.float32), mask)
-    sess, _ = load_model(layout, SINGLE, model_dir)
-    z, f = _run(sess, pts, mask)
+    net, _ = load_model(layout, SINGLE, model_dir)
+    z, f = _run(net, pts, mask)
     scores = np.where(mask[..., None], np.exp(z[:, :-1]), 0).astype(np.float32)
     lab = scores.argmax(2)
     parts = np.where(mask & (lab < layout.n_markers), layout.part_index[np.minimum(lab, layout.n_markers - 1)], -1)
@@ -383,12 +372,12 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     N = layout.n_markers
     points, mask = _pad_to_min_points(points, mask)
     pts, _ = centre(points.astype(np.float32), mask)
-    sess, acard = load_model(layout, "align", model_dir)
+    net, acard = load_model(layout, "align", model_dir)
     _, card = load_model(layout, "body", model_dir)
     if acard.get("align_target", "heading") != card.get("align_target", "heading"):
         raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
                         "frames (align_target in their cards); retrain or restore them together")
-    R0 = project_so3(_run(sess, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
+    R0 = project_so3(_run(net, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
     out = _body_pass(layout, st, pts, mask, R0, model_dir)
     K = 1 if rotations is not None else max(1, int(default_headings(acard) if headings is None else headings))
     fit = out["fit"]
@@ -408,19 +397,19 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
                 out[k][retry[won]] = alt[k][src]
     scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
     if "hand" in st:
-        sess, hcard = load_model(layout, "hand", model_dir)
+        net, hcard = load_model(layout, "hand", model_dir)
         radius = hcard.get("hand_context_m")  # models trained with wrist context say so
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
         seg_p = out["seg_p"]
         for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
             if not radius:
-                label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats)
+                label_part(net, pk, mask, parts == p, mirror, cols, N, scores, feats)
                 continue
             ctx = with_context(pk, mask, parts == p, parts == 0, radius) & (parts != p)
             # a context point the segmentation gave to the body while unsure may be this hand's
             # (the other hand's unsure points are left out: far ones shift the cloud's centre)
             claim = ctx & (seg_p[..., p] > SEG_UNSURE)
-            claimed = label_part(sess, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
+            claimed = label_part(net, pk, mask, parts == p, mirror, cols, N, scores, feats, ctx, claim)
             parts = np.where(claimed, p, parts)
         # a hand point the body labeller labelled and its hand leaves null becomes body
         if out["fb_scores"] is not None:

@@ -23,6 +23,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from ..onnx_sessions import run as run_network, session as open_session
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import angle_deg, continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix
@@ -224,17 +225,14 @@ class SolveResult:
 class SolverModel:
     """The ONNX solver of one layout (inputs/outputs named by part, see the model card)."""
 
-    def __init__(self, layout, model_dir: Optional[str] = None, threads: int = 2):
+    def __init__(self, layout, model_dir: Optional[str] = None):
         self.layout = load_layout(layout) if not isinstance(layout, Layout) else layout
         onnx_path, card_path = model_path(self.layout.name, model_dir)
         if not os.path.isfile(onnx_path):
             raise RomoError(f"no solver model for layout {self.layout.name!r} ({onnx_path}); "
                             f"train one: python -m romo_blender train solve --layout {self.layout.name}")
-        import onnxruntime as ort
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
+        self.path = onnx_path
+        self.session = open_session(onnx_path)  # run as onnx_sessions.current() says
         self.card = json.load(open(card_path)) if os.path.isfile(card_path) else {}
         self.specs = part_specs(self.layout, self.card.get("body_frame", "yaw"))
         names = {i.name for i in self.session.get_inputs()}
@@ -251,7 +249,7 @@ class SolverModel:
                 feeds[f"{p}_x"], feeds[f"{p}_vis"] = x, v
                 frames[p] = (R, t)
             names = [o.name for o in self.session.get_outputs()]
-            res = dict(zip(names, self.session.run(None, feeds)))
+            res = dict(zip(names, run_network(self.path, feeds)))
             for p in self.parts:
                 R, t = frames[p]
                 out[p]["points"].append(to_world(res[f"{p}_points"].astype(np.float64), R, t))

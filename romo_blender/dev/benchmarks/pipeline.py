@@ -3,11 +3,59 @@
 Baselines in the same run: per-frame labelling against labelling through
 tracklets; the optimisation solver (baseline_solve) against the hybrid
 solver; a keyframe_insert bake of a few bones against the bulk bake.
+
+How the networks run (onnx_sessions.RunConfig) is timed against today's path
+(onnx_sessions.TODAY, the code before issue 21) in the same run: labelling and
+solving under both, alternating, ``--repeats`` times each (the best of each
+kept, so a busy moment of the machine counts against neither), and each lever
+alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
+``*_speedup`` row is the default's rate over today's.
 """
 
 import time
 
 import numpy as np
+
+from ... import onnx_sessions as O
+
+# each lever alone, as its own row beside today's path (issue 21)
+LEVERS = {
+    "onnx_1thread": O.RunConfig(threads=1, spinning=True, batch=0, workers=1),
+    "onnx_1thread_64": O.RunConfig(threads=1, spinning=True, batch=64, workers=1),
+    "onnx_2threads_nospin": O.RunConfig(threads=2, spinning=False, batch=0, workers=1),
+    "onnx_2workers_64": O.RunConfig(threads=1, spinning=False, batch=64, workers=2),
+}
+
+
+def best_times(jobs: dict, repeats: int) -> dict:
+    """Seconds of each job (name -> callable), the best of ``repeats`` runs, the jobs run
+    in turn and in reverse order every other round (load drifts hit all of them alike)."""
+    names = list(jobs)
+    best = {k: float("inf") for k in names}
+    for r in range(max(1, repeats)):
+        for k in (names if r % 2 == 0 else names[::-1]):
+            t = time.perf_counter()
+            jobs[k]()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return best
+
+
+def warm(configs, layout) -> None:
+    """Every network of the take opened under each configuration before anything is timed."""
+    from ...labelling.networks import model_paths, stages
+    from ...solving.solve import model_path
+    paths = [model_paths(layout.name, s)[0] for s in stages(layout)] + [model_path(layout.name)[0]]
+    for c in configs:
+        for p in paths:
+            O.session(p, c)
+
+
+def under(config, fn, *a, **kw):
+    """A job running fn(*a, **kw) with the networks run as ``config``."""
+    def job():
+        with O.using(config):
+            return fn(*a, **kw)
+    return job
 
 
 def _take(args):
@@ -29,18 +77,29 @@ def run(report: dict, args) -> None:
     T = raw.n_frames
     report["pipeline_take"] = f"{T} frames, {raw.n_points} raw columns, production layout"
 
-    t = time.perf_counter()
-    per_frame = label_capture(raw, layout, per_frame=True)
-    report["label_per_frame_fps"] = T / (time.perf_counter() - t)
-    t = time.perf_counter()
+    repeats = int(getattr(args, "repeats", 2))
+    default = O.current()
+    warm([O.TODAY, default, *LEVERS.values()], layout)
+    jobs = {"today": under(O.TODAY, label_capture, raw, layout, per_frame=True),
+            "default": under(default, label_capture, raw, layout, per_frame=True)}
+    jobs.update({k: under(c, label_capture, raw, layout, per_frame=True) for k, c in LEVERS.items()})
+    per_frame = best_times(jobs, repeats)
+    report["label_per_frame_fps"] = T / per_frame.pop("default")
+    report["label_per_frame_today_fps"] = T / per_frame.pop("today")
+    report["label_per_frame_speedup"] = report["label_per_frame_fps"] / report["label_per_frame_today_fps"]
+    report.update({f"label_per_frame_{k}_fps": T / s for k, s in per_frame.items()})
+    tracklets = best_times({"today": under(O.TODAY, label_capture, raw, layout, per_frame=False),
+                            "default": under(default, label_capture, raw, layout, per_frame=False)}, repeats)
+    report["label_fps"], report["label_today_fps"] = T / tracklets["default"], T / tracklets["today"]
+    report["label_speedup"] = tracklets["today"] / tracklets["default"]
     result = label_capture(raw, layout, per_frame=False)
-    report["label_fps"] = T / (time.perf_counter() - t)
-    del per_frame
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
-    t = time.perf_counter()
     solved = solve_capture(markers, layout, EVAL_SOLVE)
-    report["solve_fps"] = T / (time.perf_counter() - t)
+    solving = best_times({"today": under(O.TODAY, solve_capture, markers, layout, EVAL_SOLVE),
+                          "default": under(default, solve_capture, markers, layout, EVAL_SOLVE)}, repeats)
+    report["solve_fps"], report["solve_today_fps"] = T / solving["default"], T / solving["today"]
+    report["solve_speedup"] = solving["today"] / solving["default"]
     from ...solving.baseline import fit_take
     n = min(T, 240)  # the optimiser is slow: a slice, reported per frame
     X = solved.markers[:n]

@@ -1,0 +1,114 @@
+"""onnxruntime sessions and calls for the labelling and solving networks, below every stage.
+
+How a network is run is one value, ``RunConfig``: onnxruntime's intra-op threads per
+session, whether those threads spin while they wait, the rows (frames) per ``run`` call
+and how many Python threads run those calls side by side (each on its own slice of the
+batch; onnxruntime releases the GIL). A call's rows are independent, so splitting a
+batch gives the same outputs bit for bit (tests/test_onnx_sessions.py checks it on the
+shipped models). ``current()`` is the configuration in force: ``DEFAULT`` with the
+environment's ``ROMO_THREADS`` (onnxruntime threads, 0 = its own choice) applied; the
+bench swaps configurations with ``using(config)`` to time each against today's path
+in one process.
+"""
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from typing import Dict, List, Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    threads: int = 1  # onnxruntime intra-op threads per session (0: onnxruntime's choice)
+    spinning: bool = True  # onnxruntime's threads spin while they wait for work
+    batch: int = 0  # rows per run call (0: the whole batch in one call)
+    workers: int = 1  # Python threads running a batch's calls side by side
+
+
+# What the code did before issue 21: onnxruntime's own thread count (2 on the 2-core
+# machine), spinning, one call per 256-frame chunk. The bench times it beside DEFAULT.
+TODAY = RunConfig(threads=0, spinning=True, batch=0, workers=1)
+DEFAULT = RunConfig(threads=1, spinning=False, batch=64, workers=2)
+
+_override: Optional[RunConfig] = None
+_SESSIONS: Dict[tuple, object] = {}
+_POOLS: Dict[int, ThreadPoolExecutor] = {}
+_LOCK = threading.Lock()
+
+
+def current() -> RunConfig:
+    """The configuration in force: the one ``using`` set, else DEFAULT with ROMO_THREADS."""
+    if _override is not None:
+        return _override
+    env = os.environ.get("ROMO_THREADS")
+    return replace(DEFAULT, threads=int(env)) if env not in (None, "") else DEFAULT
+
+
+@contextmanager
+def using(config: RunConfig):
+    """Run the networks with ``config`` inside the block (the bench's levers)."""
+    global _override
+    before, _override = _override, config
+    try:
+        yield config
+    finally:
+        _override = before
+
+
+def session_options(config: RunConfig):
+    import onnxruntime as ort
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(config.threads)
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.log_severity_level = 3
+    if not config.spinning:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return opts
+
+
+def session(path: str, config: Optional[RunConfig] = None):
+    """The onnxruntime session of ``path`` for ``config`` (default: current()); cached."""
+    config = config or current()
+    key = (os.path.abspath(path), config.threads, config.spinning)
+    with _LOCK:
+        sess = _SESSIONS.get(key)
+        if sess is None:
+            import onnxruntime as ort
+            sess = ort.InferenceSession(path, sess_options=session_options(config),
+                                        providers=["CPUExecutionProvider"])
+            _SESSIONS[key] = sess
+    return sess
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    with _LOCK:
+        if workers not in _POOLS:
+            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="romo_onnx")
+        return _POOLS[workers]
+
+
+def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None) -> List[np.ndarray]:
+    """The outputs of ``model`` (an ONNX path, or anything with onnxruntime's ``run``) for
+    ``feeds`` (arrays with the batch first), run as ``config`` says: slices of
+    ``config.batch`` rows, on ``config.workers`` threads, concatenated."""
+    config = config or current()
+    sess = model if hasattr(model, "run") else session(model, config)
+    n = len(next(iter(feeds.values())))
+    step = config.batch if 0 < config.batch < n else n
+    starts = range(0, n, step)
+    if len(starts) == 1:
+        return sess.run(None, feeds)
+
+    def call(a):
+        return sess.run(None, {k: v[a:a + step] for k, v in feeds.items()})
+
+    if config.workers > 1:
+        parts = list(_pool(config.workers).map(call, starts))
+    else:
+        parts = [call(a) for a in starts]
+    return [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]

@@ -1,0 +1,75 @@
+"""onnx_sessions: how the networks are run (threads, rows per call, workers) never changes
+what they output."""
+
+import os
+
+import numpy as np
+import pytest
+
+from romo_blender import onnx_sessions as O
+from romo_blender.body.layouts import load_layout
+from romo_blender.labelling import networks as L
+from romo_blender.synth.takes import sample_frames
+
+PROD = load_layout("production")
+HAND = L.model_paths("production", "hand")[0]
+needs_models = pytest.mark.skipif(not os.path.isfile(HAND), reason="models/production_hand.onnx absent")
+
+CONFIGS = [O.TODAY, O.DEFAULT, O.RunConfig(threads=1, batch=5, workers=1),
+           O.RunConfig(threads=2, spinning=False, batch=7, workers=2)]
+
+
+def _probe(B=23, P=17, seed=0):
+    rng = np.random.default_rng(seed)
+    pts = (rng.standard_normal((B, P, 3)) * 0.05).astype(np.float32)
+    mask = np.ones((B, P), np.float32)
+    mask[::3, 12:] = 0
+    pts[mask == 0] = 0
+    return {"points": pts, "mask": mask}
+
+
+@needs_models
+@pytest.mark.parametrize("config", CONFIGS)
+def test_split_calls_are_bit_identical(config):
+    feeds = _probe()
+    want = O.session(HAND, O.TODAY).run(None, feeds)
+    got = O.run(HAND, feeds, config)
+    assert [g.shape for g in got] == [w.shape for w in want]
+    assert all(np.array_equal(g, w) for g, w in zip(got, want))
+
+
+@needs_models
+def test_sessions_cached_per_file_and_threads():
+    a, b = O.session(HAND, O.RunConfig(threads=1)), O.session(HAND, O.RunConfig(threads=1, batch=9))
+    assert a is b  # rows per call and workers need no session of their own
+    assert O.session(HAND, O.RunConfig(threads=2)) is not a
+
+
+def test_current_using_and_environment(monkeypatch):
+    monkeypatch.delenv("ROMO_THREADS", raising=False)
+    assert O.current() == O.DEFAULT
+    monkeypatch.setenv("ROMO_THREADS", "2")
+    assert O.current().threads == 2 and O.current().batch == O.DEFAULT.batch
+    with O.using(O.TODAY):
+        assert O.current() == O.TODAY
+        with O.using(CONFIGS[2]):
+            assert O.current() == CONFIGS[2]
+        assert O.current() == O.TODAY
+    assert O.current().threads == 2
+
+
+def test_session_options():
+    opts = O.session_options(O.RunConfig(threads=1, spinning=False))
+    assert opts.intra_op_num_threads == 1 and opts.inter_op_num_threads == 1
+    assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+
+
+@needs_models
+def test_label_frames_same_under_every_config():
+    fb = sample_frames(PROD, 40, np.random.default_rng(4), noise="grab")
+    with O.using(O.TODAY):
+        want = L.label_frames(fb.points, fb.mask, PROD)
+    for config in CONFIGS[1:]:
+        with O.using(config):
+            got = L.label_frames(fb.points, fb.mask, PROD)
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
