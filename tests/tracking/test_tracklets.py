@@ -326,6 +326,26 @@ def test_bench_tracklets_runs_small():
     assert out["tracklet_s"] > 0 and out["peak_mb"] > 0 and out["label_accuracy"] > 0.99
 
 
+def test_edge_threads_change_nothing(monkeypatch):
+    """Edge building on two threads (graph.THREADS) gives the same tracklets as on one."""
+    from romo_blender.tracking import graph
+    take = marker_take(600, 40, seed=3, feature_dim=16, with_confidences=False)
+    got = []
+    for threads in (1, 2):
+        monkeypatch.setattr(graph, "THREADS", threads)
+        trk = build_tracklets(take.positions, take.features, take.frame_rate, TrackletParams(motion=False))
+        got.append((trk.order, trk.starts))
+    assert all(np.array_equal(a, b) for a, b in zip(*got))
+
+
+def test_bench_tracklet_threads_rows():
+    import argparse
+    from romo_blender.dev.benchmarks.tracklets import run
+    report = {}
+    run(report, argparse.Namespace(tracklet_frames=300, repeats=1))
+    assert report["tracklet_1thread_s"] > 0 and report["tracklet_2threads_s"] > 0
+
+
 def test_cli_arguments_round_trip():
     import argparse
     from romo_blender.tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args

@@ -226,10 +226,38 @@ if __name__ == "__main__":
     print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))
 
 
+def clustering_with_threads(take, conf, params, threads: int) -> float:
+    """Seconds of the clustering (as in bench_tracklets) with its edges built on ``threads``
+    threads (tracking.graph.THREADS), the module's setting restored after."""
+    from ...tracking import graph
+    from ...tracking.tracklets import build_tracklets, per_frame_labels
+    before, graph.THREADS = graph.THREADS, threads
+    try:
+        t = time.perf_counter()
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2])) if params.motion else None
+        build_tracklets(take.positions, take.features, take.frame_rate, params, labels)
+        return time.perf_counter() - t
+    finally:
+        graph.THREADS = before
+
+
 def run(report: dict, args) -> None:
-    """bench stage: a 10-minute 120 Hz take with 90 points per frame."""
-    out = bench_tracklets(frames=int(getattr(args, "tracklet_frames", 72000)), points=90)
+    """bench stage: a 10-minute 120 Hz take with 90 points per frame; then its clustering
+    with the edges on one thread (today's path) and on two (tracking.graph.THREADS), alternating,
+    ``--repeats`` times each (the best of each kept)."""
+    from ...tracking.tracklets import TrackletParams
+    frames = int(getattr(args, "tracklet_frames", 72000))
+    out = bench_tracklets(frames=frames, points=90)
     report["tracklet_take"] = f"{out['frames']} frames x {out['points']} points"
-    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy"):
+    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy", "cluster_peak_mb"):
         if key in out:
             report[key if key.startswith("tracklet") else f"tracklet_{key}"] = out[key]
+    take = marker_take(frames, 90, seed=0, feature_dim=64, with_confidences=False, feature_dtype=np.float16)
+    conf = label_confidences(take.truth, 90, 0.15, np.random.default_rng(0), np.float16)
+    params = TrackletParams()
+    best = {}
+    for r in range(max(1, int(getattr(args, "repeats", 2)))):
+        for threads in ((1, 2) if r % 2 == 0 else (2, 1)):
+            s = clustering_with_threads(take, conf, params, threads)
+            best[threads] = min(best.get(threads, s), s)
+    report["tracklet_1thread_s"], report["tracklet_2threads_s"] = best[1], best[2]
