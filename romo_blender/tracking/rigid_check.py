@@ -75,12 +75,25 @@ def _column_medians(d: np.ndarray) -> np.ndarray:
     return np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
 
 
+def pair_distances(X: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|X[:, a] - X[:, b]| [T, pairs] for X [T, N, 3], the same floats as np.linalg.norm
+    (x^2 + y^2 + z^2 in that order), a coordinate at a time: gathering single values from
+    [T, N] planes is ~8x faster than gathering 3-vectors from [T, N, 3]."""
+    planes = np.ascontiguousarray(np.moveaxis(X, 2, 0))
+    d2 = None
+    for k in range(3):
+        dk = planes[k].take(a, axis=1) - planes[k].take(b, axis=1)
+        dk *= dk
+        d2 = dk if d2 is None else d2 + dk
+    return np.sqrt(d2)
+
+
 def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, distance, spread) of the rigid label pairs, a < b."""
     T, N = X.shape[:2]
     S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
     a, b = np.triu_indices(N, 1)
-    d = np.linalg.norm(S[:, a] - S[:, b], axis=2)  # [frames, pairs], NaN where one is missing
+    d = pair_distances(S, a, b)  # [frames, pairs], NaN where one is missing
     enough = np.isfinite(d).sum(0) >= min(params.min_frames, len(S))
     a, b, d = a[enough], b[enough], d[:, enough]
     med = _column_medians(d)

@@ -101,3 +101,14 @@ def test_tiny_and_empty_takes(frames):
     empty = np.full_like(pos, np.nan)
     new, changed, cost = rigid_relabel(empty, truth, 8)
     assert np.all(new == -1) and not np.isfinite(cost).any()
+
+
+def test_pair_distances_are_numpys_norm_bit_for_bit():
+    from romo_blender.tracking.rigid_check import pair_distances
+    rng = np.random.default_rng(5)
+    X = rng.normal(0, 1, (40, 9, 3)).astype(np.float32)
+    X[rng.random((40, 9)) < 0.2] = np.nan
+    a, b = np.triu_indices(9, 1)
+    want = np.linalg.norm(X[:, a] - X[:, b], axis=2)
+    got = pair_distances(X, a, b)
+    assert got.dtype == want.dtype and np.array_equal(got, want, equal_nan=True)
