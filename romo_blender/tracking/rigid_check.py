@@ -146,8 +146,7 @@ def _partner_miss(X, a, b, d, pid, min_partners):
     out = np.empty((T, N), np.float32)
     for s in range(0, T, _CHUNK):
         blk = X[s:s + _CHUNK]  # [t, N, 3]
-        diff = blk[:, a] - blk[:, b]
-        miss = np.abs(np.sqrt(np.einsum("tpi,tpi->tp", diff, diff)) - d)
+        miss = np.abs(pair_distances(blk, a, b) - d)
         miss = np.concatenate([miss, np.full((len(blk), 1), np.nan, np.float32)], axis=1)  # pad column
         out[s:s + len(blk)] = _upper_median(miss[:, pid], min_partners)
     return out
