@@ -429,3 +429,18 @@ def test_rigid_check_only_where_asked():
     on, _, tconf = label_tracklets(pos, None, conf, 120.0)
     assert np.all(on[50:] == np.arange(n)) and np.all(on[:40] == np.arange(n))
     assert np.all(tconf[50:, 4] >= 0.5)
+
+
+def test_node_argmax_of_float16_rows_is_the_float_argmax():
+    from romo_blender.tracking.votes import node_argmax
+    rng = np.random.default_rng(2)
+    conf = rng.random((500, 9)).astype(np.float16)
+    conf[:40] = 0  # ties: the first wins
+    conf[40:60, 3] = conf[40:60, 5] = 1
+    flat = rng.permutation(500)[:300]
+    want = conf[flat].astype(np.float32).argmax(1)
+    assert np.array_equal(node_argmax(conf, flat), want)
+    conf[7, :4] = -0.0  # a sign bit: the float order, not the bits'
+    conf[9, 2] = -0.5
+    assert np.array_equal(node_argmax(conf, flat), conf[flat].astype(np.float32).argmax(1))
+    assert np.array_equal(node_argmax(conf.astype(np.float32), flat), conf[flat].astype(np.float32).argmax(1))
