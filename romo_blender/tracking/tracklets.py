@@ -27,7 +27,7 @@ import numpy as np
 
 from ..constants import REFERENCE_RATE
 from ..errors import RomoError
-from .graph import FeatureCosine, chain_ids, flatten_nodes, link_chains
+from .graph import FeatureCosine, Nodes, chain_ids, flatten_nodes, link_chains
 from .rigid_check import RigidParams, rigid_relabel
 from .take_check import THRESHOLD as TAKE_CHECK_THRESHOLD
 from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores, resolve_conflicts, split_cuts,
@@ -206,16 +206,17 @@ def _check_inputs(positions, features, confidences):
 
 def build_tracklets(positions: np.ndarray, features: Optional[np.ndarray], frame_rate: float,
                     params: Optional[TrackletParams] = None,
-                    labels: Optional[np.ndarray] = None) -> Tracklets:
+                    labels: Optional[np.ndarray] = None, nodes: Optional[Nodes] = None) -> Tracklets:
     """Greedy K-partite clustering of a take's points into tracklets. ``labels`` int [T, P]
-    (per-frame labels, -1 none) give ``params.motion`` its velocities where they can."""
+    (per-frame labels, -1 none) give ``params.motion`` its velocities where they can.
+    ``nodes``: the positions' ``flatten_nodes``, when the caller has them."""
     params = params or TrackletParams()
     params.check()
     positions = np.asarray(positions, dtype=np.float32)
     _check_inputs(positions, features, None)
     if not np.isfinite(frame_rate) or frame_rate <= 0:
         raise RomoError(f"frame rate must be positive, got {frame_rate}")
-    nodes = flatten_nodes(positions)
+    nodes = flatten_nodes(positions) if nodes is None else nodes
     use_features = features is not None and params.lambda_fet > 0
     cosine = FeatureCosine(np.asarray(features)) if use_features else None
     node_labels = None if labels is None else np.asarray(labels).reshape(-1)[nodes.flat]
@@ -310,7 +311,7 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     node_label = node_argmax(conf_rows, nodes.flat)
     if tracklets is None:
         motion_labels = per_frame_labels(positions, conf_rows, fixes, node_label, nodes) if params.motion else None
-        tracklets = build_tracklets(positions, features, frame_rate, params, motion_labels)
+        tracklets = build_tracklets(positions, features, frame_rate, params, motion_labels, nodes)
     nodes = tracklets.nodes
     order = tracklets.order
     flat = nodes.flat[order]

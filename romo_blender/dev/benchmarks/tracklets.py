@@ -187,6 +187,7 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     generation included, so upper bounds. Timed without tracemalloc, which
     slows numpy-heavy code ~1.5x.
     """
+    from ...tracking.graph import flatten_nodes
     from ...tracking.tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
 
     params = params or TrackletParams()
@@ -199,9 +200,10 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
         conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
         inputs += conf.nbytes
     t0, c0 = time.perf_counter(), time.process_time()
+    nodes = flatten_nodes(take.positions)  # once, as label_tracklets does
     if conf is not None and params.motion:  # the motion pass's velocities come from the labels
-        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]))
-    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels)
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes)
+    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
     t1, c1 = time.perf_counter(), time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
            "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
@@ -234,8 +236,9 @@ def clustering_with_threads(take, conf, params, threads: int) -> float:
     before, graph.THREADS = graph.THREADS, threads
     try:
         t = time.perf_counter()
-        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2])) if params.motion else None
-        build_tracklets(take.positions, take.features, take.frame_rate, params, labels)
+        nodes = graph.flatten_nodes(take.positions)
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes) if params.motion else None
+        build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
         return time.perf_counter() - t
     finally:
         graph.THREADS = before
