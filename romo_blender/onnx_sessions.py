@@ -36,7 +36,6 @@ DEFAULT = RunConfig(threads=1, spinning=False, batch=64, workers=2)
 
 _override: Optional[RunConfig] = None
 _SESSIONS: Dict[tuple, object] = {}
-_POOLS: Dict[int, ThreadPoolExecutor] = {}
 _LOCK = threading.Lock()
 
 
@@ -85,13 +84,6 @@ def session(path: str, config: Optional[RunConfig] = None):
     return sess
 
 
-def _pool(workers: int) -> ThreadPoolExecutor:
-    with _LOCK:
-        if workers not in _POOLS:
-            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="romo_onnx")
-        return _POOLS[workers]
-
-
 def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None) -> List[np.ndarray]:
     """The outputs of ``model`` (an ONNX path, or anything with onnxruntime's ``run``) for
     ``feeds`` (arrays with the batch first), run as ``config`` says: slices of
@@ -107,8 +99,10 @@ def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None)
     def call(a):
         return sess.run(None, {k: v[a:a + step] for k, v in feeds.items()})
 
-    if config.workers > 1:
-        parts = list(_pool(config.workers).map(call, starts))
+    if config.workers > 1:  # threads of this call only: none outlives it (an Esc in Blender
+        # stops the labelling worker and leaves no thread behind)
+        with ThreadPoolExecutor(min(config.workers, len(starts)), thread_name_prefix="romo_onnx") as pool:
+            parts = list(pool.map(call, starts))
     else:
         parts = [call(a) for a in starts]
     return [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]

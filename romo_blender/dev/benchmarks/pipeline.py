@@ -16,14 +16,14 @@ import time
 
 import numpy as np
 
-from ... import onnx_sessions as O
+from ...onnx_sessions import TODAY, RunConfig, current, session, using
 
 # each lever alone, as its own row beside today's path (issue 21)
 LEVERS = {
-    "onnx_1thread": O.RunConfig(threads=1, spinning=True, batch=0, workers=1),
-    "onnx_1thread_64": O.RunConfig(threads=1, spinning=True, batch=64, workers=1),
-    "onnx_2threads_nospin": O.RunConfig(threads=2, spinning=False, batch=0, workers=1),
-    "onnx_2workers_64": O.RunConfig(threads=1, spinning=False, batch=64, workers=2),
+    "onnx_1thread": RunConfig(threads=1, spinning=True, batch=0, workers=1),
+    "onnx_1thread_64": RunConfig(threads=1, spinning=True, batch=64, workers=1),
+    "onnx_2threads_nospin": RunConfig(threads=2, spinning=False, batch=0, workers=1),
+    "onnx_2workers_64": RunConfig(threads=1, spinning=False, batch=64, workers=2),
 }
 
 
@@ -47,13 +47,13 @@ def warm(configs, layout) -> None:
     paths = [model_paths(layout.name, s)[0] for s in stages(layout)] + [model_path(layout.name)[0]]
     for c in configs:
         for p in paths:
-            O.session(p, c)
+            session(p, c)
 
 
 def under(config, fn, *a, **kw):
     """A job running fn(*a, **kw) with the networks run as ``config``."""
     def job():
-        with O.using(config):
+        with using(config):
             return fn(*a, **kw)
     return job
 
@@ -78,9 +78,9 @@ def run(report: dict, args) -> None:
     report["pipeline_take"] = f"{T} frames, {raw.n_points} raw columns, production layout"
 
     repeats = int(getattr(args, "repeats", 2))
-    default = O.current()
-    warm([O.TODAY, default, *LEVERS.values()], layout)
-    jobs = {"today": under(O.TODAY, label_capture, raw, layout, per_frame=True),
+    default = current()
+    warm([TODAY, default, *LEVERS.values()], layout)
+    jobs = {"today": under(TODAY, label_capture, raw, layout, per_frame=True),
             "default": under(default, label_capture, raw, layout, per_frame=True)}
     jobs.update({k: under(c, label_capture, raw, layout, per_frame=True) for k, c in LEVERS.items()})
     per_frame = best_times(jobs, repeats)
@@ -88,7 +88,7 @@ def run(report: dict, args) -> None:
     report["label_per_frame_today_fps"] = T / per_frame.pop("today")
     report["label_per_frame_speedup"] = report["label_per_frame_fps"] / report["label_per_frame_today_fps"]
     report.update({f"label_per_frame_{k}_fps": T / s for k, s in per_frame.items()})
-    tracklets = best_times({"today": under(O.TODAY, label_capture, raw, layout, per_frame=False),
+    tracklets = best_times({"today": under(TODAY, label_capture, raw, layout, per_frame=False),
                             "default": under(default, label_capture, raw, layout, per_frame=False)}, repeats)
     report["label_fps"], report["label_today_fps"] = T / tracklets["default"], T / tracklets["today"]
     report["label_speedup"] = tracklets["today"] / tracklets["default"]
@@ -96,7 +96,7 @@ def run(report: dict, args) -> None:
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
     solved = solve_capture(markers, layout, EVAL_SOLVE)
-    solving = best_times({"today": under(O.TODAY, solve_capture, markers, layout, EVAL_SOLVE),
+    solving = best_times({"today": under(TODAY, solve_capture, markers, layout, EVAL_SOLVE),
                           "default": under(default, solve_capture, markers, layout, EVAL_SOLVE)}, repeats)
     report["solve_fps"], report["solve_today_fps"] = T / solving["default"], T / solving["today"]
     report["solve_speedup"] = solving["today"] / solving["default"]
