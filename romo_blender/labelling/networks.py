@@ -28,10 +28,10 @@ from typing import Optional
 
 import numpy as np
 
-from ..onnx_sessions import run as run_network, session as open_session
 from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
+from ..onnx_sessions import run as run_network, session as open_session
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)

@@ -23,7 +23,6 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from ..onnx_sessions import run as run_network, session as open_session
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import angle_deg, continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix
@@ -33,6 +32,7 @@ from ..body.subject import reference_subject
 from ..constants import MODEL_DIR, REFERENCE_RATE
 from ..errors import RomoError
 from ..io.capture import Capture
+from ..onnx_sessions import run as run_network, session as open_session
 from .flip_repair import find_spikes, limit_turns, repair_spikes, unobserved_joints
 from .gap_fill import FillReport, capture_markers, fill_markers, runs_of_missing
 from .hybrid_ik import skeleton_from_offsets, solve_ik

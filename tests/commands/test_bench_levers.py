@@ -24,3 +24,12 @@ def test_under_runs_with_its_config_and_restores(monkeypatch):
 def test_today_is_the_code_before_issue_21():
     assert O.TODAY == O.RunConfig(threads=0, spinning=True, batch=0, workers=1)
     assert O.TODAY not in LEVERS.values()
+
+
+def test_versus_today_rows():
+    from romo_blender.dev.benchmarks.pipeline import versus_today
+    seen, report = [], {}
+    cfg = O.RunConfig(threads=1, batch=8)
+    versus_today(report, "x", 100, 1, cfg, lambda k: seen.append((k, O.current())), 7, levers={"one": LEVERS["onnx_1thread"]})
+    assert set(report) == {"x_fps", "x_today_fps", "x_speedup", "x_one_fps"}
+    assert {c for _, c in seen} == {cfg, O.TODAY, LEVERS["onnx_1thread"]} and all(k == 7 for k, _ in seen)

@@ -64,6 +64,18 @@ def _take(args):
     return generate_take("production", n_frames=frames, seed=5, noise="production")
 
 
+def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, **kw):
+    """Rows ``<stage>_fps`` (fn(*a, **kw) with the networks run as ``config``),
+    ``<stage>_today_fps`` (as TODAY), ``<stage>_speedup`` and ``<stage>_<lever>_fps`` for
+    each of ``levers``, all timed in turn (best_times)."""
+    jobs = {"today": under(TODAY, fn, *a, **kw), "default": under(config, fn, *a, **kw)}
+    jobs.update({k: under(c, fn, *a, **kw) for k, c in (levers or {}).items()})
+    s = best_times(jobs, repeats)
+    report[f"{stage}_fps"], report[f"{stage}_today_fps"] = frames / s.pop("default"), frames / s.pop("today")
+    report[f"{stage}_speedup"] = report[f"{stage}_fps"] / report[f"{stage}_today_fps"]
+    report.update({f"{stage}_{k}_fps": frames / v for k, v in s.items()})
+
+
 def run(report: dict, args) -> None:
     from ...labelling.labelled_take import assemble
     from ...labelling.networks import label_capture
@@ -80,26 +92,14 @@ def run(report: dict, args) -> None:
     repeats = int(getattr(args, "repeats", 2))
     default = current()
     warm([TODAY, default, *LEVERS.values()], layout)
-    jobs = {"today": under(TODAY, label_capture, raw, layout, per_frame=True),
-            "default": under(default, label_capture, raw, layout, per_frame=True)}
-    jobs.update({k: under(c, label_capture, raw, layout, per_frame=True) for k, c in LEVERS.items()})
-    per_frame = best_times(jobs, repeats)
-    report["label_per_frame_fps"] = T / per_frame.pop("default")
-    report["label_per_frame_today_fps"] = T / per_frame.pop("today")
-    report["label_per_frame_speedup"] = report["label_per_frame_fps"] / report["label_per_frame_today_fps"]
-    report.update({f"label_per_frame_{k}_fps": T / s for k, s in per_frame.items()})
-    tracklets = best_times({"today": under(TODAY, label_capture, raw, layout, per_frame=False),
-                            "default": under(default, label_capture, raw, layout, per_frame=False)}, repeats)
-    report["label_fps"], report["label_today_fps"] = T / tracklets["default"], T / tracklets["today"]
-    report["label_speedup"] = tracklets["today"] / tracklets["default"]
+    versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
+                 levers=LEVERS)
+    versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False)
     result = label_capture(raw, layout, per_frame=False)
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
     solved = solve_capture(markers, layout, EVAL_SOLVE)
-    solving = best_times({"today": under(TODAY, solve_capture, markers, layout, EVAL_SOLVE),
-                          "default": under(default, solve_capture, markers, layout, EVAL_SOLVE)}, repeats)
-    report["solve_fps"], report["solve_today_fps"] = T / solving["default"], T / solving["today"]
-    report["solve_speedup"] = solving["today"] / solving["default"]
+    versus_today(report, "solve", T, repeats, default, solve_capture, markers, layout, EVAL_SOLVE)
     from ...solving.baseline import fit_take
     n = min(T, 240)  # the optimiser is slow: a slice, reported per frame
     X = solved.markers[:n]
