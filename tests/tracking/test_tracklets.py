@@ -326,6 +326,26 @@ def test_bench_tracklets_runs_small():
     assert out["tracklet_s"] > 0 and out["peak_mb"] > 0 and out["label_accuracy"] > 0.99
 
 
+def test_edge_threads_change_nothing(monkeypatch):
+    """Edge building on two threads (graph.THREADS) gives the same tracklets as on one."""
+    from romo_blender.tracking import graph
+    take = marker_take(600, 40, seed=3, feature_dim=16, with_confidences=False)
+    got = []
+    for threads in (1, 2):
+        monkeypatch.setattr(graph, "THREADS", threads)
+        trk = build_tracklets(take.positions, take.features, take.frame_rate, TrackletParams(motion=False))
+        got.append((trk.order, trk.starts))
+    assert all(np.array_equal(a, b) for a, b in zip(*got))
+
+
+def test_bench_tracklet_threads_rows():
+    import argparse
+    from romo_blender.dev.benchmarks.tracklets import run
+    report = {}
+    run(report, argparse.Namespace(tracklet_frames=300, repeats=1))
+    assert report["tracklet_1thread_s"] > 0 and report["tracklet_2threads_s"] > 0
+
+
 def test_cli_arguments_round_trip():
     import argparse
     from romo_blender.tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
@@ -409,3 +429,18 @@ def test_rigid_check_only_where_asked():
     on, _, tconf = label_tracklets(pos, None, conf, 120.0)
     assert np.all(on[50:] == np.arange(n)) and np.all(on[:40] == np.arange(n))
     assert np.all(tconf[50:, 4] >= 0.5)
+
+
+def test_node_argmax_of_float16_rows_is_the_float_argmax():
+    from romo_blender.tracking.votes import node_argmax
+    rng = np.random.default_rng(2)
+    conf = rng.random((500, 9)).astype(np.float16)
+    conf[:40] = 0  # ties: the first wins
+    conf[40:60, 3] = conf[40:60, 5] = 1
+    flat = rng.permutation(500)[:300]
+    want = conf[flat].astype(np.float32).argmax(1)
+    assert np.array_equal(node_argmax(conf, flat), want)
+    conf[7, :4] = -0.0  # a sign bit: the float order, not the bits'
+    conf[9, 2] = -0.5
+    assert np.array_equal(node_argmax(conf, flat), conf[flat].astype(np.float32).argmax(1))
+    assert np.array_equal(node_argmax(conf.astype(np.float32), flat), conf[flat].astype(np.float32).argmax(1))

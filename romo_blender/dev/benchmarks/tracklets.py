@@ -187,6 +187,7 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     generation included, so upper bounds. Timed without tracemalloc, which
     slows numpy-heavy code ~1.5x.
     """
+    from ...tracking.graph import flatten_nodes
     from ...tracking.tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
 
     params = params or TrackletParams()
@@ -199,9 +200,10 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
         conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
         inputs += conf.nbytes
     t0, c0 = time.perf_counter(), time.process_time()
+    nodes = flatten_nodes(take.positions)  # once, as label_tracklets does
     if conf is not None and params.motion:  # the motion pass's velocities come from the labels
-        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]))
-    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels)
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes)
+    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
     t1, c1 = time.perf_counter(), time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
            "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
@@ -226,10 +228,39 @@ if __name__ == "__main__":
     print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))
 
 
+def clustering_with_threads(take, conf, params, threads: int) -> float:
+    """Seconds of the clustering (as in bench_tracklets) with its edges built on ``threads``
+    threads (tracking.graph.THREADS), the module's setting restored after."""
+    from ...tracking import graph
+    from ...tracking.tracklets import build_tracklets, per_frame_labels
+    before, graph.THREADS = graph.THREADS, threads
+    try:
+        t = time.perf_counter()
+        nodes = graph.flatten_nodes(take.positions)
+        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes) if params.motion else None
+        build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
+        return time.perf_counter() - t
+    finally:
+        graph.THREADS = before
+
+
 def run(report: dict, args) -> None:
-    """bench stage: a 10-minute 120 Hz take with 90 points per frame."""
-    out = bench_tracklets(frames=int(getattr(args, "tracklet_frames", 72000)), points=90)
+    """bench stage: a 10-minute 120 Hz take with 90 points per frame; then its clustering
+    with the edges on one thread (today's path) and on two (tracking.graph.THREADS), alternating,
+    ``--repeats`` times each (the best of each kept)."""
+    from ...tracking.tracklets import TrackletParams
+    frames = int(getattr(args, "tracklet_frames", 72000))
+    out = bench_tracklets(frames=frames, points=90)
     report["tracklet_take"] = f"{out['frames']} frames x {out['points']} points"
-    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy"):
+    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy", "cluster_peak_mb"):
         if key in out:
             report[key if key.startswith("tracklet") else f"tracklet_{key}"] = out[key]
+    take = marker_take(frames, 90, seed=0, feature_dim=64, with_confidences=False, feature_dtype=np.float16)
+    conf = label_confidences(take.truth, 90, 0.15, np.random.default_rng(0), np.float16)
+    params = TrackletParams()
+    best = {}
+    for r in range(max(1, int(getattr(args, "repeats", 2)))):
+        for threads in ((1, 2) if r % 2 == 0 else (2, 1)):
+            s = clustering_with_threads(take, conf, params, threads)
+            best[threads] = min(best.get(threads, s), s)
+    report["tracklet_1thread_s"], report["tracklet_2threads_s"] = best[1], best[2]
