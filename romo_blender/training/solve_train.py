@@ -171,7 +171,8 @@ def fit_stats(model, b):
 
 
 def onnx_solver_state(path) -> dict:
-    """{parameter name: float32 array} of an exported solver (weights stored float16 are cast back)."""
+    """{parameter name: float32 array} of an exported solver (weights stored float16 are cast back,
+    a tensor the exporter stored once for two parameters given to both)."""
     import onnx
     from onnx import numpy_helper
     from ..errors import RomoError
@@ -183,6 +184,9 @@ def onnx_solver_state(path) -> dict:
     for init in model.graph.initializer:
         name = init.name[:-len("_fp16")] if init.name.endswith("_fp16") else init.name
         out[name] = numpy_helper.to_array(init).astype(np.float32)
+    for node in model.graph.node:  # the exporter keeps one copy of equal tensors, the others Identity
+        if node.op_type == "Identity" and node.input[0] in out:
+            out[node.output[0]] = out[node.input[0]]
     return out
 
 

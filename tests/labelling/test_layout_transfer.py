@@ -112,3 +112,17 @@ def test_absent_markers_leave_the_cloud_whole_frames_at_a_time():
     assert 0.4 < np.mean(gone > 0) < 0.6 and gone.max() <= 3  # half the frames, 1-3 markers each
     assert m2[:, 6:].all()  # only the given (body) markers go
     assert not p2[~m2].any() and np.array_equal(p2[m2], pts[m2])
+
+
+def test_train_solve_from_production_keeps_its_hand_solvers(tmp_path):
+    """production's solver stores the two hands' equal standardisation once (an Identity)."""
+    pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    from romo_blender.training import import_torch
+    import_torch(1)
+    from romo_blender.training.solve_train import train_solver
+    card = train_solver("frontwaist", 0.05, batch=32, out_dir=str(tmp_path / "m"), log=lambda *a, **k: None,
+                        eval_every=1.0, ckpt_dir=str(tmp_path / "ck"), body_frame="rigid", init_from="production")
+    parts = card["training"]["body"]["started_from"]["parts"]
+    assert set(parts) == {"body", "left_hand", "right_hand"} and parts["right_hand"]["new"] == []
+    assert sorted(parts["body"]["new"]) == ["LIEL", "LKNI", "MBWT", "MFWT", "RIEL", "RKNI"]
