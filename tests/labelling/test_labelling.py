@@ -343,3 +343,17 @@ def test_layout_mismatch_refused(tmp_path):
         L.load_model(PROD, "body", str(tmp_path))
     with pytest.raises(RomoError, match="no seg model"):
         L.load_model(PROD, "seg", str(tmp_path))
+
+
+@pytest.mark.parametrize("name", ["pig", "frontwaist"])
+def test_shipped_models_of_the_layouts_made_by_train_layout_label_their_takes(name):
+    """Their cards match their layouts (label order, stages) and the set labels a take of it."""
+    from romo_blender.body.layouts import available_layouts
+    from romo_blender.synth.takes import generate_take
+    assert name in available_layouts()
+    layout = load_layout(name)
+    take = generate_take(layout, n_frames=120, seed=2001, noise="production")  # a validation seed
+    r = L.label_capture(take.capture, layout, tracklet_params=L.tracklet_defaults(layout.name))
+    truth = take.truth["point_marker"]
+    present = truth >= 0
+    assert np.mean(r.labels[present] == truth[present]) > 0.95
