@@ -129,21 +129,6 @@ def run_set(args) -> int:
     return 0
 
 
-def _align_of(source):
-    """The canonical frame a --from layout's shipped alignment model was trained in, or None."""
-    import json
-    import os
-
-    from ..labelling.networks import model_paths
-    if not source or os.path.isdir(source):
-        return None
-    try:
-        with open(model_paths(source, "align")[1]) as fh:
-            return json.load(fh).get("align_target")
-    except (OSError, ValueError):
-        return None
-
-
 def run_label(args) -> int:
     from ..training import import_torch
     import_torch(args.threads)
@@ -167,7 +152,8 @@ def run_label(args) -> int:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
     from ..io.c3d_io import c3d_paths
     real = c3d_paths(args.real) if args.real else []
-    align = args.align or _align_of(args.init_from) or "heading"
+    from ..training.layout_set import source_recipe
+    align = args.align or source_recipe(args.init_from)[0]
     for s in wanted:
         train_stage(layout, s, args.minutes, batch=args.batch, lr=args.lr, seed=args.seed,
                     out_dir=args.out, ckpt_dir=args.checkpoints, fresh=args.fresh,

@@ -14,6 +14,17 @@ def write_card(card: dict, card_path: str, onnx_path: str) -> dict:
     return card
 
 
+def read_card(path) -> dict:
+    """A model card's contents, {} where there is none or it is not JSON (a start without a card
+    then takes the defaults)."""
+    try:
+        with open(path) as fh:
+            card = json.load(fh)
+    except (OSError, ValueError):
+        return {}
+    return card if isinstance(card, dict) else {}
+
+
 def eta(started: float, budget_s: float, now: float) -> str:
     """' ETA 21:07 (12.0 min left)': when a time-budgeted run ends, for its progress lines."""
     left = max(0.0, started + budget_s - now)

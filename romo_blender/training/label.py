@@ -8,7 +8,6 @@ earlier stage errs (heading off by a few degrees; ghosts go to the part of their
 marker, as the segmentation does with them).
 """
 
-import json
 import os
 import time
 
@@ -22,7 +21,7 @@ from ..labelling import networks as L
 from ..synth.motion import ACRO_KINDS, OPT_IN, opt_in_weights
 from ..synth.takes import MotionPool, noise_config, sample_frames
 from . import real_frames
-from .cards import eta, write_card
+from .cards import eta, read_card, write_card
 from .nets import AlignNet, LabelNet, SegNet, align_loss, label_loss
 
 CONFIGS = {
@@ -272,11 +271,7 @@ def start_from_onnx(model, layout, stage, source, local=True) -> dict:
                               {k: v.numpy() for k, v in model.state_dict().items()}, src_labels, new_labels, mapping)
         model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
         shared = T.describe(mapping, new_labels if new_labels is not None else layout.names)
-    try:
-        with open(card_path) as fh:
-            trained = json.load(fh).get("training", {})
-    except (OSError, ValueError):
-        trained = {}
+    trained = read_card(card_path).get("training", {})
     if isinstance(trained, str):  # older cards hold it as text
         trained = {}
     out = {"model": os.path.relpath(onnx_path, os.path.dirname(MODEL_DIR)),

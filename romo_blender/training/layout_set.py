@@ -8,12 +8,11 @@ Progress: one line per stage with the set's ETA, and each stage's own validation
 The set's wall clock and commands go into every card it wrote (``set``).
 """
 
-import json
 import time
 
 from ..body.layouts import load_layout
 from ..labelling import networks as L
-from .cards import eta, write_card
+from .cards import eta, read_card, write_card
 
 # budget shares: the body labeller has the most to learn (new and moved markers), the
 # alignment and segmentation least (they see the same bodies as the source's)
@@ -24,13 +23,7 @@ FINE_TUNE_LR, SCRATCH_LR = 3e-4, 1e-3
 def source_recipe(source):
     """(align target, tilt share, acro share) of the source's shipped labellers, so the new
     models train on what the started-from ones did; defaults without a source."""
-    if not source:
-        return "heading", 0.0, 0.0
-    try:
-        with open(L.model_paths(source, "align")[1]) as fh:
-            card = json.load(fh)
-    except (OSError, ValueError):
-        return "heading", 0.0, 0.0
+    card = read_card(L.model_paths(source, "align")[1]) if source else {}
     t = card.get("training", {}) if isinstance(card.get("training"), dict) else {}
     return card.get("align_target") or "heading", float(t.get("tilt_prob") or 0.0), float(t.get("acro_share") or 0.0)
 

@@ -25,15 +25,20 @@ def _matmul_before(producer, name, steps=3):
     return node if node is not None and node.op_type == "MatMul" else None
 
 
-def onnx_state(path, expected: dict) -> dict:
-    """{parameter name: numpy array} for the names and shapes in ``expected`` (a state_dict)."""
+def read_onnx(path):
+    """(the ONNX model, {initializer name: numpy array}), or a RomoError naming the file."""
     import onnx
     from onnx import numpy_helper
     try:
         model = onnx.load(path)
     except Exception as exc:  # a missing, cut or foreign file: onnx raises its own errors
         raise RomoError(f"cannot read the ONNX model ({exc})", path) from None
-    inits = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    return model, {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+
+
+def onnx_state(path, expected: dict) -> dict:
+    """{parameter name: numpy array} for the names and shapes in ``expected`` (a state_dict)."""
+    model, inits = read_onnx(path)
     producer = {o: n for n in model.graph.node for o in n.output}
     state = {k: v for k, v in inits.items() if k in expected}
     for node in model.graph.node:  # Add(MatMul(x, W^T), X.bias) -> X.weight

@@ -31,14 +31,9 @@ def add_parser(sub):
 
 def _body_frame_of(source):
     """The body frame of layout ``source``'s shipped solver (its card), or None."""
-    import json
-
     from ..solving.solve import model_path
-    try:
-        with open(model_path(source)[1]) as fh:
-            return json.load(fh).get("body_frame")
-    except (OSError, ValueError):
-        return None
+    from .cards import read_card
+    return read_card(model_path(source)[1]).get("body_frame")
 
 
 def run(args) -> int:

@@ -173,17 +173,9 @@ def fit_stats(model, b):
 def onnx_solver_state(path) -> dict:
     """{parameter name: float32 array} of an exported solver (weights stored float16 are cast back,
     a tensor the exporter stored once for two parameters given to both)."""
-    import onnx
-    from onnx import numpy_helper
-    from ..errors import RomoError
-    try:
-        model = onnx.load(path)
-    except Exception as exc:  # a missing, cut or foreign file: onnx raises its own errors
-        raise RomoError(f"cannot read the ONNX solver ({exc})", path) from None
-    out = {}
-    for init in model.graph.initializer:
-        name = init.name[:-len("_fp16")] if init.name.endswith("_fp16") else init.name
-        out[name] = numpy_helper.to_array(init).astype(np.float32)
+    from .onnx_init import read_onnx
+    model, inits = read_onnx(path)
+    out = {(n[:-len("_fp16")] if n.endswith("_fp16") else n): a.astype(np.float32) for n, a in inits.items()}
     for node in model.graph.node:  # the exporter keeps one copy of equal tensors, the others Identity
         if node.op_type == "Identity" and node.input[0] in out:
             out[node.output[0]] = out[node.input[0]]
