@@ -58,17 +58,24 @@ def test_train_label_from_another_layout_on_a_tiny_budget(tmp_path):
     assert card["metrics"]["validation"]["f1"] > 50
 
 
-def test_train_solve_from_another_layout_on_a_tiny_budget(tmp_path):
+# production's solver stores the two hands' equal standardisation once (an Identity): its hands
+# must come through too
+@pytest.mark.parametrize("layout,source,parts,new_body", [
+    ("pig", "cmu41", {"body"}, ["LTIB", "RTIB"]),
+    ("frontwaist", "production", {"body", "left_hand", "right_hand"}, ["LIEL", "LKNI", "MBWT", "MFWT", "RIEL", "RKNI"])])
+def test_train_solve_from_another_layout_on_a_tiny_budget(tmp_path, layout, source, parts, new_body):
     pytest.importorskip("torch")
     pytest.importorskip("onnx")
     from romo_blender.training import import_torch
     import_torch(1)
     from romo_blender.training.solve_train import train_solver
-    card = train_solver("pig", 0.05, batch=32, out_dir=str(tmp_path / "m"), log=lambda *a, **k: None,
-                        eval_every=1.0, ckpt_dir=str(tmp_path / "ck"), body_frame="rigid", init_from="cmu41")
+    card = train_solver(layout, 0.05, batch=32, out_dir=str(tmp_path / "m"), log=lambda *a, **k: None,
+                        eval_every=1.0, ckpt_dir=str(tmp_path / "ck"), body_frame="rigid", init_from=source)
     start = card["training"]["body"]["started_from"]
-    assert start["layout"] == "cmu41" and start["parts"]["body"]["new"] == ["LTIB", "RTIB"]
-    assert (tmp_path / "m" / "solve_pig.onnx").is_file()
+    assert start["layout"] == source and set(start["parts"]) == parts
+    assert sorted(start["parts"]["body"]["new"]) == new_body
+    assert all(start["parts"][p]["new"] == [] for p in parts - {"body"})
+    assert (tmp_path / "m" / f"solve_{layout}.onnx").is_file()
 
 
 def test_from_a_layout_without_models_is_refused():
@@ -112,17 +119,3 @@ def test_absent_markers_leave_the_cloud_whole_frames_at_a_time():
     assert 0.4 < np.mean(gone > 0) < 0.6 and gone.max() <= 3  # half the frames, 1-3 markers each
     assert m2[:, 6:].all()  # only the given (body) markers go
     assert not p2[~m2].any() and np.array_equal(p2[m2], pts[m2])
-
-
-def test_train_solve_from_production_keeps_its_hand_solvers(tmp_path):
-    """production's solver stores the two hands' equal standardisation once (an Identity)."""
-    pytest.importorskip("torch")
-    pytest.importorskip("onnx")
-    from romo_blender.training import import_torch
-    import_torch(1)
-    from romo_blender.training.solve_train import train_solver
-    card = train_solver("frontwaist", 0.05, batch=32, out_dir=str(tmp_path / "m"), log=lambda *a, **k: None,
-                        eval_every=1.0, ckpt_dir=str(tmp_path / "ck"), body_frame="rigid", init_from="production")
-    parts = card["training"]["body"]["started_from"]["parts"]
-    assert set(parts) == {"body", "left_hand", "right_hand"} and parts["right_hand"]["new"] == []
-    assert sorted(parts["body"]["new"]) == ["LIEL", "LKNI", "MBWT", "MFWT", "RIEL", "RKNI"]
