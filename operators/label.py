@@ -59,8 +59,9 @@ class LabelJob(JobOperator):
         self._take["romo_take_swaps"] = json.dumps([vars(s) for s in result.take_swaps])
         self._take["romo_take_swaps_shown"] = 0  # Next Problem shows them first
         for swap in result.take_swaps:
+            check = "Absent Check" if swap.kind == "absent" else "Take Check"
             self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "
-                                     "turn off Take Check to keep the labels)")
+                                     f"turn off {check} to keep the labels)")
         return message
 
 

@@ -11,6 +11,7 @@ from bpy.props import EnumProperty, StringProperty
 from ..romo_blender.constants import UNSURE
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling import label_edits
+from ..romo_blender.tracking.take_check import TakeSwap
 from .label_state import LabelState, active_state
 from .take_store import take_collection
 
@@ -154,7 +155,7 @@ class ROMO_OT_next_problem(bpy.types.Operator):
         seen = (state.labels == state.layout.names.index(swap["a"])).any(1)
         if seen.any():
             context.scene.frame_set(int(round(state.frames()[int(seen.argmax())])))
-        self.report({"WARNING"}, f"Take check: {swap['a']} and {swap['b']} were swapped for the whole take; "
+        self.report({"WARNING"}, f"Take-level check: {TakeSwap(**swap).message()}; "
                                  f"check them ({shown + 1} of {len(swaps)})")
         return True
 

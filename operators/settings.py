@@ -97,6 +97,11 @@ class StepSettings:
         description="After labelling, look for two labels swapped for the whole take (a thigh marker "
                     "taken for the knee, one left/right pair exchanged) against the layout's anatomy, "
                     "and swap them back; the report names every swap (Ctrl+Z undoes it)")
+    absent_check: BoolProperty(
+        name="Absent Check", default=_DEFAULTS.absent_check,
+        description="After labelling, give a label no point carries in the whole take (a reduced marker "
+                    "set) the points of a neighbouring label that fit its place better (a knee marker "
+                    "taken for the missing shank marker); the report names every move (Ctrl+Z undoes it)")
     take_check_threshold: FloatProperty(
         name="Swap Above", default=_DEFAULTS.take_check_threshold, min=0.05, max=1.0, subtype="FACTOR",
         description="Take check: how clearly (0-1) the take's marker distances must contradict the "
@@ -131,7 +136,8 @@ class StepSettings:
 
 # Names copied from the preferences into a scene by "Reset to Defaults".
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
-                     "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold")
+                     "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold",
+                     "absent_check")
 SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 

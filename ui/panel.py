@@ -95,6 +95,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         sub.prop(settings, "rigid_release")
         sub.prop(settings, "rigid_accept")
         col = self.layout.column(align=True)
+        col.prop(settings, "absent_check")
         col.prop(settings, "take_check")
         sub = col.column(align=True)
         sub.active = settings.take_check
@@ -126,9 +127,12 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
         swaps = take_swaps(context)
         if swaps:  # the take-level suspicions come first: each one moved every frame of two labels
             box = layout.box()
-            box.label(text="Take check swapped (whole take):", icon="ERROR")
+            box.label(text="Take-level checks (whole take):", icon="ERROR")
             for swap in swaps:
-                box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
+                if swap.get("kind") == "absent":  # b's points given to a, which no point carried
+                    box.label(text=f"{swap['b']} -> {swap['a']}  (absent label, fit {swap['agreement']:+.2f})")
+                else:
+                    box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
         layout.template_list("ROMO_UL_labels", "", settings, "label_items", settings, "label_index", rows=6)
         layout.operator("romo.next_problem", icon="FORWARD")
         col = layout.column(align=True)

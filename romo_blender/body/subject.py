@@ -45,10 +45,11 @@ def _turn(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
 
 def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
     """Per marker: 'mid' (middle of a limb bone), 'joint' (a knee, ankle or elbow marker, or a
-    body marker on the hand), 'wrist' (the wrist bar: the forearm's far end), 'torso', 'foot',
+    body marker on the hand; or named in placement.joint_markers), 'wrist' (the wrist bar: the forearm's far end), 'torso', 'foot',
     'head' or ''; and each marker's bone length (1 where there is no child joint)."""
     axes = bone_axes(skel)
     kinds, lengths = [], []
+    named_joint = set(layout.placement.get("joint_markers", ())) if layout.placement else set()
     for i, j in enumerate(layout.joints):
         name = JOINT_NAMES[j]
         base = name.replace("left_", "").replace("right_", "")
@@ -56,7 +57,9 @@ def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
         length = float(np.linalg.norm(skel.offsets[JOINT_NAMES.index(name.replace(base, child))])) if child else 1.0
         along = float(out[i] @ axes[j]) / length if child else 0.0
         lengths.append(length)
-        if child and 0.15 < along < 0.85:
+        if child and layout.names[i] in named_joint:  # at the joint though its offset says 0.8 of the bone
+            kinds.append("wrist" if base == "elbow" else "joint")
+        elif child and 0.15 < along < 0.85:
             kinds.append("mid")
         elif child:
             kinds.append("wrist" if base == "elbow" and along >= 0.85 else "joint" if along >= 0.85 else "")

@@ -502,8 +502,9 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
 def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None, layout=None) -> LabelResult:
     """A per-frame result relabelled through tracklets (its features and scores), as a
     new LabelResult; the per-frame one is left as it is (evaluation compares both).
-    With ``layout`` (and ``take_check`` on) labels swapped for the whole take against
-    the layout's anatomy are exchanged back (``take_swaps`` says which)."""
+    With ``layout``, labels no point carries take the points that fit them (``absent_check``)
+    and, with ``take_check`` on, labels swapped for the whole take against the layout's
+    anatomy are exchanged back (``take_swaps`` says what either did)."""
     from dataclasses import replace
 
     from ..tracking.tracklets import TrackletParams, label_tracklets
@@ -514,26 +515,46 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     lab, ids, tconf = label_tracklets(positions, result.features, result.scores, capture.frame_rate,
                                       params, fixes)
     swaps = []
+    if layout is not None and params.absent_check:
+        lab, moves = absent_checked(positions, lab, layout, fixes)
+        swaps += moves
     if layout is not None and params.take_check:
-        lab, swaps = take_checked(positions, lab, layout, params.take_check_threshold, fixes)
+        lab, more = take_checked(positions, lab, layout, params.take_check_threshold, fixes)
+        swaps += more
     return replace(result, labels=lab.astype(np.int32), tracklet_ids=ids, per_frame=False,
                    confidence=np.where(vis, tconf, np.nan).astype(np.float32), take_swaps=swaps)
+
+
+def _locked_labels(fixes, labels, n_markers):
+    """bool [M]: labels the artist gave or took away somewhere in the take (None: no fixes)."""
+    if fixes is None:
+        return None
+    from ..tracking.tracklets import fixes_array
+    from ..tracking.votes import FIX_NONE
+    fixed = fixes_array(fixes, labels.shape, n_markers)
+    has = fixed != FIX_NONE
+    locked = np.zeros(n_markers, bool)
+    locked[fixed[has & (fixed >= 0)]] = True
+    locked[labels[has & (labels >= 0)]] = True
+    return locked
 
 
 def take_checked(positions, labels, layout, threshold, fixes=None):
     """(labels, swaps) after the take-level anatomy check; labels the artist fixed stay."""
     from ..tracking.take_check import apply_permutation, find_take_swaps, template_for
-    locked = None
-    if fixes is not None:
-        from ..tracking.tracklets import fixes_array
-        from ..tracking.votes import FIX_NONE
-        fixed = fixes_array(fixes, labels.shape, layout.n_markers)
-        has = fixed != FIX_NONE
-        locked = np.zeros(layout.n_markers, bool)
-        locked[fixed[has & (fixed >= 0)]] = True  # a label the artist gave or took away
-        locked[labels[has & (labels >= 0)]] = True
+    locked = _locked_labels(fixes, labels, layout.n_markers)
     perm, swaps = find_take_swaps(positions, labels, template_for(layout), threshold, locked)
     return (apply_permutation(labels, perm) if swaps else labels), swaps
+
+
+def absent_checked(positions, labels, layout, fixes=None):
+    """(labels, moves) after giving labels no point carried to the points that fit them
+    (tracking.absent_labels); labels the artist fixed stay."""
+    from ..tracking.absent_labels import find_absent_moves, ranges_for
+    from ..tracking.take_check import apply_permutation, template_for
+    locked = _locked_labels(fixes, labels, layout.n_markers)
+    perm, moves = find_absent_moves(positions, labels, template_for(layout), ranges_for(layout), locked=locked)
+    return (apply_permutation(labels, perm) if moves else labels), moves
 
 
 def _confidence(scores, labels, vis):

@@ -21,7 +21,10 @@ The pass, per frame, over the labelled result:
    ``accept``; a released sample left unmatched gets its label back if that is
    still free, and so does one only just off its label (under MARGINAL x
    ``release``) that took another label while leaving its own to nobody. Locked
-   samples (user fixes) are never released or moved.
+   samples (user fixes) are never released or moved. Samples of a rare label (held
+   in under RARE_SHARE of the frames) are released too, take an open label they fit
+   within ``release``, and a rare label takes no open point: its pairs were learned
+   from those samples alone.
 """
 
 from dataclasses import dataclass
@@ -36,6 +39,11 @@ _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 
 _CHUNK = 4096  # frames per block of candidate costs
 MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
 MARGINAL = 1.5  # a miss under this many times ``release`` is weak evidence against a label
+# A label held in fewer frames than this share learned its pairs from its own few samples,
+# which therefore cannot contradict them: those samples are open to the other labels' pairs
+# (a shared running take's right elbow labelled as the absent upper-arm marker for its last
+# 22 frames, the elbow label empty there).
+RARE_SHARE = 0.05
 
 
 @dataclass
@@ -201,7 +209,10 @@ def _one_pass(pos, lab, N, params, vis, locked):
     miss = _partner_miss(X, a, b, d, pid, params.min_partners)
     t_l, p_l = np.nonzero(lab >= 0)
     l_l = lab[t_l, p_l]
-    bad = (miss[t_l, l_l] > params.release) & ~locked[t_l, p_l]  # NaN: too few partners, kept
+    held = _taken(lab, T, N)[:, :N].mean(0)
+    rare = (held > 0) & (held < RARE_SHARE)
+    # NaN miss: too few partners, kept
+    bad = ((miss[t_l, l_l] > params.release) | rare[l_l]) & ~locked[t_l, p_l]
     # Released samples: their labels and points are open again, the rest is sure.
     sure = X.copy()
     sure[t_l[bad], l_l[bad]] = np.nan
@@ -209,7 +220,7 @@ def _one_pass(pos, lab, N, params, vis, locked):
     point_open = vis & ~locked & (lab < 0)
     point_open[t_l[bad], p_l[bad]] = True
     cand_t, cand_p, cand_l, cand_c = [], [], [], []
-    usable = (~np.isnan(dist)).sum(1) >= params.min_partners  # labels with enough partners at all
+    usable = ((~np.isnan(dist)).sum(1) >= params.min_partners) & ~rare  # labels with enough trusted partners
     for s in range(0, T, _CHUNK):
         e = min(T, s + _CHUNK)
         ot, op = np.nonzero(point_open[s:e])
@@ -236,7 +247,10 @@ def _one_pass(pos, lab, N, params, vis, locked):
             alt[idx[col[few]] == lab[tt[few], pp[few]][:, None]] = np.nan
             ref[few] = alt
         c = _median_miss(pos[tt, pp], ref, dist[col], params.min_partners)
-        ok = c < params.accept
+        # a rare label's point has no pairs of its own to prefer: any fit a kept sample
+        # would pass (``release``) is better evidence
+        held_rare = rare[np.maximum(lab[tt, pp], 0)] & (lab[tt, pp] >= 0)
+        ok = c < np.where(held_rare, params.release, params.accept)
         cand_t.append(tt[ok]); cand_p.append(pp[ok]); cand_l.append(col[ok].astype(np.int32)); cand_c.append(c[ok])
     new = lab.copy()
     new[t_l[bad], p_l[bad]] = -1
@@ -256,7 +270,8 @@ def _one_pass(pos, lab, N, params, vis, locked):
     # take-off: the right wrist marker 1.1 cm off its partners, the left one 1.3 cm, and the
     # left one fitting the right wrist's partners within 4 mm by chance.)
     taken = _taken(new, T, N)
-    steal = (new[tr, pr] >= 0) & (new[tr, pr] != lr) & ~taken[tr, lr] & (miss[tr, lr] < MARGINAL * params.release)
+    steal = (new[tr, pr] >= 0) & (new[tr, pr] != lr) & ~taken[tr, lr] & (miss[tr, lr] < MARGINAL * params.release) \
+        & ~rare[lr]
     new[tr[steal], pr[steal]] = lr[steal]
     cost_out[tr[steal], pr[steal]] = np.nan
     # A released sample nothing better claimed keeps its label where that is still free.

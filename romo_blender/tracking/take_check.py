@@ -51,8 +51,13 @@ class TakeSwap:
     b: str
     agreement: float  # of the take with the template before the swap, -1..1
     votes: int
+    # "swap"; "absent": b's points given to a, which no point carried (absent_labels.py),
+    # agreement then the fit gained
+    kind: str = "swap"
 
     def message(self) -> str:
+        if self.kind == "absent":
+            return f"{self.b}'s points fit {self.a}, which no point carried: relabelled {self.a}"
         return f"{self.a} and {self.b} look swapped for the whole take: swapped"
 
 
@@ -165,6 +170,17 @@ def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
     with np.errstate(invalid="ignore", divide="ignore"):
         g = np.sum(w * np.sign(dt) * np.sign(np.nan_to_num(do)), 1) / w.sum(1)
     return np.where(votes >= MIN_VOTES, g, np.nan), votes
+
+
+def template_fit(d: np.ndarray, template: TakeTemplate, as_label: int) -> float:
+    """Mean |log ratio| of one label's points' median distances ``d`` [M] (NaN absent) to
+    the template subject's distances from ``as_label``, the take's size factored out (the
+    median ratio), over the body labels present; inf with none."""
+    ok = template.voters & np.isfinite(d) & (d > 0) & (template.distances[as_label] > 0)
+    if not ok.any():
+        return float("inf")
+    r = np.log(d[ok] / template.distances[as_label, ok])
+    return float(np.mean(np.abs(r - np.median(r))))
 
 
 def _contradiction(g: np.ndarray) -> float:

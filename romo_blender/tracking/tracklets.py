@@ -83,6 +83,9 @@ class TrackletParams:
         against the layout's anatomy (``take_check``; needs the layout, so it runs in
         ``labelling.through_tracklets``): a pair whose distance ordering contradicts
         the template by more than take_check_threshold (-1..1 agreement) is swapped.
+    absent_check: before that, a label no point carries for the whole take takes the
+        points of a neighbouring label that fit its place on the body clearly better
+        (``absent_labels``; a reduced set's knee marker labelled as its absent shank marker).
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -103,6 +106,9 @@ class TrackletParams:
     # LMT1/RMT1: body F1 99.94 -> 99.76) though it made none on the validation takes.
     take_check: bool = False
     take_check_threshold: float = TAKE_CHECK_THRESHOLD
+    # On by default: it acts only where a label is empty for the whole take (a reduced set),
+    # never on a full-set take.
+    absent_check: bool = True
 
     def check(self):
         if self.th_pos <= 0:
@@ -158,6 +164,9 @@ def add_tracklet_arguments(parser) -> None:
     parser.add_argument("--take-check", action=argparse.BooleanOptionalAction, default=None,
                         help="swap labels that contradict the layout's anatomy for the whole take "
                              "(default: the layout's, else off)")
+    parser.add_argument("--absent-check", action=argparse.BooleanOptionalAction, default=None,
+                        help="give a label no point carries for the whole take to the neighbouring "
+                             "label's points that fit it better (default: the layout's, else on)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
@@ -165,7 +174,7 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    for flag in ("motion", "rigid", "take_check"):
+    for flag in ("motion", "rigid", "take_check", "absent_check"):
         if getattr(args, flag) is not None:
             given[flag] = bool(getattr(args, flag))
     params = replace(base, **given)

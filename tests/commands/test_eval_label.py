@@ -69,6 +69,21 @@ def test_take_check_alone_on_true_labels_with_every_standard_swap():
     assert inj["restored"] >= 24, inj["missed"]
 
 
+def test_reduced_synthetic_sets_and_their_bad_names():
+    base = [sys.executable, "-m", "romo_blender", "eval", "label", "--synth", "--layout", "pig", "--seeds", "7",
+            "--frames", "120"]
+    if not os.path.isfile(os.path.join(ROOT, "models", "pig_body.onnx")):
+        pytest.skip("model pig_body.onnx not built")
+    proc = subprocess.run(base + ["--drop-markers", "RTIB,LTHI", "--json", "--confusions"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["drop_markers"] == "RTIB,LTHI"
+    assert all(c["true"] not in ("RTIB", "LTHI") for c in out["confusions"])  # no point of theirs is left
+    proc = subprocess.run(base + ["--drop-markers", "RTIB,NOPE"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and "NOPE not in layout pig" in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_a_take_in_other_names_evaluates_identically_through_alias(tmp_path, cmu41_models):
     from romo_blender.io.c3d_io import read_c3d, write_c3d
     plain = labelled_c3d(tmp_path / "plain.c3d", 8)

@@ -52,6 +52,18 @@ def test_swap_into_a_missing_label_and_a_null_point_are_mended():
     assert np.all(np.isfinite(cost[changed & (new >= 0)])) and np.nanmax(cost) < RigidParams().accept
 
 
+def test_a_rare_label_gives_its_points_to_the_label_they_fit():
+    # A label held in a few frames only (the absent upper-arm marker's label on the elbow's
+    # point for a take's last frames) learned its pairs from those samples alone: its points
+    # go to the label whose take-long pairs they fit, which is empty there.
+    pos, truth = take()
+    labels = truth.copy()
+    labels[192:, 3] = 8  # 8 of 200 frames, label 8 is never held elsewhere
+    new, changed, _ = rigid_relabel(pos, labels, 9)
+    np.testing.assert_array_equal(new, truth)
+    assert changed.sum() == 8
+
+
 def test_ghost_near_nothing_stays_null_and_sound_labels_stay():
     pos, truth = take()
     labels = truth.copy()

@@ -24,7 +24,7 @@ _PLACEMENT_RANGES = {"segment_span": (0.0, 1.0), "segment_around": (-180.0, 180.
                      "wrist_shift": (-0.5, 0.5), "wrist_width": (0.3, 2.0), "torso_shift": (-0.15, 0.15),
                      "foot_shift": (-0.1, 0.1), "pelvis_width": (0.5, 2.0), "pelvis_back_width": (0.5, 2.5),
                      "head_width": (0.5, 2.0)}
-_PLACEMENT_KEYS = {"probability", "mirrored", "mirror_probability", *_PLACEMENT_RANGES}
+_PLACEMENT_KEYS = {"probability", "mirrored", "mirror_probability", "joint_markers", *_PLACEMENT_RANGES}
 _MARKER_KEYS = {"name", "joint", "offset", "part", "stick", "radius"}
 
 
@@ -180,14 +180,16 @@ def _placement(table, path, marker_names=()) -> dict:
             if not lo_min <= lo <= hi <= hi_max:
                 raise RomoError(f"placement.{key} must satisfy {lo_min} <= low <= high <= {hi_max}, got {v}", path)
             out[key] = [lo, hi]
-    if "mirrored" in table:
-        names = table["mirrored"]
-        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-            raise RomoError("placement.mirrored must be a list of marker names", path)
-        unknown = [n for n in names if n not in marker_names]
-        if unknown:
-            raise RomoError(f"placement.mirrored: unknown marker(s) {unknown}", path)
-        out["mirrored"] = list(names)
+    for key in ("mirrored", "joint_markers"):
+        if key in table:
+            names = table[key]
+            if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+                raise RomoError(f"placement.{key} must be a list of marker names", path)
+            unknown = [n for n in names if n not in marker_names]
+            if unknown:
+                raise RomoError(f"placement.{key}: unknown marker(s) {unknown}", path)
+            out[key] = list(names)
+    if "mirrored" in out:
         out["mirror_probability"] = _probability(table, "mirror_probability", path)
     return out if len(out) > 1 else {}
 

@@ -50,6 +50,9 @@ def add_arguments(p):
                    help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
     p.add_argument("--hard-poses", type=float, default=0.0, metavar="SHARE",
                    help="share of the synthetic motion that is high kicks, crossed-leg turns, lying and static calibration poses (default 0)")
+    p.add_argument("--drop-markers", default=None, metavar="N|NAMES",
+                   help="reduced marker sets (--synth): N random body markers per take (drawn from its "
+                        "seed), or the named ones (comma list), absent for the whole take")
     p.add_argument("--per-frame", action="store_true", help="per-frame labels only (no tracklets)")
     p.add_argument("--compare", action="store_true",
                    help="rows per_frame, positions_only (lambda_fet 0), tracklets, tracklets_no_rigid and "
@@ -176,9 +179,14 @@ def load_cases(args):
         for seed in parse_seeds(args.seeds):
             take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
             take.capture.name = f"seed{seed}"
-            cases.append(Case(take.capture, take.truth["point_marker"].astype(np.int64)))
+            case = Case(take.capture, take.truth["point_marker"].astype(np.int64))
+            cases.append(dropped(case, layout, getattr(args, "drop_markers", None), seed))
+        drop = getattr(args, "drop_markers", None)
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
-                               **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {})}
+                               **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {}),
+                               **({"drop_markers": drop} if drop else {})}
+    if getattr(args, "drop_markers", None):
+        raise RomoError("--drop-markers makes reduced sets of synthetic takes: it goes with --synth")
     layout = load_layout(args.layout or "cmu41")
     cases, sources = [], []
     from ...body.label_match import read_alias_file
@@ -192,6 +200,27 @@ def load_cases(args):
     if len(sources) == 1:
         return layout, cases, sources[0]
     return layout, cases, {"source": "c3d", "takes": len(cases), "files": [s["source"] for s in sources]}
+
+
+def dropped(case: Case, layout, spec: Optional[str], seed: int) -> Case:
+    """The case with some body markers absent for the whole take (``--drop-markers``): ``spec``
+    a count (random body markers, drawn from the seed) or a comma list of names; None: as is."""
+    if not spec:
+        return case
+    body = [i for i, part in enumerate(layout.parts) if part == "body"]
+    if str(spec).strip().isdigit():
+        k = min(int(spec), len(body))
+        gone = np.random.default_rng([seed, 7919]).choice(body, size=k, replace=False)
+    else:
+        names = [n.strip() for n in str(spec).split(",") if n.strip()]
+        unknown = [n for n in names if n not in layout.names]
+        if unknown:
+            raise RomoError(f"--drop-markers: {', '.join(unknown)} not in layout {layout.name}")
+        gone = [layout.names.index(n) for n in names]
+    hit = np.isin(case.truth, gone)
+    case.capture.positions = np.where(hit[..., None], np.nan, case.capture.positions).astype(
+        case.capture.positions.dtype)
+    return replace(case, truth=np.where(hit, -2, case.truth))
 
 
 def c3d_case(path, layout, shuffle_seed, aliases=None, shared_only=False, up_axis="auto"):
