@@ -11,16 +11,19 @@ The check trusts the generator's subjects, not one template distance: labs put a
 marker anywhere along the bone, so one subject's RTIB-RANK distance says little. Over
 many generated subjects (``body.subject.sample_subject``: sizes, proportions, every lab
 placement the layout's [placement] allows) each pair of markers on one segment, which
-keeps its distance in any pose, gets the range of distances those subjects show. A
-label's points are implausible as that label by how far their median distances to its
-segment partners fall outside those ranges (mean metres, 0 inside). Label b's points
-go to an empty neighbouring label a where they are implausible as b by more than
-``margin`` and not as a (within OK_MISS, or a has no partner present to say), and where
-their distances to every body label fit a's place in the template subject better than
-b's (size factored out; a wrong partner label cannot make a heel marker a toe marker);
-of several such a, the one whose place fits best. On a full-set take no
-label is empty and the check does nothing, which is why it is on by default where the
-take check is not.
+keeps its distance in any pose, gets the range of distances those subjects show.
+
+Label b's points go to an empty neighbouring label a (near in the template, or b's
+left/right counterpart) where
+- b is carried in at least STEADY_SHARE of the frames, and so is every partner that
+  testifies (a label the networks gave a few frames is no witness);
+- their median distances to b's segment partners fall outside those ranges by more than
+  ``margin`` (mean metres; less than FAR_M: farther, they are a ghost, not a marker);
+- they fall within OK_MISS of a's ranges, or a has no partner present to say;
+- their distances to every body label fit a's place in the template subject better than
+  b's (size factored out: a wrong partner label cannot make a heel marker a toe marker).
+Of several such a, the one whose place fits best. On a full-set take no label is empty
+and the check does nothing, which is why it is on by default where the take check is not.
 """
 
 from typing import List, Optional
@@ -36,6 +39,7 @@ MARGIN = 0.04  # metres outside its ranges (mean) that make a label's points imp
 OK_MISS = 0.02  # the points must fit the empty label this well (where it has partners)
 FAR_M = 0.3  # points this far outside are a ghost under a label, not a neighbour's marker
 EMPTY_SHARE = 0.01  # a label carried in fewer sampled frames than this is empty
+STEADY_SHARE = 0.5  # labels carried in at least this share of the frames move and witness
 MAX_MOVES = 8
 SUBJECTS = 300  # generated subjects behind the ranges (0.3 s)
 RANGE_SEED = 770000  # far from the training, validation and held-out seeds
@@ -102,11 +106,12 @@ def find_absent_moves(positions, labels, template: TakeTemplate, ranges: PairRan
     for _ in range(MAX_MOVES):
         med = median[np.ix_(perm, perm)]
         have = carried[perm] >= EMPTY_SHARE
+        steady = carried[perm] >= STEADY_SHARE
         best = None  # (misfit as a, template fit as a, a, b, gain, partners)
         for a, b in pairs:
-            if have[a] or not have[b] or (locked is not None and (locked[a] or locked[b])):
+            if have[a] or not steady[b] or (locked is not None and (locked[a] or locked[b])):
                 continue
-            d = med[b].copy()
+            d = np.where(steady, med[b], np.nan)  # a label seen in few frames is no witness
             d[[a, b]] = np.nan
             as_b, votes_b = ranges.misfit(d, b)
             if not margin < as_b < FAR_M:  # plausible as b (or nothing to say), or no marker at all
