@@ -28,6 +28,8 @@ import numpy as np
 from ..constants import REFERENCE_RATE
 from ..errors import RomoError
 from .graph import FeatureCosine, Nodes, chain_ids, flatten_nodes, link_chains
+from . import rigid_check
+from .rare_labels import join_rare_tracklets
 from .rigid_check import RigidParams, rigid_relabel
 from .take_check import THRESHOLD as TAKE_CHECK_THRESHOLD
 from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores, resolve_conflicts, split_cuts,
@@ -354,5 +356,8 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     ids = np.full(T * P, -1, np.int32)
     ids[flat] = trk
     if params.rigid:
+        # a rare label's tracklet that runs on into another label's path first (rare_labels.py)
+        labels = join_rare_tracklets(positions, labels.reshape(T, P), ids.reshape(T, P), null, rigid_check.RARE_SHARE,
+                                     locked=(fixes != FIX_NONE).reshape(T, P))[0].ravel()
         labels, out_conf = _rigid_check(positions, labels, out_conf, null, params, fixes)
     return labels.reshape(T, P), ids.reshape(T, P), out_conf.reshape(T, P)
