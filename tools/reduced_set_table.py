@@ -3,8 +3,9 @@ check's rare-label rule, on synthetic takes with N random body markers absent fo
 
     python tools/reduced_set_table.py --layout pig --seeds 9000-9019 [--drops 0,4,8] [--json OUT.json]
 
-One network pass per drop count; the four rows differ only after the tracklets. ``rare off``
-sets ``rigid_check.RARE_SHARE`` to 0 (the rigid check before the rule), which no CLI flag does.
+One network pass per drop count; the rows differ only after the tracklets. ``rare off`` sets
+``rigid_check.RARE_SHARE`` and ``rare_labels.MINOR_SHARE`` to 0 (the rigid check and tracklets
+before the rare-label rules), which no CLI flag does.
 """
 
 import argparse
@@ -18,10 +19,10 @@ sys.path.insert(0, ROOT)
 
 from romo_blender.dev.evaluation import label as ev  # noqa: E402
 from romo_blender.labelling.networks import through_tracklets, tracklet_defaults  # noqa: E402
-from romo_blender.tracking import rigid_check  # noqa: E402
+from romo_blender.tracking import rare_labels, rigid_check  # noqa: E402
 
-VARIANTS = (("rare off, absent check off", 0.0, False), ("rare on, absent check off", rigid_check.RARE_SHARE, False),
-            ("rare on, absent check on (default)", rigid_check.RARE_SHARE, True))
+VARIANTS = (("rare off, absent check off", False, False), ("rare on, absent check off", True, False),
+            ("rare on, absent check on (default)", True, True))
 
 
 def run(argv):
@@ -35,15 +36,15 @@ def run(argv):
     args = p.parse_args(argv)
     parser = argparse.ArgumentParser()
     ev.add_arguments(parser)
-    rows, rare = [], rigid_check.RARE_SHARE
+    rows, rare, minor = [], rigid_check.RARE_SHARE, rare_labels.MINOR_SHARE
     try:
         for drop in args.drops.split(","):
             eval_args = ["--synth", "--layout", args.layout, "--seeds", args.seeds, "--frames", str(args.frames)]
             layout, cases, _ = ev.load_cases(parser.parse_args(eval_args + (["--drop-markers", drop] if drop != "0" else [])))
             results, _ = ev.label_cases(cases, layout, model_dir=args.models)
             base = tracklet_defaults(layout, args.models)
-            for name, share, absent in VARIANTS:
-                rigid_check.RARE_SHARE = share
+            for name, on, absent in VARIANTS:
+                rigid_check.RARE_SHARE, rare_labels.MINOR_SHARE = (rare, minor) if on else (0.0, 0.0)
                 rel = [through_tracklets(c.capture, r, replace(base, absent_check=absent), layout=layout)
                        for c, r in zip(cases, results)]
                 s = ev.score(cases, [r.labels for r in rel], layout)
@@ -52,7 +53,7 @@ def run(argv):
                              "moves": [f"{ev._name(c, i)}: {m.message()}" for i, (c, r) in enumerate(zip(cases, rel))
                                        for m in r.take_swaps]})
     finally:
-        rigid_check.RARE_SHARE = rare
+        rigid_check.RARE_SHARE, rare_labels.MINOR_SHARE = rare, minor
     print(f"| {args.layout} seeds {args.seeds}, absent markers | variant | body F1 | hand F1 | moves |")
     print("|---|---|---|---|---|")
     for r in rows:

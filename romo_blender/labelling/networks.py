@@ -512,8 +512,9 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     pos = np.asarray(capture.positions, dtype=np.float32)
     vis = np.isfinite(pos).all(2)
     positions = np.where(vis[..., None], pos, np.nan)
+    body = None if layout is None else np.array([p == "body" for p in layout.parts])
     lab, ids, tconf = label_tracklets(positions, result.features, result.scores, capture.frame_rate,
-                                      params, fixes)
+                                      params, fixes, joinable=body)
     swaps = []
     if layout is not None and params.absent_check:
         lab, moves = absent_checked(positions, lab, layout, fixes)

@@ -35,7 +35,7 @@ from .take_check import TakeSwap, TakeTemplate, _median_distances, template_fit
 
 # Chosen on validation takes (synthetic seeds 2000-2019 with whole-take reduced sets, the
 # clean ones unchanged): see the README's take-level checks paragraph.
-MARGIN = 0.04  # metres outside its ranges (mean) that make a label's points implausible
+MARGIN = 0.06  # metres outside its ranges (mean) that make a label's points implausible
 OK_MISS = 0.02  # the points must fit the empty label this well (where it has partners)
 FAR_M = 0.3  # points this far outside are a ghost under a label, not a neighbour's marker
 EMPTY_SHARE = 0.01  # a label carried in fewer sampled frames than this is empty

@@ -1,14 +1,16 @@
-"""Tracklets of a rare label joined to the labelled path they continue.
+"""Tracklets of a minor label joined to the steady label's path they continue.
 
-A label held in under ``rigid_check.RARE_SHARE`` of a take's frames is seldom right for a
-whole tracklet: on a shared running take (a reduced Plug-in Gait set, no shank markers)
-the RKNE point was labelled RTIB, a marker the lab never placed, for its first 35 frames
-and RKNE from there on; the tracklets were cut where the per-frame labels changed. Such a
-tracklet whose path runs on, in the next frame past either end, into a sample of a label
-that is not rare and not held anywhere in the tracklet's frames takes that label: one
-marker's trajectory, one label. "Runs on": that sample lies within CONTINUE_M of where
-constant velocity from the tracklet's last two samples puts it (1.9 mm at the running
-take's join; neighbouring markers are centimetres apart).
+A label held in under MINOR_SHARE of a take's frames is seldom right for a tracklet that
+runs on into another label's path: on a shared running take (a reduced Plug-in Gait set,
+no shank markers) the RKNE point was labelled RTIB, a marker the lab never placed, for its
+first 35 frames and RKNE from there on; on a shared static calibration a wrist marker was
+the absent forearm marker for 26 of 94 frames. The tracklets were cut where the per-frame
+labels changed. Such a tracklet whose path runs on, in the next frame past either end,
+into a sample of a steady label (held in at least MINOR_SHARE of the frames) that is not
+held anywhere in the tracklet's frames takes that label: one marker's trajectory, one
+label. "Runs on": that sample lies within CONTINUE_M of where constant velocity from the
+tracklet's last two samples puts it (1.9 mm at the running take's join; neighbouring body
+markers are centimetres apart).
 """
 
 from typing import Optional, Tuple
@@ -16,6 +18,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 CONTINUE_M = 0.01
+MINOR_SHARE = 0.5  # chosen on validation takes (README, reduced sets)
 
 
 def _held_share(labels: np.ndarray, n_labels: int) -> np.ndarray:
@@ -47,19 +50,23 @@ def _continuation(positions, out, rows, cols, end: int, step: int, usable) -> Tu
     return float(miss[k]), int(out[nxt, cand[k]])
 
 
-def join_rare_tracklets(positions: np.ndarray, labels: np.ndarray, ids: np.ndarray, n_labels: int,
-                        rare_share: float, locked: Optional[np.ndarray] = None) -> Tuple[np.ndarray, int]:
+def join_minor_tracklets(positions: np.ndarray, labels: np.ndarray, ids: np.ndarray, n_labels: int,
+                         minor_share: float = MINOR_SHARE, locked: Optional[np.ndarray] = None,
+                         joinable: Optional[np.ndarray] = None) -> Tuple[np.ndarray, int]:
     """(labels int32 [T, P], tracklets joined). positions [T, P, 3] NaN absent, labels [T, P]
     (-1 none), ids [T, P] tracklet ids (-1 none); ``locked`` bool [T, P] user fixes: a
-    tracklet holding one is left as it is."""
+    tracklet holding one is left as it is; ``joinable`` bool [n_labels]: the labels that may
+    join or be joined (None: all)."""
     labels = np.asarray(labels, np.int32)
     out = labels.copy()
     held = _held_share(labels, n_labels)
-    rare = (held > 0) & (held < rare_share)
-    if not rare.any():
+    minor = (held > 0) & (held < minor_share)
+    if joinable is not None:
+        minor &= np.asarray(joinable, bool)
+    if not minor.any():
         return out, 0
     sel = (labels >= 0) & (ids >= 0)
-    sel[sel] = rare[labels[sel]]
+    sel[sel] = minor[labels[sel]]
     t, p = np.nonzero(sel)
     if len(t) == 0:
         return out, 0
@@ -67,7 +74,9 @@ def join_rare_tracklets(positions: np.ndarray, labels: np.ndarray, ids: np.ndarr
     order = np.lexsort((t, k))
     t, p, k = t[order], p[order], k[order]
     bounds = np.flatnonzero(np.r_[True, k[1:] != k[:-1], True])
-    usable = ~rare
+    usable = held >= minor_share  # steady labels only take a path over
+    if joinable is not None:
+        usable &= np.asarray(joinable, bool)
     joined = 0
     for a, b in zip(bounds[:-1], bounds[1:]):
         rows, cols = t[a:b], p[a:b]

@@ -28,8 +28,7 @@ import numpy as np
 from ..constants import REFERENCE_RATE
 from ..errors import RomoError
 from .graph import FeatureCosine, Nodes, chain_ids, flatten_nodes, link_chains
-from . import rigid_check
-from .rare_labels import join_rare_tracklets
+from . import rare_labels
 from .rigid_check import RigidParams, rigid_relabel
 from .take_check import THRESHOLD as TAKE_CHECK_THRESHOLD
 from .votes import (FIX_NONE, apply_cuts, fix_cuts, node_argmax, normalised_scores, resolve_conflicts, split_cuts,
@@ -291,7 +290,7 @@ def _rigid_check(positions, labels, conf, n_labels, params, fixes):
 def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
                     confidences: np.ndarray, frame_rate: float,
                     params: Optional[TrackletParams] = None, fixes: Fixes = None,
-                    tracklets: Optional[Tracklets] = None
+                    tracklets: Optional[Tracklets] = None, joinable: Optional[np.ndarray] = None
                     ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Label a take through its tracklets.
 
@@ -300,7 +299,10 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     -1 = null, FIX_NONE = not fixed); fixes at absent samples are ignored. A
     tracklet holding different fixes is cut between them, where the per-frame
     labels agree best with the two fixes. ``tracklets`` reuses an earlier
-    ``build_tracklets`` result (same positions, features and params).
+    ``build_tracklets`` result (same positions, features and params). ``joinable``: bool
+    [N], the labels whose minor tracklets may join a steady label's path (rare_labels.py;
+    the layout's body markers: finger markers a centimetre apart continue each other's
+    paths by chance); None: all.
 
     Returns labels int32 [T, P] (0..N-1, -1 null or absent), tracklet ids
     int32 [T, P] (-1 absent) and tracklet_conf float32 [T, P]: the tracklet's
@@ -356,8 +358,9 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     ids = np.full(T * P, -1, np.int32)
     ids[flat] = trk
     if params.rigid:
-        # a rare label's tracklet that runs on into another label's path first (rare_labels.py)
-        labels = join_rare_tracklets(positions, labels.reshape(T, P), ids.reshape(T, P), null, rigid_check.RARE_SHARE,
-                                     locked=(fixes != FIX_NONE).reshape(T, P))[0].ravel()
+        # a minor label's tracklet that runs on into a steady label's path first (rare_labels.py)
+        labels = rare_labels.join_minor_tracklets(positions, labels.reshape(T, P), ids.reshape(T, P), null,
+                                                  rare_labels.MINOR_SHARE, joinable=joinable,
+                                                  locked=(fixes != FIX_NONE).reshape(T, P))[0].ravel()
         labels, out_conf = _rigid_check(positions, labels, out_conf, null, params, fixes)
     return labels.reshape(T, P), ids.reshape(T, P), out_conf.reshape(T, P)

@@ -1,8 +1,8 @@
-"""A rare label's tracklet joined to the labelled path it runs on into."""
+"""A minor label's tracklet joined to the steady label's path it runs on into."""
 
 import numpy as np
 
-from romo_blender.tracking.rare_labels import join_rare_tracklets
+from romo_blender.tracking.rare_labels import join_minor_tracklets
 
 
 def two_markers(frames=300):
@@ -15,36 +15,40 @@ def two_markers(frames=300):
     return pos, labels, ids
 
 
-def test_rare_start_of_a_path_takes_the_label_it_runs_on_into():
+def minor_start(frames=120):
+    """Label 0's path labelled 2 (of 4 labels; 2 and 3 never held otherwise) for its first
+    ``frames`` of 300, as its own tracklet (where a split cut the path)."""
     pos, truth, ids = two_markers()
     labels = truth.copy()
-    labels[:10, 0] = 2  # label 2 (4 labels: 2 and 3 never held otherwise) for 10 of 300 frames
-    ids[:10, 0] = 5  # its own tracklet, as where a split cut the path
-    new, joined = join_rare_tracklets(pos, labels, ids, 4, 0.05)
+    labels[:frames, 0] = 2
+    ids[:frames, 0] = 5
+    return pos, truth, labels, ids
+
+
+def test_minor_start_of_a_path_takes_the_label_it_runs_on_into():
+    pos, truth, labels, ids = minor_start()
+    new, joined = join_minor_tracklets(pos, labels, ids, 4, 0.5)
     assert joined == 1
     np.testing.assert_array_equal(new, truth)
 
 
-def test_a_path_that_does_not_run_on_a_held_label_and_a_fix_stay():
-    pos, truth, ids = two_markers()
-    labels = truth.copy()
-    labels[:10, 0] = 2
-    ids[:10, 0] = 5
+def test_a_path_that_does_not_run_on_a_held_label_a_fix_and_a_steady_label_stay():
+    pos, truth, labels, ids = minor_start()
     far = pos.copy()
-    far[:10, 0] += [0, 0, 0.05]  # 5 cm off where label 0's path continues: another marker
-    assert join_rare_tracklets(far, labels, ids, 4, 0.05)[1] == 0
+    far[:120, 0] += [0, 0, 0.05]  # 5 cm off where label 0's path continues: another marker
+    assert join_minor_tracklets(far, labels, ids, 4, 0.5)[1] == 0
     held = labels.copy()
     held[3, 1] = 0  # label 0 held elsewhere in the tracklet's frames
-    assert join_rare_tracklets(pos, held, ids, 4, 0.05)[1] == 0
+    assert join_minor_tracklets(pos, held, ids, 4, 0.5)[1] == 0
     locked = np.zeros(labels.shape, bool)
     locked[4, 0] = True  # the artist fixed one of its samples
-    assert join_rare_tracklets(pos, labels, ids, 4, 0.05, locked=locked)[1] == 0
-    assert join_rare_tracklets(pos, labels, ids, 4, 0.02)[1] == 0  # 10 of 300 frames is not rare under 2 %
+    assert join_minor_tracklets(pos, labels, ids, 4, 0.5, locked=locked)[1] == 0
+    assert join_minor_tracklets(pos, labels, ids, 4, 0.3)[1] == 0  # 120 of 300 frames is not minor under 30 %
 
 
-def test_no_rare_labels_and_empty_takes():
+def test_no_minor_labels_and_empty_takes():
     pos, truth, ids = two_markers()
-    new, joined = join_rare_tracklets(pos, truth, ids, 2, 0.05)
+    new, joined = join_minor_tracklets(pos, truth, ids, 2, 0.5)
     assert joined == 0 and (new == truth).all()
-    new, joined = join_rare_tracklets(pos[:0], truth[:0], ids[:0], 2, 0.05)
+    new, joined = join_minor_tracklets(pos[:0], truth[:0], ids[:0], 2, 0.5)
     assert joined == 0 and new.shape == (0, 2)
