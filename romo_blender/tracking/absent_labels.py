@@ -84,24 +84,28 @@ def ranges_for(layout) -> PairRanges:
     return _RANGES[key]
 
 
-def find_absent_moves(positions, labels, template: TakeTemplate, ranges: PairRanges,
+def find_absent_moves(positions, labels, template: TakeTemplate, ranges,
                       margin: float = MARGIN, locked: Optional[np.ndarray] = None):
     """(permutation [M]: label a's points are those labelled perm[a], moves made).
 
-    positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none; ``locked`` bool [M]
-    labels the artist fixed, never moved. Candidates: an empty body label a and a present one
+    positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none; ``ranges`` PairRanges
+    or a function making them; ``locked`` bool [M] labels the artist fixed, never moved. Candidates: an empty body label a and a present one
     b near it in the template (``template.pairs``, counterparts included). The best move is
     made, then the candidates are scored again (b is empty now and may take another label's
     points)."""
     M = len(template.names)
     labels = np.asarray(labels)
-    median = _median_distances(np.asarray(positions, np.float32), labels, M)
     T = labels.shape[0]
     rows = np.unique(np.linspace(0, T - 1, min(T, 600)).astype(int))
     lab = labels[rows]
     carried = np.array([(lab == m).any(1).mean() for m in range(M)]) if len(rows) else np.zeros(M)
     perm = np.arange(M)
     moves: List[TakeSwap] = []
+    if not (template.voters & (carried < EMPTY_SHARE)).any():  # a full set: nothing to do
+        return perm, moves
+    if callable(ranges):  # built only for a take that needs them (0.3 s)
+        ranges = ranges()
+    median = _median_distances(np.asarray(positions, np.float32), labels, M)
     pairs = [(a, b) for a, b in template.pairs] + [(b, a) for a, b in template.pairs]
     for _ in range(MAX_MOVES):
         med = median[np.ix_(perm, perm)]
