@@ -118,7 +118,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
         "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
         **labelling_summary(take),
         "take_swaps": [vars(s) for s in result.take_swaps],  # the take check's whole-take swaps
-        "warnings": take_warnings(path, raw, result.take_swaps),
+        "warnings": take_warnings(path, raw, result.take_swaps, layout),
     }
     if res is not None:
         from ..io.bvh_write import write_bvh

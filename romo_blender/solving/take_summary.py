@@ -1,12 +1,15 @@
 """A take's numbers for its report, the same from ``process`` and from the sidebar: how
 much the labelling found, what the solve filled, flipped and left out, and the warnings."""
 
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 
 from ..labelling.labelled_take import LabelledTake
 from .solve import SolveResult, flip_frames, marker_residuals
+
+HINT_SHARE = 0.6  # the other layout shares this much of the names (found / all names)...
+HINT_MARGIN = 0.2  # ...and this much more than the chosen one
 
 
 def labelling_summary(take: LabelledTake) -> dict:
@@ -33,10 +36,30 @@ def solve_summary(res: SolveResult, layout) -> dict:
     }
 
 
-def take_warnings(source: str, capture, take_swaps) -> List[str]:
-    """The report's warning lines: each whole-take swap the take check made (take_check.TakeSwap)
-    and a file holding fewer frames than its header declares."""
+def take_warnings(source: str, capture, take_swaps, layout=None) -> List[str]:
+    """The report's warning lines: each whole-take move the take-level checks made
+    (take_check.TakeSwap), a file holding fewer frames than its header declares, and, with
+    ``layout``, a file whose own labels are another shipped layout's."""
     lines = [f"{source}: {s.message()}" for s in take_swaps]
     if capture.truncated:
         lines.append(f"{source}: {capture.truncation_note()}; processed what is there")
+    hint = layout_hint(capture.labels, layout) if layout is not None else None
+    if hint:
+        lines.append(f"{source}: {hint}")
     return lines
+
+
+def layout_hint(labels, layout) -> Optional[str]:
+    """A line where the file's labels are clearly another shipped layout's than ``layout``
+    (a labelled Plug-in Gait take labelled again as production), else None. Raw captures'
+    unnamed points match no layout and say nothing."""
+    from ..body.label_match import closest_layout, match_labels
+    best = closest_layout(labels)
+    if best.layout.name == layout.name or best.share < HINT_SHARE:
+        return None
+    ours = match_labels(labels, layout)
+    if best.share < ours.share + HINT_MARGIN:
+        return None
+    return (f"the file's labels are layout {best.layout.name}'s ({len(best.found)} of its "
+            f"{best.layout.n_markers} markers), labelled here as {layout.name} ({len(ours.found)} of "
+            f"{layout.n_markers}): choose layout {best.layout.name} (--layout {best.layout.name})")
