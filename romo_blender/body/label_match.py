@@ -15,9 +15,12 @@ SHOWN = 8  # names listed in a message before "..."
 
 
 def marker_name(label: str, layout: Layout, extra: Optional[Dict[str, str]] = None) -> Optional[str]:
-    """The layout's marker a file label stands for, or None."""
+    """The layout's marker a file label stands for, or None; a label in other letter case
+    (``lkne``, which some labs write) stands for the marker of that name."""
     name = (extra or {}).get(label) or layout.aliases.get(label, label)
-    return name if name in layout.names else None
+    if name in layout.names:
+        return name
+    return {n.upper(): n for n in layout.names}.get(str(name).upper())
 
 
 def read_alias_file(path, layout) -> Dict[str, str]:

@@ -61,3 +61,9 @@ def test_solve_reads_a_capture_in_alias_names():
     with pytest.raises(RomoError, match="closest to layout cmu41"):
         capture_markers(Capture(positions=pos[:, :3], labels=["LHEE", "RBAC", "LFIN"], frame_rate=120.0),
                         "production")
+
+
+def test_labels_in_other_letter_case_are_the_layouts_markers():
+    m = match_labels([n.lower() for n in PIG], "pig")
+    assert len(m.found) == 35 and m.foreign == [] and "LKNE" in m.found
+    assert match_labels(["Lkne", "*3"], "pig").found == ["LKNE"]
