@@ -31,7 +31,8 @@ from typing import List, Optional
 import numpy as np
 
 from ..body.subject import sample_subject
-from .take_check import TakeSwap, TakeTemplate, _median_distances, template_fit
+from .rigid_check import held_share
+from .take_check import SAMPLE_FRAMES, TakeSwap, TakeTemplate, _median_distances, template_fit
 
 # Chosen on validation takes (synthetic seeds 2000-2019 with whole-take reduced sets, the
 # clean ones unchanged): see the README's take-level checks paragraph.
@@ -96,9 +97,8 @@ def find_absent_moves(positions, labels, template: TakeTemplate, ranges,
     M = len(template.names)
     labels = np.asarray(labels)
     T = labels.shape[0]
-    rows = np.unique(np.linspace(0, T - 1, min(T, 600)).astype(int))
-    lab = labels[rows]
-    carried = np.array([(lab == m).any(1).mean() for m in range(M)]) if len(rows) else np.zeros(M)
+    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
+    carried = held_share(labels[rows], M)  # over the frames the median distances sample
     perm = np.arange(M)
     moves: List[TakeSwap] = []
     if not (template.voters & (carried < EMPTY_SHARE)).any():  # a full set: nothing to do

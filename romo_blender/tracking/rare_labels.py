@@ -17,17 +17,10 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from .rigid_check import held_share
+
 CONTINUE_M = 0.01
 MINOR_SHARE = 0.5  # chosen on validation takes (README, reduced sets)
-
-
-def _held_share(labels: np.ndarray, n_labels: int) -> np.ndarray:
-    """Share of frames in which each label is held, [n_labels]."""
-    T = labels.shape[0]
-    taken = np.zeros((T, n_labels + 1), bool)
-    t, p = np.nonzero(labels >= 0)
-    taken[t, labels[t, p]] = True
-    return taken[:, :n_labels].mean(0) if T else np.zeros(n_labels)
 
 
 def _continuation(positions, out, rows, cols, end: int, step: int, usable) -> Tuple[float, int]:
@@ -59,7 +52,7 @@ def join_minor_tracklets(positions: np.ndarray, labels: np.ndarray, ids: np.ndar
     join or be joined (None: all)."""
     labels = np.asarray(labels, np.int32)
     out = labels.copy()
-    held = _held_share(labels, n_labels)
+    held = held_share(labels, n_labels)
     minor = (held > 0) & (held < minor_share)
     if joinable is not None:
         minor &= np.asarray(joinable, bool)

@@ -168,6 +168,12 @@ def _taken(labels, T, N):
     return taken
 
 
+def held_share(labels: np.ndarray, n_labels: int) -> np.ndarray:
+    """float [n_labels]: the share of frames in which some point holds each label."""
+    T = labels.shape[0]
+    return _taken(labels, T, n_labels)[:, :n_labels].mean(0) if T else np.zeros(n_labels)
+
+
 def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
                   params: Optional[RigidParams] = None, locked: Optional[np.ndarray] = None
                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -209,7 +215,7 @@ def _one_pass(pos, lab, N, params, vis, locked):
     miss = _partner_miss(X, a, b, d, pid, params.min_partners)
     t_l, p_l = np.nonzero(lab >= 0)
     l_l = lab[t_l, p_l]
-    held = _taken(lab, T, N)[:, :N].mean(0)
+    held = held_share(lab, N)
     rare = (held > 0) & (held < RARE_SHARE)
     # NaN miss: too few partners, kept
     bad = ((miss[t_l, l_l] > params.release) | rare[l_l]) & ~locked[t_l, p_l]

@@ -80,6 +80,9 @@ class TrackletParams:
         body / hand border errors the networks make (held-out seeds 1000-1019,
         tracklet F1: production body 99.62 -> 99.91, hand 99.46 -> 99.72; grab
         99.15 -> 99.56, 97.45 -> 98.63; HDM05 95.64 -> 96.31).
+        With it, labels held in few frames are checked too: a minor label's
+        tracklet that runs on into a steady label's path takes it (``rare_labels``),
+        and a rare label's samples are open to the others' pairs (README, reduced sets).
     take_check: after the rigid check, look for labels swapped for the whole take
         against the layout's anatomy (``take_check``; needs the layout, so it runs in
         ``labelling.through_tracklets``): a pair whose distance ordering contradicts

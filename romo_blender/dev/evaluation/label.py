@@ -175,13 +175,13 @@ def load_cases(args):
         layout = load_layout(args.layout or "production")
         acro, hard = args.acro, getattr(args, "hard_poses", 0.0)
         weights = opt_in_weights(acro, hard)
+        drop = getattr(args, "drop_markers", None)
         cases = []
         for seed in parse_seeds(args.seeds):
             take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
             take.capture.name = f"seed{seed}"
             case = Case(take.capture, take.truth["point_marker"].astype(np.int64))
-            cases.append(dropped(case, layout, getattr(args, "drop_markers", None), seed))
-        drop = getattr(args, "drop_markers", None)
+            cases.append(dropped(case, layout, drop, seed))
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {}),
                                **({"drop_markers": drop} if drop else {})}
