@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 
 from romo_blender.body.layouts import available_layouts, load_layout
+from romo_blender.body.skeleton import make_skeleton
+from romo_blender.body.subject import _marker_kinds, place_markers
 from romo_blender.constants import SHARED_DATA
 from romo_blender.errors import RomoError
+from romo_blender.synth.takes import generate_take
 
 SHARED_CMU = os.path.join(SHARED_DATA, "c3d", "real", "cmu_85_02.c3d")
 CMU41 = ("LFWT RFWT LBWT RBWT LTHI LKNE LSHN LANK LHEE LMT5 LTOE RTHI RKNE RSHN RANK RHEE RMT5 RTOE "
@@ -79,6 +82,10 @@ BAD = [
      'part = "body"\n', "wrist_width must satisfy 0.3 <= low"),
     ('[placement]\ntorso_shift = 0.05\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
      'part = "body"\n', "torso_shift must be .low, high."),
+    ('[placement]\njoint_markers = ["B"]\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
+     'part = "body"\n', "joint_markers: unknown marker"),
+    ('[placement]\njoint_markers = "A"\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
+     'part = "body"\n', "joint_markers must be a list of marker names"),
 ]
 
 
@@ -160,3 +167,16 @@ def test_layout_summary_counts_markers_by_part():
     count, text = layout_summary("production")
     assert count == 77 and text.endswith("(57 body + 10 left hand + 10 right hand)") and "LocalMoCap" in text
     assert layout_summary("cmu41") == (41, "CMU Graphics Lab 41-marker body set (CMU and HDM05 takes) (41 body)")
+
+
+def test_named_joint_markers_stay_at_their_joint():
+    # pig's measured knee offsets sit at 0.81-0.83 of the thigh, where a marker counts as
+    # mid-thigh and slides along it; placement.joint_markers keeps them at the knee.
+    pig = load_layout("pig")
+    skel = make_skeleton(pig.reference_height)
+    kinds = dict(zip(pig.names, _marker_kinds(pig, skel, place_markers(pig, skel))[0]))
+    assert kinds["LKNE"] == kinds["RKNE"] == "joint" and kinds["LTHI"] == "mid"
+    for seed in (2001, 2002, 2003):  # these seeds put RKNE 0.59-0.74 m from RANK before
+        X = generate_take(pig, n_frames=30, seed=seed, noise="clean").truth["markers"]
+        knee_ankle = np.linalg.norm(X[:, pig.index("RKNE")] - X[:, pig.index("RANK")], axis=-1)
+        assert np.median(knee_ankle) < 0.55
