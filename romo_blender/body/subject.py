@@ -74,6 +74,9 @@ def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
     return kinds, np.array(lengths), axes
 
 
+BAR_GAP = 0.1  # share of the forearm a mid-forearm marker keeps above the wrist bar
+
+
 def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Marker offsets [M, 3] moved the way another lab would place the same marker set
     (layout.placement; each range is drawn from uniformly, per marker unless said):
@@ -117,6 +120,13 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
             along = float(out[i] @ a)
             perp = out[i] - along * a
             out[i] = _turn(perp * width, a, turn) + (along + shift) * a
+        # a forearm marker stays above the bar, as on every real forearm (a bar slid up and a
+        # marker slid down would otherwise cross: FRM below WRA in ~1 % of the subjects)
+        top = min(float(out[i] @ a) for i in bar) - BAR_GAP * length
+        for i in np.flatnonzero((joints == j) & np.array([k == "mid" for k in kinds])):
+            along = float(out[i] @ a)
+            if along > top:
+                out[i] += (top - along) * a
     if "pelvis_width" in pl:
         pelvis = joints == JOINT_NAMES.index("pelvis")
         back = pelvis & (out[:, 1] > 0) if "pelvis_back_width" in pl else np.zeros_like(pelvis)

@@ -30,9 +30,8 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..body.subject import sample_subject
 from .rigid_check import held_share
-from .take_check import SAMPLE_FRAMES, TakeSwap, TakeTemplate, _median_distances, template_fit
+from .take_check import SAMPLE_FRAMES, TakeSwap, TakeTemplate, _median_distances, subject_distances, template_fit
 
 # Chosen on validation takes (synthetic seeds 2000-2019 with whole-take reduced sets, the
 # clean ones unchanged): see the README's take-level checks paragraph.
@@ -42,8 +41,6 @@ FAR_M = 0.3  # points this far outside are a ghost under a label, not a neighbou
 EMPTY_SHARE = 0.01  # a label carried in fewer sampled frames than this is empty
 STEADY_SHARE = 0.5  # labels carried in at least this share of the frames move and witness
 MAX_MOVES = 8
-SUBJECTS = 300  # generated subjects behind the ranges (0.3 s)
-RANGE_SEED = 770000  # far from the training, validation and held-out seeds
 RANGE_PCT = (0.5, 99.5)
 
 
@@ -51,13 +48,8 @@ class PairRanges:
     """The layout's same-segment marker pairs and the distances its generated subjects show."""
 
     def __init__(self, layout):
-        rng = np.random.default_rng(RANGE_SEED)
         joints = np.asarray(layout.joints)
-        D = np.empty((SUBJECTS, len(joints), len(joints)))
-        for i in range(SUBJECTS):
-            subject = sample_subject(layout, rng, stick_prob=0.0)
-            X = subject.skeleton.rest_positions()[joints] + subject.marker_offsets
-            D[i] = np.linalg.norm(X[:, None] - X[None], axis=-1)
+        D = subject_distances(layout).astype(np.float64)
         self.lo, self.hi = np.percentile(D, RANGE_PCT, axis=0)
         body = np.array([p == "body" for p in layout.parts])
         same = joints[:, None] == joints[None]

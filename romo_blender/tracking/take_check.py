@@ -10,16 +10,25 @@ votes whether the take agrees: is x nearer A than B, as in the template? Votes a
 template's distance difference (capped), only where it is clear (> ``margin``), and
 count less the further x sits from A and B in the skeleton (limbs far away move about).
 An ordering of distances survives what real labs change (a marker higher on the thigh,
-wider waist markers, another subject's size), which a template distance does not. A
-pair whose agreement is below -``threshold`` is swapped for the whole take, the most
-contradicted first, and the votes are taken again.
+wider waist markers, another subject's size), which a template distance does not; an
+ordering votes only where generated subjects of every allowed placement keep it, and
+generated poses mostly do (``order``, ``pose_order``), and a pair whose true labels
+generated takes contradict is no candidate (``PAIR_RISK``). A pair whose agreement is
+below -``threshold`` is swapped for the whole take, the swap that mends the take most first,
+and the votes are taken again.
 
 Measured with true labels and one injected swap per take (thigh/knee, shin/ankle, the
 two wrist markers, front/back waist, upper arm/elbow and every left/right pair of one
 marker; 28 pairs, cmu41): see the README's take-level check paragraph. Only body markers
-take part (pairs and votes). The two wrist
-markers are not found: they are the ends of one bar, 6 cm apart, and nothing but the
-side the thumb is on tells them apart, which distances do not show.
+take part (pairs and votes).
+
+The two ends of a wrist bar (the layout's ``wrist_bars``) mirror each other about the forearm,
+so no distance in the standing template tells them apart. The elbow does: the forearm turns
+less than 90 deg either way from thumb-up (pronation and supination), so whenever the elbow
+bends, the thumb-side end lies on the inside of the bend, nearer the upper arm (``bar_side``).
+Measured on every shared real take and 40 generated ones: the median of that side over the
+bent frames is +0.27..+1.00 where the file names the bar as its own right side and walk do,
+and -0.78 / -0.97 on the two files whose left bar is named the other way round.
 """
 
 from dataclasses import dataclass
@@ -28,19 +37,45 @@ from typing import List, Optional
 import numpy as np
 
 from ..body.skeleton import PARENTS
-from ..body.subject import reference_subject
+from ..body.subject import reference_subject, sample_subject
 
 # Chosen on validation data only (synthetic seeds 2000-2002 and the five shared real
 # cmu41 takes, each with every injected swap): restored 75 / 84 and 127 / 140, no clean
 # take changed; threshold 0.3 changed clean takes, 0.5 restored fewer.
 THRESHOLD = 0.4
 MARGIN_M = 0.06  # template distance differences smaller than this do not vote
+TIE_MARGIN_M = 0.02  # ... but between two swaps that mend the take alike, from this
 CAP_M = 0.2  # nor does one vote count for more than this
 HOP_WEIGHT = 2.0  # a vote counts 1 / (1 + HOP_WEIGHT * joints between x and the pair)
 NEIGHBOUR_M = 0.35  # candidate pairs: markers this near in the template, or counterparts
 MIN_VOTES = 5
+# nor with less weight than this in all (half a near vote, or five from across the body:
+# with a pair's near markers too variable to vote, a few far ones alone would decide);
+# 0.1 lost the back waist L/R swaps on validation seeds 2000-2039, 0.05 none
+MIN_WEIGHT = 0.05
+# A vote counts only where the generated subjects (sizes, proportions, every placement the
+# layout's [placement] allows) keep its ordering: sign agreement over them at least this
+# (a lab's wrist bar slid up the forearm sits as near the forearm marker as the template's
+# bar sits to the hand, and that ordering must not vote).
+ORDER_AGREEMENT = 0.9
+# ... and where generated frames keep it in this share (mean sign) of their poses: over a
+# take with the elbows bent the wrist bar is nearer the chest than the forearm marker is
+POSE_AGREEMENT = 0.5  # 0.7 lost the front/back waist and L/R shin swaps on validation
+PAIR_RISK = 0.05  # candidate pairs whose true labels more generated takes contradict are dropped
+POSE_TAKES = 40  # generated takes behind the pose orderings and the pair risk (1.5-3 s)
+POSE_FRAMES = 240
+POSE_STEP = 4  # of their frames, every POSE_STEP-th gives a pose
+SUBJECTS = 300  # generated subjects behind the orderings, bar widths and absent check (0.3 s)
+SUBJECT_SEED = 770000  # far from the training, validation and held-out seeds
 SAMPLE_FRAMES = 600  # median distances from this many evenly spaced frames
 MAX_SWAPS = 8
+# Wrist bars: chosen on validation takes (synthetic seeds 2000-2019, four layouts, and the
+# shared real takes; see the docstring): an end is swapped when the bar's median side is
+# below -BAR_SIDE over at least BAR_FRAMES sampled frames bent by more than BAR_BEND_DEG.
+BAR_SIDE = 0.2
+BAR_FRAMES = 10
+BAR_BEND_DEG = 30.0
+BAR_MISS_M = 0.01  # a bar whose markers lie farther outside the generated distances is not one
 
 
 @dataclass
@@ -66,8 +101,66 @@ class TakeTemplate:
     names: List[str]
     distances: np.ndarray  # [M, M] template marker distances, metres
     hops: np.ndarray  # [M, M] joints between the markers' segments
-    pairs: List[tuple]  # candidate (a, b)
+    pairs: List[tuple]  # neighbours (a, b): near in the template, or left/right counterparts
     voters: np.ndarray  # bool [M]: markers whose distances vote (the body's)
+    bars: List[tuple] = ()  # (thumb, little finger, elbow, upper arm) indices of each wrist bar
+    # [M, M, M]: mean sign of d(x, a) - d(x, b) over the generated subjects at [a, b, x]
+    # (body markers; 0 elsewhere); None: every template ordering votes
+    order: Optional[np.ndarray] = None
+    bar_ranges: List[list] = ()  # per bar [((i, j), low, high)] metres its markers keep, generated
+    pose_order: Optional[np.ndarray] = None  # [M, M, M] as ``order``, over generated frames
+    swap_pairs: List[tuple] = ()  # candidate swaps: pairs less the bars' ends and risky ones
+
+
+_SUBJECT_DISTANCES = {}  # (layout name, marker names) -> [S, M, M]
+
+
+def subject_distances(layout) -> np.ndarray:
+    """[SUBJECTS, M, M] marker distances of generated subjects standing in the rest pose,
+    drawn once per layout from SUBJECT_SEED (sticks off: a stick is one take's accident)."""
+    key = (layout.name, tuple(layout.names))
+    if key not in _SUBJECT_DISTANCES:
+        rng = np.random.default_rng(SUBJECT_SEED)
+        joints = np.asarray(layout.joints)
+        D = np.empty((SUBJECTS, len(joints), len(joints)), np.float32)
+        for i in range(SUBJECTS):
+            subject = sample_subject(layout, rng, stick_prob=0.0)
+            X = subject.skeleton.rest_positions()[joints] + subject.marker_offsets
+            D[i] = np.linalg.norm(X[:, None] - X[None], axis=-1)
+        _SUBJECT_DISTANCES[key] = D
+    return _SUBJECT_DISTANCES[key]
+
+
+def _orderings(D: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """[M, M, M] mean over subjects of sign(D[x, a] - D[x, b]) at [a, b, x], body markers."""
+    M = D.shape[1]
+    out = np.zeros((M, M, M), np.float32)
+    idx = np.flatnonzero(body)
+    Db = D[:, idx][:, :, idx]  # [S, x, m]
+    for i, a in enumerate(idx):
+        diff = Db[:, :, i:i + 1] - Db  # [S, x, b]: d(x, a) - d(x, b)
+        out[a, idx[:, None], idx[None]] = np.sign(diff).mean(0).T  # -> [b, x]
+    return out
+
+
+def generated_takes(layout) -> list:
+    """[(distances [F, M, M] in every POSE_STEP-th frame, median distances [M, M])] of
+    POSE_TAKES generated takes (their own subjects, placements and motion; truth labels;
+    NaN where a marker is hidden), seeds from SUBJECT_SEED."""
+    from ..synth.takes import generate_take
+    M = layout.n_markers
+    out = []
+    for i in range(POSE_TAKES):
+        take = generate_take(layout, n_frames=POSE_FRAMES, seed=SUBJECT_SEED + i, hands=False)
+        truth = np.asarray(take.truth["point_marker"])
+        positions = np.asarray(take.capture.positions, np.float32)
+        median = _median_distances(positions, np.where(truth >= 0, truth, -1), M)
+        X = np.full((POSE_FRAMES, M, 3), np.nan, np.float32)
+        r, c = np.nonzero(truth >= 0)
+        X[r, truth[r, c]] = positions[r, c]
+        X = X[::POSE_STEP]
+        out.append((np.linalg.norm(X[:, :, None] - X[:, None], axis=-1), median))
+    return out
 
 
 def _joint_hops(n_joints: int) -> np.ndarray:
@@ -93,8 +186,10 @@ def _counterparts(a: str, b: str) -> bool:
     return len(a) > 1 and a[1:] == b[1:] and {a[0], b[0]} == {"L", "R"}
 
 
-def take_template(layout) -> TakeTemplate:
-    """The layout's markers on its reference subject, standing in the rest pose."""
+def take_template(layout, generated: bool = True) -> TakeTemplate:
+    """The layout's markers on its reference subject, standing in the rest pose; with
+    ``generated``, the orderings, bar widths and swap candidates generated subjects and takes
+    allow (2-4 s; the absent check needs none of it)."""
     subject = reference_subject(layout)
     rest = subject.skeleton.rest_positions()
     joints = np.asarray(layout.joints)
@@ -107,17 +202,57 @@ def take_template(layout) -> TakeTemplate:
     body = np.array([p == "body" for p in layout.parts])
     pairs = [(a, b) for a in range(len(names)) for b in range(a + 1, len(names))
              if body[a] and body[b] and (D[a, b] < NEIGHBOUR_M or _counterparts(names[a], names[b]))]
-    return TakeTemplate(names, D, hops, pairs, body)
+    bars = [tuple(names.index(n) for n in bar) for bar in getattr(layout, "wrist_bars", ())]
+    ends = {frozenset(bar[:2]) for bar in bars}  # told apart by bar_side, not by distances
+    template = TakeTemplate(names, D, hops, pairs, body, bars,
+                            swap_pairs=[p for p in pairs if frozenset(p) not in ends])
+    if generated:
+        subjects = subject_distances(layout)
+        template.order = _orderings(subjects, body)
+        takes = generated_takes(layout)
+        frames = np.concatenate([f for f, _ in takes])
+        template.bar_ranges = [_bar_ranges(frames, bar) for bar in bars]
+        template.pose_order = _orderings(np.nan_to_num(frames, nan=0.0), body)
+        template.swap_pairs = _reliable_pairs(template, [m for _, m in takes])  # hidden: 0 above
+    return template
 
 
-_TEMPLATES = {}  # (layout name, marker names) -> TakeTemplate: the reference subject is built once
+def _bar_ranges(frames: np.ndarray, bar: tuple) -> list:
+    """[((i, j), low, high)]: metres between a bar's two ends, each end and the elbow marker,
+    and the elbow and upper-arm markers over generated frames (0.5-99.5 %)."""
+    thumb, little, elbow, upper = bar
+    out = []
+    for i, j in ((thumb, little), (thumb, elbow), (little, elbow), (elbow, upper)):
+        d = frames[:, i, j]
+        lo, hi = np.nanpercentile(d, (0.5, 99.5)) if np.isfinite(d).any() else (0.0, np.inf)
+        out.append(((i, j), float(lo), float(hi)))
+    return out
 
 
-def template_for(layout) -> TakeTemplate:
-    """``take_template(layout)``, built once per layout."""
-    key = (layout.name, tuple(layout.names))
+def _reliable_pairs(template: TakeTemplate, medians: list) -> list:
+    """The candidate pairs whose true labels generated takes contradict in at most PAIR_RISK
+    of them: a pair their poses or placements can turn round (over a take with the elbows
+    bent the chest is nearer the wrist bar than the forearm marker) would be swapped on such
+    a take of a real lab."""
+    if not template.swap_pairs:
+        return []
+    A = np.array([a for a, _ in template.swap_pairs])
+    B = np.array([b for _, b in template.swap_pairs])
+    wrong = np.zeros(len(A))
+    for median in medians:
+        wrong += np.nan_to_num(agreements(median, template, A, B)[0], nan=1.0) < 0
+    keep = wrong / len(medians) <= PAIR_RISK
+    return [p for p, k in zip(template.swap_pairs, keep) if k]
+
+
+_TEMPLATES = {}  # (layout name, marker names, generated) -> TakeTemplate, built once
+
+
+def template_for(layout, generated: bool = True) -> TakeTemplate:
+    """``take_template(layout, generated)``, built once per layout."""
+    key = (layout.name, tuple(layout.names), generated)
     if key not in _TEMPLATES:
-        _TEMPLATES[key] = take_template(layout)
+        _TEMPLATES[key] = take_template(layout, generated)
     return _TEMPLATES[key]
 
 
@@ -161,6 +296,10 @@ def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
     dt = template.distances[a] - template.distances[b]  # [K, M]; > 0: x is nearer b in the template
     do = median[a] - median[b]
     ok = (np.abs(dt) > MARGIN_M) & np.isfinite(do) & template.voters[None]
+    if template.order is not None:  # only orderings the placements keep (same sign as dt)
+        ok &= np.sign(dt) * template.order[a, b] >= ORDER_AGREEMENT
+    if template.pose_order is not None:
+        ok &= np.sign(dt) * template.pose_order[a, b] >= POSE_AGREEMENT
     k = np.arange(len(a))
     ok[k, a] = False
     ok[k, b] = False
@@ -169,7 +308,23 @@ def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
     votes = ok.sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
         g = np.sum(w * np.sign(dt) * np.sign(np.nan_to_num(do)), 1) / w.sum(1)
-    return np.where(votes >= MIN_VOTES, g, np.nan), votes
+    return np.where((votes >= MIN_VOTES) & (w.sum(1) >= MIN_WEIGHT), g, np.nan), votes
+
+
+def _against(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray) -> float:
+    """The weight of all votes the take contradicts, over pairs a, b: where two labelings
+    contradict no pair (both sides' front and back waist swapped agree among themselves,
+    the pelvis turned round), the far markers that still disagree tell them apart."""
+    dt = template.distances[a] - template.distances[b]
+    do = median[a] - median[b]
+    ok = (np.abs(dt) > TIE_MARGIN_M) & np.isfinite(do) & template.voters[None]
+    if template.order is not None:
+        ok &= np.sign(dt) * template.order[a, b] >= ORDER_AGREEMENT
+    if template.pose_order is not None:
+        ok &= np.sign(dt) * template.pose_order[a, b] >= POSE_AGREEMENT
+    hops = np.minimum(template.hops[a], template.hops[b])
+    w = np.minimum(np.abs(dt), CAP_M) / (1.0 + HOP_WEIGHT * hops)
+    return float(np.sum(np.where(ok & (np.sign(dt) != np.sign(np.nan_to_num(do))), w, 0.0)))
 
 
 def template_fit(d: np.ndarray, template: TakeTemplate, as_label: int) -> float:
@@ -181,6 +336,65 @@ def template_fit(d: np.ndarray, template: TakeTemplate, as_label: int) -> float:
         return float("inf")
     r = np.log(d[ok] / template.distances[as_label, ok])
     return float(np.mean(np.abs(r - np.median(r))))
+
+
+def bar_side(positions, labels, bar, rows) -> tuple:
+    """(median side, bent frames) of one wrist bar over the sampled ``rows``: the unit vector
+    from the little-finger end to the thumb end, against the direction from the forearm's
+    line to the upper-arm marker, in frames where the elbow bends by BAR_BEND_DEG or more
+    (+1: the thumb end inside the bend, as every forearm turn within 90 deg of thumb-up
+    keeps it). NaN with fewer than BAR_FRAMES such frames."""
+    lab = labels[rows]
+    pts = []
+    for m in bar:
+        X = np.full((len(rows), 3), np.nan)
+        r, c = np.nonzero(lab == m)
+        X[r] = positions[rows][r, c]
+        pts.append(X)
+    thumb, little, elbow, upper = pts
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fore = (thumb + little) / 2 - elbow
+        fore /= np.linalg.norm(fore, axis=1, keepdims=True)
+        up = upper - elbow
+        cos = np.einsum("ti,ti->t", up, fore) / np.linalg.norm(up, axis=1)
+        inside = up - fore * np.einsum("ti,ti->t", up, fore)[:, None]
+        inside /= np.linalg.norm(inside, axis=1, keepdims=True)
+        across = thumb - little
+        across /= np.linalg.norm(across, axis=1, keepdims=True)
+        side = np.einsum("ti,ti->t", across, inside)
+    # the bend is 180 deg less the angle at the elbow between upper arm and forearm
+    bent = np.isfinite(side) & (cos > np.cos(np.radians(180.0 - BAR_BEND_DEG)))
+    n = int(bent.sum())
+    return (float(np.median(side[bent])) if n >= BAR_FRAMES else np.nan), n
+
+
+def _bar_swaps(positions, labels, perm, template: TakeTemplate, movable) -> list:
+    """Wrist bars whose thumb end lies outside the elbow's bend: swapped in ``perm``. A bar
+    whose markers lie apart as no generated arm's do (an end or the elbow labelled on the
+    other arm, an end on the hand) is left to the distance orderings."""
+    if not template.bars:
+        return []
+    T = labels.shape[0]
+    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
+    inverse = np.empty_like(perm)
+    inverse[perm] = np.arange(len(perm))
+    known = (labels >= 0) & (labels < len(perm))
+    now = np.where(known, inverse[np.where(known, labels, 0)], labels)  # the labels as perm has them
+    swaps = []
+    median = None
+    for bar, ranges in zip(template.bars, template.bar_ranges):
+        thumb, little = bar[:2]
+        if not (movable[thumb] and movable[little]):
+            continue
+        if median is None:
+            median = _median_distances(positions[rows], now[rows], len(perm))
+        if not all(low - BAR_MISS_M <= median[i, j] <= high + BAR_MISS_M for (i, j), low, high in ranges):
+            continue
+        side, n = bar_side(positions, now, bar, rows)
+        if side < -BAR_SIDE:
+            perm[thumb], perm[little] = perm[little], perm[thumb]
+            swaps.append(TakeSwap(template.names[thumb], template.names[little], round(side, 3), n))
+    return swaps
 
 
 def _contradiction(g: np.ndarray) -> float:
@@ -201,11 +415,15 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
     median = _median_distances(np.asarray(positions, np.float32), np.asarray(labels), M)
     perm = np.arange(M)
     swaps = []
-    if not template.pairs:
+    free = np.ones(M, bool) if locked is None else ~np.asarray(locked, bool)
+    # the bars first (a swapped bar contradicts its ends' orderings with the hand marker,
+    # whose swap would be wrong), and again after the swaps, which may mend a bar's ends
+    swaps = _bar_swaps(np.asarray(positions), np.asarray(labels), perm, template, free)
+    if not template.swap_pairs:
         return perm, swaps
-    A = np.array([a for a, _ in template.pairs])
-    B = np.array([b for _, b in template.pairs])
-    movable = np.ones(len(A), bool) if locked is None else ~(locked[A] | locked[B])
+    A = np.array([a for a, _ in template.swap_pairs])
+    B = np.array([b for _, b in template.swap_pairs])
+    movable = free[A] & free[B]
     done = np.zeros(len(A), bool)
     for _ in range(MAX_SWAPS):
         med = median[np.ix_(perm, perm)]
@@ -215,16 +433,20 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
         for k in np.flatnonzero((g < -threshold) & movable & ~done):
             trial = perm.copy()
             trial[A[k]], trial[B[k]] = trial[B[k]], trial[A[k]]
-            after = _contradiction(agreements(median[np.ix_(trial, trial)], template, A, B)[0])
-            if after < now and (best is None or after < best[0]):
-                best = (after, k)
+            swapped = median[np.ix_(trial, trial)]
+            after = round(_contradiction(agreements(swapped, template, A, B)[0]), 6)
+            if after < now:  # equal gains: the swap leaving fewer votes contradicted
+                key = (after, _against(swapped, template, A, B))
+                if best is None or key < best[:2]:
+                    best = (*key, k)
         if best is None:
             break
-        k = best[1]
+        k = best[2]
         a, b = A[k], B[k]
         perm[a], perm[b] = perm[b], perm[a]
         done[k] = True
         swaps.append(TakeSwap(template.names[a], template.names[b], round(float(g[k]), 3), int(votes[k])))
+    swaps += _bar_swaps(np.asarray(positions), np.asarray(labels), perm, template, free)
     return perm, swaps
 
 

@@ -86,6 +86,12 @@ BAD = [
      'part = "body"\n', "joint_markers: unknown marker"),
     ('[placement]\njoint_markers = "A"\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
      'part = "body"\n', "joint_markers must be a list of marker names"),
+    ('wrist_bars = [["A", "B", "C"]]\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n',
+     "four different ones each"),
+    ('wrist_bars = [["A", "B", "C", "D"]]\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\n'
+     'part = "body"\n', r"wrist_bars: unknown marker\(s\) \['B', 'C', 'D'\]"),
+    ('wrist_bars = "A"\n[[marker]]\nname = "A"\njoint = "head"\noffset = [0, 0, 0]\npart = "body"\n',
+     "wrist_bars must be a list"),
 ]
 
 
@@ -180,3 +186,28 @@ def test_named_joint_markers_stay_at_their_joint():
         X = generate_take(pig, n_frames=30, seed=seed, noise="clean").truth["markers"]
         knee_ankle = np.linalg.norm(X[:, pig.index("RKNE")] - X[:, pig.index("RANK")], axis=-1)
         assert np.median(knee_ankle) < 0.55
+
+
+def test_shipped_layouts_name_their_wrist_bars():
+    for name in ("cmu41", "pig", "production", "frontwaist"):
+        layout = load_layout(name)
+        assert len(layout.wrist_bars) == 2 and all(n in layout.names for bar in layout.wrist_bars for n in bar)
+
+
+def test_forearm_marker_stays_above_the_wrist_bar():
+    # another lab's bar slid up the forearm and a forearm marker slid down it crossed in
+    # about 1 % of the generated subjects (FRM below WRA, as on no real forearm)
+    from romo_blender.body.subject import BAR_GAP, sample_subject
+    from romo_blender.body.skeleton import JOINT_NAMES
+    layout = load_layout("cmu41")
+    rng = np.random.default_rng(5)
+    elbow = JOINT_NAMES.index("left_elbow")
+    for _ in range(300):
+        subject = sample_subject(layout, rng, stick_prob=0.0)
+        rest = subject.skeleton.rest_positions()
+        wrist = rest[JOINT_NAMES.index("left_wrist")]
+        along = lambda n: float((rest[elbow] + subject.marker_offsets[layout.index(n)] - rest[elbow])
+                                @ (wrist - rest[elbow]) / np.linalg.norm(wrist - rest[elbow]))
+        length = np.linalg.norm(wrist - rest[elbow])
+        # the subject's own tangential jitter (1-2 cm) comes after the placement
+        assert along("LFRM") < min(along("LWRA"), along("LWRB")) - BAR_GAP * length + 0.05

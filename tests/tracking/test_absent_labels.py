@@ -13,7 +13,7 @@ from romo_blender.tracking.take_check import TakeSwap, apply_permutation, templa
 @pytest.fixture(scope="module")
 def pig():
     layout = load_layout("pig")
-    return layout, template_for(layout), ranges_for(layout)
+    return layout, template_for(layout, generated=False), ranges_for(layout)
 
 
 def truth_take(layout, seed):

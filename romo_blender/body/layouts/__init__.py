@@ -17,7 +17,8 @@ from ...errors import RomoError
 from ..skeleton import JOINT_INDEX, JOINT_NAMES
 
 PARTS = ("body", "left_hand", "right_hand")
-_TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker", "placement", "aliases"}
+_TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker", "placement", "aliases",
+             "wrist_bars"}
 # [placement] ranges and their bounds (body.subject.lab_placement says what each moves)
 _PLACEMENT_RANGES = {"segment_span": (0.0, 1.0), "segment_around": (-180.0, 180.0),
                      "joint_around": (-180.0, 180.0), "wrist_around": (-180.0, 180.0),
@@ -45,6 +46,9 @@ class Layout:
     # other names files use for these markers: {"L_Knee": "LKNE", ...} ([aliases] table)
     aliases: dict = field(default_factory=dict)
     description: str = ""  # where the set comes from (the menu's tooltip)
+    # (thumb side, little-finger side, elbow, upper arm) marker names of each wrist bar: the
+    # take check tells a bar's two ends apart by which lies inside the elbow's bend
+    wrist_bars: List[tuple] = field(default_factory=list)
     part_index: np.ndarray = field(init=False)  # int [M]: index into PARTS
 
     def __post_init__(self):
@@ -139,7 +143,25 @@ def parse_layout(data: dict, path: str = "<layout>") -> Layout:
                   sticks=np.array(sticks), radii=np.array(radii), reference_height=ref_h, path=path,
                   placement=_placement(data.get("placement", {}), path, names),
                   aliases=parse_aliases(data.get("aliases", {}), names, name, path),
-                  description=str(data.get("description", "")))
+                  description=str(data.get("description", "")),
+                  wrist_bars=_wrist_bars(data.get("wrist_bars", []), names, path))
+
+
+def _wrist_bars(value, names, path) -> list:
+    """The optional wrist_bars list: [thumb side, little-finger side, elbow, upper arm] names."""
+    what = "wrist_bars must be a list of [thumb, little_finger, elbow, upper_arm] marker names"
+    if not isinstance(value, list):
+        raise RomoError(what, path)
+    bars = []
+    for bar in value:
+        if not isinstance(bar, list) or len(bar) != 4 or not all(isinstance(n, str) for n in bar) \
+                or len(set(bar)) != 4:
+            raise RomoError(f"{what}, four different ones each; got {bar!r}", path)
+        unknown = [n for n in bar if n not in names]
+        if unknown:
+            raise RomoError(f"wrist_bars: unknown marker(s) {unknown}", path)
+        bars.append(tuple(bar))
+    return bars
 
 
 def parse_aliases(table, names, layout_name, path) -> dict:
