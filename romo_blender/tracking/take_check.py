@@ -12,10 +12,10 @@ count less the further x sits from A and B in the skeleton (limbs far away move 
 An ordering of distances survives what real labs change (a marker higher on the thigh,
 wider waist markers, another subject's size), which a template distance does not; an
 ordering votes only where generated subjects of every allowed placement keep it, and
-generated poses mostly do (``order``, ``pose_order``), and a pair whose true labels
-generated takes contradict is no candidate (``PAIR_RISK``). A pair whose agreement is
-below -``threshold`` is swapped for the whole take, the swap that mends the take most first,
-and the votes are taken again.
+generated poses mostly do (``order``, ``pose_order``). A pair whose agreement is below
+-``threshold``, and below what generated takes with true labels reach (``swap_needs``), is
+swapped for the whole take, the swap that mends the take most first, and the votes are
+taken again.
 
 Measured with true labels and one injected swap per take (thigh/knee, shin/ankle, the
 two wrist markers, front/back waist, upper arm/elbow and every left/right pair of one
@@ -61,8 +61,12 @@ ORDER_AGREEMENT = 0.9
 # ... and where generated frames keep it in this share (mean sign) of their poses: over a
 # take with the elbows bent the wrist bar is nearer the chest than the forearm marker is
 POSE_AGREEMENT = 0.5  # 0.7 lost the front/back waist and L/R shin swaps on validation
-PAIR_RISK = 0.05  # candidate pairs whose true labels more generated takes contradict are dropped
-POSE_TAKES = 40  # generated takes behind the pose orderings and the pair risk (1.5-3 s)
+# A pair is swapped only where the take contradicts it more than any of CLEAN_TAKES generated
+# takes with true labels does, by PAIR_MARGIN: a subject whose shank marker sits high with
+# the feet together contradicts its own L/R shin labels by up to 0.87 (2-3 % of the takes)
+CLEAN_TAKES = 100  # generated takes behind each pair's threshold (3-7 s, once per layout)
+PAIR_MARGIN = 0.05  # 0.15 never swapped the L/R shin markers on validation seeds 2000-2039
+POSE_TAKES = 40  # of them, those whose frames give the pose orderings
 POSE_FRAMES = 240
 POSE_STEP = 4  # of their frames, every POSE_STEP-th gives a pose
 SUBJECTS = 300  # generated subjects behind the orderings, bar widths and absent check (0.3 s)
@@ -109,7 +113,10 @@ class TakeTemplate:
     order: Optional[np.ndarray] = None
     bar_ranges: List[list] = ()  # per bar [((i, j), low, high)] metres its markers keep, generated
     pose_order: Optional[np.ndarray] = None  # [M, M, M] as ``order``, over generated frames
-    swap_pairs: List[tuple] = ()  # candidate swaps: pairs less the bars' ends and risky ones
+    swap_pairs: List[tuple] = ()  # candidate swaps: pairs less the bars' ends
+    # [len(swap_pairs)]: the contradiction each pair needs beyond the threshold (generated
+    # clean takes'; None: the threshold alone)
+    swap_needs: Optional[np.ndarray] = None
 
 
 _SUBJECT_DISTANCES = {}  # (layout name, marker names) -> [S, M, M]
@@ -144,22 +151,25 @@ def _orderings(D: np.ndarray, body: np.ndarray) -> np.ndarray:
 
 
 def generated_takes(layout) -> list:
-    """[(distances [F, M, M] in every POSE_STEP-th frame, median distances [M, M])] of
-    POSE_TAKES generated takes (their own subjects, placements and motion; truth labels;
-    NaN where a marker is hidden), seeds from SUBJECT_SEED."""
+    """[(distances [F, M, M] in every POSE_STEP-th frame, or None past POSE_TAKES; median
+    distances [M, M])] of CLEAN_TAKES generated takes (their own subjects, placements and
+    motion; truth labels; NaN where a marker is hidden), seeds from SUBJECT_SEED."""
     from ..synth.takes import generate_take
     M = layout.n_markers
     out = []
-    for i in range(POSE_TAKES):
+    for i in range(CLEAN_TAKES):
         take = generate_take(layout, n_frames=POSE_FRAMES, seed=SUBJECT_SEED + i, hands=False)
         truth = np.asarray(take.truth["point_marker"])
         positions = np.asarray(take.capture.positions, np.float32)
         median = _median_distances(positions, np.where(truth >= 0, truth, -1), M)
-        X = np.full((POSE_FRAMES, M, 3), np.nan, np.float32)
-        r, c = np.nonzero(truth >= 0)
-        X[r, truth[r, c]] = positions[r, c]
-        X = X[::POSE_STEP]
-        out.append((np.linalg.norm(X[:, :, None] - X[:, None], axis=-1), median))
+        frames = None
+        if i < POSE_TAKES:
+            X = np.full((POSE_FRAMES, M, 3), np.nan, np.float32)
+            r, c = np.nonzero(truth >= 0)
+            X[r, truth[r, c]] = positions[r, c]
+            X = X[::POSE_STEP]
+            frames = np.linalg.norm(X[:, :, None] - X[:, None], axis=-1)
+        out.append((frames, median))
     return out
 
 
@@ -210,10 +220,10 @@ def take_template(layout, generated: bool = True) -> TakeTemplate:
         subjects = subject_distances(layout)
         template.order = _orderings(subjects, body)
         takes = generated_takes(layout)
-        frames = np.concatenate([f for f, _ in takes])
+        frames = np.concatenate([f for f, _ in takes if f is not None])
         template.bar_ranges = [_bar_ranges(frames, bar) for bar in bars]
-        template.pose_order = _orderings(np.nan_to_num(frames, nan=0.0), body)
-        template.swap_pairs = _reliable_pairs(template, [m for _, m in takes])  # hidden: 0 above
+        template.pose_order = _orderings(np.nan_to_num(frames, nan=0.0), body)  # hidden: 0
+        template.swap_needs = _pair_needs(template, [m for _, m in takes])
     return template
 
 
@@ -229,20 +239,17 @@ def _bar_ranges(frames: np.ndarray, bar: tuple) -> list:
     return out
 
 
-def _reliable_pairs(template: TakeTemplate, medians: list) -> list:
-    """The candidate pairs whose true labels generated takes contradict in at most PAIR_RISK
-    of them: a pair their poses or placements can turn round (over a take with the elbows
-    bent the chest is nearer the wrist bar than the forearm marker) would be swapped on such
-    a take of a real lab."""
+def _pair_needs(template: TakeTemplate, medians: list) -> np.ndarray:
+    """[len(swap_pairs)]: PAIR_MARGIN beyond the most any generated take with true labels
+    contradicts each pair (0 for pairs none contradicts)."""
     if not template.swap_pairs:
-        return []
+        return np.zeros(0)
     A = np.array([a for a, _ in template.swap_pairs])
     B = np.array([b for _, b in template.swap_pairs])
-    wrong = np.zeros(len(A))
+    worst = np.zeros(len(A))
     for median in medians:
-        wrong += np.nan_to_num(agreements(median, template, A, B)[0], nan=1.0) < 0
-    keep = wrong / len(medians) <= PAIR_RISK
-    return [p for p, k in zip(template.swap_pairs, keep) if k]
+        worst = np.maximum(worst, np.nan_to_num(-agreements(median, template, A, B)[0], nan=0.0))
+    return np.where(worst > 0, worst + PAIR_MARGIN, 0.0)
 
 
 _TEMPLATES = {}  # (layout name, marker names, generated) -> TakeTemplate, built once
@@ -424,13 +431,14 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
     A = np.array([a for a, _ in template.swap_pairs])
     B = np.array([b for _, b in template.swap_pairs])
     movable = free[A] & free[B]
+    needs = np.full(len(A), threshold) if template.swap_needs is None else np.maximum(template.swap_needs, threshold)
     done = np.zeros(len(A), bool)
     for _ in range(MAX_SWAPS):
         med = median[np.ix_(perm, perm)]
         g, votes = agreements(med, template, A, B)
         now = _contradiction(g)
         best = None
-        for k in np.flatnonzero((g < -threshold) & movable & ~done):
+        for k in np.flatnonzero((g < -needs) & movable & ~done):
             trial = perm.copy()
             trial[A[k]], trial[B[k]] = trial[B[k]], trial[A[k]]
             swapped = median[np.ix_(trial, trial)]
