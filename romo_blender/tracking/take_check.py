@@ -298,11 +298,13 @@ def agreement(median: np.ndarray, template: TakeTemplate, a: int, b: int):
     return (None if np.isnan(g[0]) else float(g[0])), int(n[0])
 
 
-def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
-    """``agreement`` of many pairs at once: (agreement [K], NaN under MIN_VOTES; votes [K])."""
+def _votes(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray, margin: float):
+    """(template sign [K, M], take sign [K, M], vote weight [K, M], 0 where x does not vote)
+    of pairs a, b: x votes where the template's distance difference passes ``margin`` and
+    the generated subjects and poses keep its ordering."""
     dt = template.distances[a] - template.distances[b]  # [K, M]; > 0: x is nearer b in the template
     do = median[a] - median[b]
-    ok = (np.abs(dt) > MARGIN_M) & np.isfinite(do) & template.voters[None]
+    ok = (np.abs(dt) > margin) & np.isfinite(do) & template.voters[None]
     if template.order is not None:  # only orderings the placements keep (same sign as dt)
         ok &= np.sign(dt) * template.order[a, b] >= ORDER_AGREEMENT
     if template.pose_order is not None:
@@ -312,9 +314,16 @@ def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
     ok[k, b] = False
     hops = np.minimum(template.hops[a], template.hops[b])
     w = np.where(ok, np.minimum(np.abs(dt), CAP_M) / (1.0 + HOP_WEIGHT * hops), 0.0)
-    votes = ok.sum(1)
+    return np.sign(dt), np.sign(np.nan_to_num(do)), w
+
+
+def agreements(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray):
+    """``agreement`` of many pairs at once: (agreement [K], NaN under MIN_VOTES or MIN_WEIGHT;
+    votes [K])."""
+    st, so, w = _votes(median, template, a, b, MARGIN_M)
+    votes = (w > 0).sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        g = np.sum(w * np.sign(dt) * np.sign(np.nan_to_num(do)), 1) / w.sum(1)
+        g = np.sum(w * st * so, 1) / w.sum(1)
     return np.where((votes >= MIN_VOTES) & (w.sum(1) >= MIN_WEIGHT), g, np.nan), votes
 
 
@@ -322,16 +331,8 @@ def _against(median, template: TakeTemplate, a: np.ndarray, b: np.ndarray) -> fl
     """The weight of all votes the take contradicts, over pairs a, b: where two labelings
     contradict no pair (both sides' front and back waist swapped agree among themselves,
     the pelvis turned round), the far markers that still disagree tell them apart."""
-    dt = template.distances[a] - template.distances[b]
-    do = median[a] - median[b]
-    ok = (np.abs(dt) > TIE_MARGIN_M) & np.isfinite(do) & template.voters[None]
-    if template.order is not None:
-        ok &= np.sign(dt) * template.order[a, b] >= ORDER_AGREEMENT
-    if template.pose_order is not None:
-        ok &= np.sign(dt) * template.pose_order[a, b] >= POSE_AGREEMENT
-    hops = np.minimum(template.hops[a], template.hops[b])
-    w = np.minimum(np.abs(dt), CAP_M) / (1.0 + HOP_WEIGHT * hops)
-    return float(np.sum(np.where(ok & (np.sign(dt) != np.sign(np.nan_to_num(do))), w, 0.0)))
+    st, so, w = _votes(median, template, a, b, TIE_MARGIN_M)
+    return float(np.sum(np.where(st != so, w, 0.0)))
 
 
 def template_fit(d: np.ndarray, template: TakeTemplate, as_label: int) -> float:
