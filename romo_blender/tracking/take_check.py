@@ -232,8 +232,12 @@ def _bar_ranges(frames: np.ndarray, bar: tuple) -> list:
     and the elbow and upper-arm markers over generated frames (0.5-99.5 %)."""
     thumb, little, elbow, upper = bar
     out = []
-    for i, j in ((thumb, little), (thumb, elbow), (little, elbow), (elbow, upper)):
-        d = frames[:, i, j]
+    # either end to the elbow over both ends' distances: a bar named the other way round must
+    # pass as one
+    for (i, j), d in (((thumb, little), frames[:, thumb, little]),
+                      ((thumb, elbow), frames[:, [thumb, little], elbow]),
+                      ((little, elbow), frames[:, [thumb, little], elbow]),
+                      ((elbow, upper), frames[:, elbow, upper])):
         lo, hi = np.nanpercentile(d, (0.5, 99.5)) if np.isfinite(d).any() else (0.0, np.inf)
         out.append(((i, j), float(lo), float(hi)))
     return out
