@@ -73,6 +73,8 @@ class ROMO_OT_show_report(bpy.types.Operator):
         folder = cache_dir()
         os.makedirs(folder, exist_ok=True)
         base = os.path.join(folder, bpy.path.clean_name(take.name))
+        if not bpy.data.filepath:  # the temp folder is every unsaved session's: this one's name
+            base += f"_{os.getpid()}"
         png, html = f"{base}_quality.png", f"{base}_report.html"
         try:
             write_timeline_png(png, quality)

@@ -1,5 +1,7 @@
 """Review & Fix tools on a synthetic take with known truth labels."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -113,6 +115,9 @@ def test_quality_report_from_the_panel(labelled_take):
     # the stripes (77 x 10 px, 800+ columns) with names, ticks, a title and a legend around them
     assert image.size[0] > 800 + 40 and image.size[1] > 77 * 10 + 60
     base = png[:-len("_quality.png")]
+    # an unsaved session writes into the shared temp folder under its own name: two of them
+    # with a take of the same name once read each other's reports
+    assert bpy.data.filepath or base.endswith(f"_{os.getpid()}")
     numbers = json.load(open(base + "_quality.json"))
     assert numbers["frames"] == 240 and len(numbers["quality"]["markers"]) == 77
     assert "marker_residual_mm" not in numbers  # not solved
