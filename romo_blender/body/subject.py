@@ -110,8 +110,9 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
             out[i] = _turn(out[i], a, rng.uniform(*pl["joint_around"]))
         if kind in ("torso", "foot") and f"{kind}_shift" in pl:
             out[i] += rng.uniform(*pl[f"{kind}_shift"]) * a
-    for j in np.unique(joints[[k == "wrist" for k in kinds]]):  # one draw per bar
-        bar = np.flatnonzero((joints == j) & np.array([k == "wrist" for k in kinds]))
+    kind = np.asarray(kinds)
+    for j in np.unique(joints[kind == "wrist"]):  # one draw per bar
+        bar = np.flatnonzero((joints == j) & (kind == "wrist"))
         a, length = axes[j], lengths[bar[0]]
         turn = rng.uniform(*pl.get("wrist_around", (0.0, 0.0)))
         shift = rng.uniform(*pl.get("wrist_shift", (0.0, 0.0))) * length
@@ -123,7 +124,7 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
         # a forearm marker stays above the bar, as on every real forearm (a bar slid up and a
         # marker slid down would otherwise cross: FRM below WRA in ~1 % of the subjects)
         top = min(float(out[i] @ a) for i in bar) - BAR_GAP * length
-        for i in np.flatnonzero((joints == j) & np.array([k == "mid" for k in kinds])):
+        for i in np.flatnonzero((joints == j) & (kind == "mid")):
             along = float(out[i] @ a)
             if along > top:
                 out[i] += (top - along) * a

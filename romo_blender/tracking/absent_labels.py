@@ -31,7 +31,7 @@ from typing import List, Optional
 import numpy as np
 
 from .rigid_check import held_share
-from .take_check import SAMPLE_FRAMES, TakeSwap, TakeTemplate, _median_distances, subject_distances, template_fit
+from .take_check import TakeSwap, TakeTemplate, _median_distances, sample_rows, subject_distances, template_fit
 
 # Chosen on validation takes (synthetic seeds 2000-2019 with whole-take reduced sets, the
 # clean ones unchanged): see the README's take-level checks paragraph.
@@ -88,8 +88,7 @@ def find_absent_moves(positions, labels, template: TakeTemplate, ranges,
     points)."""
     M = len(template.names)
     labels = np.asarray(labels)
-    T = labels.shape[0]
-    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
+    rows = sample_rows(labels.shape[0])
     carried = held_share(labels[rows], M)  # over the frames the median distances sample
     perm = np.arange(M)
     moves: List[TakeSwap] = []

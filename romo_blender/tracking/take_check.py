@@ -164,10 +164,7 @@ def generated_takes(layout) -> list:
         median = _median_distances(positions, np.where(truth >= 0, truth, -1), M)
         frames = None
         if i < POSE_TAKES:
-            X = np.full((POSE_FRAMES, M, 3), np.nan, np.float32)
-            r, c = np.nonzero(truth >= 0)
-            X[r, truth[r, c]] = positions[r, c]
-            X = X[::POSE_STEP]
+            X = _by_label(positions[::POSE_STEP], truth[::POSE_STEP], M)
             frames = np.linalg.norm(X[:, :, None] - X[:, None], axis=-1)
         out.append((frames, median))
     return out
@@ -212,7 +209,7 @@ def take_template(layout, generated: bool = True) -> TakeTemplate:
     body = np.array([p == "body" for p in layout.parts])
     pairs = [(a, b) for a in range(len(names)) for b in range(a + 1, len(names))
              if body[a] and body[b] and (D[a, b] < NEIGHBOUR_M or _counterparts(names[a], names[b]))]
-    bars = [tuple(names.index(n) for n in bar) for bar in getattr(layout, "wrist_bars", ())]
+    bars = [tuple(names.index(n) for n in bar) for bar in layout.wrist_bars]
     ends = {frozenset(bar[:2]) for bar in bars}  # told apart by bar_side, not by distances
     template = TakeTemplate(names, D, hops, pairs, body, bars,
                             swap_pairs=[p for p in pairs if frozenset(p) not in ends])
@@ -267,14 +264,23 @@ def template_for(layout, generated: bool = True) -> TakeTemplate:
     return _TEMPLATES[key]
 
 
+def sample_rows(n_frames: int) -> np.ndarray:
+    """The SAMPLE_FRAMES evenly spaced frames the take-level checks read (all of a short take)."""
+    return np.unique(np.linspace(0, n_frames - 1, min(n_frames, SAMPLE_FRAMES)).astype(int))
+
+
+def _by_label(positions, labels, n_markers) -> np.ndarray:
+    """[T, M, 3] float32: each label's point per frame (NaN where no point carries it)."""
+    Y = np.full((labels.shape[0], n_markers, 3), np.nan, np.float32)
+    r, c = np.nonzero((labels >= 0) & (labels < n_markers))
+    Y[r, labels[r, c]] = positions[r, c]
+    return Y
+
+
 def _median_distances(positions, labels, n_markers) -> np.ndarray:
     """[M, M] median distance between the points of two labels over sampled frames."""
-    T = positions.shape[0]
-    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
-    Y = np.full((len(rows), n_markers, 3), np.nan, np.float32)
-    lab = labels[rows]
-    r, c = np.nonzero((lab >= 0) & (lab < n_markers))
-    Y[r, lab[r, c]] = positions[rows][r, c]
+    rows = sample_rows(positions.shape[0])
+    Y = _by_label(positions[rows], labels[rows], n_markers)
     i, j = np.triu_indices(n_markers, 1)  # each pair once: the matrix is symmetric
     with np.errstate(invalid="ignore"):
         d = np.linalg.norm(Y[:, i] - Y[:, j], axis=-1).T  # [pairs, frames], contiguous per pair
@@ -356,14 +362,8 @@ def bar_side(positions, labels, bar, rows) -> tuple:
     line to the upper-arm marker, in frames where the elbow bends by BAR_BEND_DEG or more
     (+1: the thumb end inside the bend, as every forearm turn within 90 deg of thumb-up
     keeps it). NaN with fewer than BAR_FRAMES such frames."""
-    lab = labels[rows]
-    pts = []
-    for m in bar:
-        X = np.full((len(rows), 3), np.nan)
-        r, c = np.nonzero(lab == m)
-        X[r] = positions[rows][r, c]
-        pts.append(X)
-    thumb, little, elbow, upper = pts
+    X = _by_label(positions[rows], labels[rows], max(bar) + 1).astype(np.float64)
+    thumb, little, elbow, upper = (X[:, m] for m in bar)
     with np.errstate(invalid="ignore", divide="ignore"):
         fore = (thumb + little) / 2 - elbow
         fore /= np.linalg.norm(fore, axis=1, keepdims=True)
@@ -380,26 +380,21 @@ def bar_side(positions, labels, bar, rows) -> tuple:
     return (float(np.median(side[bent])) if n >= BAR_FRAMES else np.nan), n
 
 
-def _bar_swaps(positions, labels, perm, template: TakeTemplate, movable) -> list:
-    """Wrist bars whose thumb end lies outside the elbow's bend: swapped in ``perm``. A bar
-    whose markers lie apart as no generated arm's do (an end or the elbow labelled on the
-    other arm, an end on the hand) is left to the distance orderings."""
+def _bar_swaps(positions, labels, median, perm, template: TakeTemplate, movable) -> list:
+    """Wrist bars whose thumb end lies outside the elbow's bend: swapped in ``perm``
+    (``median``: the take's median distances under its own labels). A bar whose markers lie
+    apart as no generated arm's do (an end or the elbow labelled on the other arm, an end on
+    the hand) is left to the distance orderings."""
     if not template.bars:
         return []
-    T = labels.shape[0]
-    rows = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).astype(int))
-    inverse = np.empty_like(perm)
-    inverse[perm] = np.arange(len(perm))
-    known = (labels >= 0) & (labels < len(perm))
-    now = np.where(known, inverse[np.where(known, labels, 0)], labels)  # the labels as perm has them
+    rows = sample_rows(labels.shape[0])
+    now = apply_permutation(labels, perm)
+    median = median[np.ix_(perm, perm)]
     swaps = []
-    median = None
     for bar, ranges in zip(template.bars, template.bar_ranges):
         thumb, little = bar[:2]
         if not (movable[thumb] and movable[little]):
             continue
-        if median is None:
-            median = _median_distances(positions[rows], now[rows], len(perm))
         if not all(low - BAR_MISS_M <= median[i, j] <= high + BAR_MISS_M for (i, j), low, high in ranges):
             continue
         side, n = bar_side(positions, now, bar, rows)
@@ -424,19 +419,20 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
     take's contradiction over all candidate pairs the most (a left/right ankle swap also
     contradicts ankle/heel, whose swap would leave the rest wrong)."""
     M = len(template.names)
-    median = _median_distances(np.asarray(positions, np.float32), np.asarray(labels), M)
+    positions, labels = np.asarray(positions, np.float32), np.asarray(labels)
+    median = _median_distances(positions, labels, M)
     perm = np.arange(M)
-    swaps = []
     free = np.ones(M, bool) if locked is None else ~np.asarray(locked, bool)
     # the bars first (a swapped bar contradicts its ends' orderings with the hand marker,
     # whose swap would be wrong), and again after the swaps, which may mend a bar's ends
-    swaps = _bar_swaps(np.asarray(positions), np.asarray(labels), perm, template, free)
+    swaps = _bar_swaps(positions, labels, median, perm, template, free)
     if not template.swap_pairs:
         return perm, swaps
     A = np.array([a for a, _ in template.swap_pairs])
     B = np.array([b for _, b in template.swap_pairs])
     movable = free[A] & free[B]
-    needs = np.full(len(A), threshold) if template.swap_needs is None else np.maximum(template.swap_needs, threshold)
+    needs = np.full(len(A), threshold) if template.swap_needs is None else \
+        np.maximum(template.swap_needs, threshold)
     done = np.zeros(len(A), bool)
     for _ in range(MAX_SWAPS):
         med = median[np.ix_(perm, perm)]
@@ -459,7 +455,7 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
         perm[a], perm[b] = perm[b], perm[a]
         done[k] = True
         swaps.append(TakeSwap(template.names[a], template.names[b], round(float(g[k]), 3), int(votes[k])))
-    swaps += _bar_swaps(np.asarray(positions), np.asarray(labels), perm, template, free)
+    swaps += _bar_swaps(positions, labels, median, perm, template, free)
     return perm, swaps
 
 
