@@ -18,13 +18,15 @@ import numpy as np
 
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
-from ..body.rotations import kabsch, rotvec_to_matrix, skew
+from ..body.rotations import kabsch, rotvec_to_matrix
 from ..body.skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
+from .normal_equations import host_quadratics, tree_step
 
 
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
 # solves, so two chunks run side by side (each with single-threaded BLAS).
 REFINE_THREADS = 2
+LOCKED_STIFFNESS = 1e8  # LM stiffness of an axis a joint does not turn about (dof)
 
 
 def _ancestors(parents, joints):
@@ -83,37 +85,23 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     used = A.any(0) & (True if free is None else np.asarray(free, bool))  # joints that move a residual
     ju = np.flatnonzero(used)
     dof = np.ones((J, 3), bool) if dof is None else np.asarray(dof, bool)
-    axes = [np.flatnonzero(dof[j]) for j in ju]  # each joint's unknowns: its free axes
-    col = np.cumsum([0] + [len(a) for a in axes])
     constrained = [j for j in ju if not dof[j].all()]
-    r0 = 0 if fix_root else 3
-    n = r0 + int(col[-1])
-    M = X.shape[1]
+    # each row rides a host: a marker its joint, a joint target the joint's parent (-1: the world)
+    host_joint = np.concatenate([joints, parents[jsel] if joint_targets is not None else []]).astype(int)
+    order = np.flatnonzero(A.any(0))  # the hosts and their ancestors, parents first
+    slot = np.searchsorted(order, host_joint)
+    host = np.where(host_joint >= 0, slot, len(order))
+    # a locked axis gets a stiffness that keeps its step at ~0 (project_joint removes the rest)
+    locked = ~dof[ju] * LOCKED_STIFFNESS
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        r = (x - X) * W[..., None]
-        # Jacobian [T, M, 3, n]: root translation, then each used joint's local rotation
-        Jac = np.zeros((T, M, 3, n), dtype=np.float32)  # float32 halves the normal-equation cost
+        Lam, b = host_quadratics(x, X, W, host, len(order) + 1)
+        step, root_step = tree_step(Lam, b, parents, order, ju, P, G, lam, locked, not fix_root)
         if not fix_root:
-            Jac[:, :, :, :3] = np.eye(3) * W[..., None, None]
-        for k, j in enumerate(ju):
-            ms = np.flatnonzero(A[:, j])
-            d = x[:, ms] - P[:, j][:, None]  # [T, m, 3]
-            blk = (-skew(d) @ G[:, j][:, None])[..., axes[k]]  # [T, m, 3, free axes]
-            Jac[:, ms, :, r0 + col[k]:r0 + col[k + 1]] = blk * W[:, ms, None, None]
-        Jf = Jac.reshape(T, M * 3, n)
-        H = np.swapaxes(Jf, 1, 2) @ Jf
-        g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1).astype(np.float32))[..., 0]
-        H[:, np.arange(n), np.arange(n)] += lam * (1.0 + H[:, np.arange(n), np.arange(n)])
-        delta = -np.linalg.solve(H.astype(np.float64), g[..., None].astype(np.float64))[..., 0]
-        if not fix_root:
-            root = root + delta[:, :3]
-        step = np.zeros((T, len(ju), 3))
-        for k, a in enumerate(axes):
-            step[:, k, a] = delta[:, r0 + col[k]:r0 + col[k + 1]]
+            root = root + root_step
         L = L.copy()
         L[:, ju] = L[:, ju] @ rotvec_to_matrix(step)
         for j in constrained:  # a step about free axes leaves a second-order turn about the others
