@@ -3,7 +3,8 @@
 Per frame, damped Gauss-Newton (Levenberg-Marquardt) fits the root translation and every
 joint's local rotation of a given skeleton to the labelled markers, with the markers at
 per-take offsets in their joints' frames. Jacobians are analytic: a local update
-``R_j <- R_j exp(d)`` moves a point x below joint j by ``(G_j d) x (x - p_j)``.
+``R_j <- R_j exp(d)`` moves a point x below joint j by ``(G_j d) x (x - p_j)``; each step
+is solved along the tree from the rows' moments (normal_equations), never as a dense system.
 
 Vectorised over the frames of a chunk; chunks run in time order, each warm-started from
 the previous chunk's last pose (the first from the rest pose turned onto the pelvis
@@ -26,7 +27,8 @@ from .normal_equations import host_quadratics, tree_step
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
 # solves, so two chunks run side by side (each with single-threaded BLAS).
 REFINE_THREADS = 2
-LOCKED_STIFFNESS = 1e8  # LM stiffness of an axis a joint does not turn about (dof)
+REFINE_CHUNK = 600  # frames per chunk: 1,200 frames on 2 threads 1.37 s against 2.0 s with 256
+REFINE_MIN_SPAN = 200  # frames a thread needs to pay for itself
 
 
 def _ancestors(parents, joints):
@@ -65,7 +67,6 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     keeps the root translation; ``dof`` [J, 3] bool: the local axes each joint turns
     about (default all; joints with fewer are kept on them, e.g. finger hinges).
     Returns (root, L, rms marker residual)."""
-    T, M = X.shape[:2]
     J = skel.n_joints
     parents = np.asarray(skel.parents)
     A = _ancestors(parents, joints)
@@ -91,15 +92,13 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     order = np.flatnonzero(A.any(0))  # the hosts and their ancestors, parents first
     slot = np.searchsorted(order, host_joint)
     host = np.where(host_joint >= 0, slot, len(order))
-    # a locked axis gets a stiffness that keeps its step at ~0 (project_joint removes the rest)
-    locked = ~dof[ju] * LOCKED_STIFFNESS
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        Lam, b = host_quadratics(x, X, W, host, len(order) + 1)
-        step, root_step = tree_step(Lam, b, parents, order, ju, P, G, lam, locked, not fix_root)
+        Lam, b, moments = host_quadratics(x, X, W, host, len(order) + 1)
+        step, root_step = tree_step(Lam, b, moments, parents, order, ju, P, G, lam, dof[ju], not fix_root)
         if not fix_root:
             root = root + root_step
         L = L.copy()
@@ -116,10 +115,11 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=256, finger_iters=None, dof=None):
+           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, damping=(1e-2, 1e-2)):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
-    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's)."""
+    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's;
+    ``damping``: the LM lambda of the body's pass and of the fingers')."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -136,19 +136,25 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     hands[np.asarray(skel.parents)[N_BODY:]] = True
     hand_m = np.array([p != "body" for p in layout.parts])
     hand_pass_m = hand_m | hands[joints]
-    passes = [(~fingers, ~hand_m, False, iters)] + \
-        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters)] if hand_m.any() else [])
-    spans = [(a, min(len(X), a + chunk)) for a in range(0, len(X), chunk)]
-    with single_thread_blas(), ThreadPoolExecutor(max(1, min(REFINE_THREADS, len(spans)))) as pool:
-        for free, mk, fix, n_iter in passes:
+    passes = [(~fingers, ~hand_m, False, iters, damping[0])] + \
+        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters, damping[1])]
+         if hand_m.any() else [])
+    # as many equal spans of <= chunk frames as keep every thread busy to the end; a short
+    # take on one thread (61 frames: 0.10 s on one, 0.25 s on two fighting over the GIL)
+    threads = max(1, min(REFINE_THREADS, len(X) // REFINE_MIN_SPAN))
+    n_spans = threads * -(-len(X) // (threads * chunk))
+    edges = np.linspace(0, len(X), n_spans + 1).round().astype(int)
+    spans = [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    with single_thread_blas(), ThreadPoolExecutor(max(1, min(threads, len(spans)))) as pool:
+        for free, mk, fix, n_iter, lam in passes:
             Wp = W * mk
             jt = None
             if joint_targets is not None:
                 jt = np.where(free[None, :, None], joint_targets, np.nan)
 
-            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter):
+            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter, lam=lam):
                 a, b = span
-                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
+                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter, lam,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
                                  free=free, fix_root=fix, dof=dof)
 

@@ -36,12 +36,14 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
     if T < window:
         return np.zeros(q.shape[:2], bool)
     q = continuous_quaternions(unit(np.asarray(q, dtype=np.float64)))
-    med = median_rotations(q, window)
-    far = angle_deg(q, med) > max_deviation_deg
-    turn = np.zeros(far.shape)
+    turn = np.zeros(q.shape[:2])
     turn[1:] = angle_deg(q[1:], q[:-1]) * frame_rate
     # a frame's speed test covers the step into it and the step out of it
     fast = (turn > max_turn_deg_s) | (np.concatenate([turn[1:], np.zeros((1,) + turn.shape[1:])]) > max_turn_deg_s)
+    far = np.zeros(fast.shape, bool)
+    turned = np.flatnonzero(fast.any(0))  # a joint that never turns fast has no spike: no median
+    if len(turned):
+        far[:, turned] = angle_deg(q[:, turned], median_rotations(q[:, turned], window)) > max_deviation_deg
     # keep the runs of deviating frames (per joint) that hold a fast step
     run = np.cumsum(np.concatenate([far[:1], far[1:] & ~far[:-1]]), axis=0) * far  # run ids, 0 = not far
     J = far.shape[1]

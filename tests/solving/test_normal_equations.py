@@ -1,0 +1,97 @@
+"""The refinement's tree-structured Gauss-Newton step against a dense one built from a
+finite-difference Jacobian (no bpy, no models)."""
+
+import numpy as np
+import pytest
+
+from romo_blender.body.layouts import load_layout
+from romo_blender.body.rotations import rotvec_to_matrix
+from romo_blender.body.skeleton import JOINT_DOF, attach, forward_kinematics, make_skeleton, project_dof
+from romo_blender.solving.baseline import fit_chunk
+
+LAM = 1e-2
+
+
+def _problem(seed, T=2):
+    rng = np.random.default_rng(seed)
+    layout = load_layout("production")
+    skel = make_skeleton()
+    J = skel.n_joints
+    L = rotvec_to_matrix(rng.normal(0, 0.3, (T, J, 3)))
+    root = rng.normal(0, 1.0, (T, 3))
+    joints = np.asarray(layout.joints)
+    mo = rng.normal(0, 0.03, (len(joints), 3))
+    G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
+    X = attach(G, P, joints, mo) + rng.normal(0, 0.01, (T, len(joints), 3))
+    W = rng.choice([0.0, 0.5, 1.0], (T, len(joints)), p=[0.2, 0.3, 0.5])
+    targets = P + rng.normal(0, 0.02, P.shape)
+    return skel, joints, mo, root, L, X, W, targets
+
+
+def _dense_step(skel, joints, mo, root, L, X, W, targets, jw, dof, with_root=True):
+    """One LM step from a central-difference Jacobian over the root translation and every
+    joint's free local axes (the joint targets move with their strict ancestors only)."""
+    T, J = L.shape[:2]
+    cols = [("root", k) for k in range(3) if with_root] + [(j, k) for j in range(J) for k in range(3) if dof[j, k]]
+
+    def residuals(t, delta):
+        r0, Lt = root[t].copy(), L[t].copy()
+        for (c, k), d in zip(cols, delta):
+            if c == "root":
+                r0[k] += d
+            else:
+                v = np.zeros(3)
+                v[k] = d
+                Lt[c] = Lt[c] @ rotvec_to_matrix(v)
+        G, P = forward_kinematics(Lt[None], skel.offsets, r0[None], skel.parents)
+        x = attach(G, P, joints, mo)[0]
+        prior = ((P[0] - targets[t]) * jw).ravel() if targets is not None else []
+        return np.concatenate([((x - X[t]) * W[t][:, None]).ravel(), prior])
+
+    steps = []
+    for t in range(T):
+        r = residuals(t, np.zeros(len(cols)))
+        eps = 1e-6
+        Jac = np.stack([(residuals(t, e * eps) - residuals(t, -e * eps)) / (2 * eps) for e in np.eye(len(cols))], 1)
+        H = Jac.T @ Jac
+        H[np.diag_indices_from(H)] += LAM * (1.0 + np.diag(H))
+        steps.append(-np.linalg.solve(H, Jac.T @ r))
+    Lnew = L.copy()
+    rnew = root.copy()
+    for t, delta in enumerate(steps):
+        v = np.zeros((J, 3))
+        for (c, k), d in zip(cols, delta):
+            if c == "root":
+                rnew[t, k] += d
+            else:
+                v[c, k] = d
+        Lnew[t] = L[t] @ rotvec_to_matrix(v)
+    return rnew, Lnew
+
+
+@pytest.mark.parametrize("hinged", [False, True])
+def test_tree_step_is_the_dense_gauss_newton_step(hinged):
+    skel, joints, mo, root, L, X, W, targets = _problem(3 if hinged else 4)
+    dof = JOINT_DOF if hinged else np.ones((skel.n_joints, 3), bool)
+    jw = 0.5
+    r_ref, L_ref = _dense_step(skel, joints, mo, root, L, X, W, targets, jw, dof)
+    r, Lout, _ = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), iters=1, lam=LAM, joint_targets=targets,
+                           joint_weight=jw, dof=dof if hinged else None)
+    if hinged:
+        L_ref = project_dof(L_ref, dof)
+    assert np.abs(Lout - L).max() > 1e-3  # the step moved the pose
+    assert np.abs(r - r_ref).max() < 1e-6
+    assert np.abs(Lout - L_ref).max() < 1e-5
+
+
+def test_tree_step_with_the_root_fixed_and_some_joints_free():
+    skel, joints, mo, root, L, X, W, _ = _problem(5)
+    free = np.zeros(skel.n_joints, bool)
+    free[[16, 18, 20]] = True  # the left arm: shoulder, elbow, wrist (the hand's markers below)
+    dof = np.zeros((skel.n_joints, 3), bool)
+    dof[free] = True
+    r_ref, L_ref = _dense_step(skel, joints, mo, root, L, X, W, None, 0.0, dof, with_root=False)
+    r, Lout, _ = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), iters=1, lam=LAM, free=free, fix_root=True)
+    assert np.array_equal(r, root) and np.array_equal(Lout[:, ~free], L[:, ~free])
+    assert np.abs(Lout[:, free] - L[:, free]).max() > 1e-3
+    assert np.abs(Lout - L_ref).max() < 1e-5
