@@ -27,7 +27,7 @@ from .normal_equations import host_quadratics, tree_step
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
 # solves, so two chunks run side by side (each with single-threaded BLAS).
 REFINE_THREADS = 2
-REFINE_CHUNK = 600  # frames per chunk: 1,200 frames on 2 threads 1.37 s against 2.0 s with 256
+REFINE_CHUNK = 2000  # frames per chunk at most: 2,400 frames in 1.55 s as 2 x 1,200, 1.80 s as 4 x 600
 REFINE_MIN_SPAN = 200  # frames a thread needs to pay for itself
 
 

@@ -91,15 +91,6 @@ def _t(M):
     return np.swapaxes(M, -1, -2)
 
 
-def _cross(a, b):
-    """a x b over the last axis (np.cross's axis handling costs more than the product here)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
 def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, with_root):
     """The damped step of every solved joint, as local rotation vectors [T, n, 3] for
     ``solved``'s joints, and the root translation's [T, 3] (zeros without ``with_root``).
@@ -111,8 +102,8 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
     ``free_axes`` [n, 3] bool: the local axes each solved joint turns about (the others are
     not unknowns: its turn is solved in the free axes' span, exactly).
 
-    A joint's turn u gives its subtree the twist S u = (u, p x u): with Lam = [[A, B], [B^T, D]]
-    every product with S is a 3x3 one."""
+    Each joint is solved in its local axes, so the damping and the locked axes need no
+    turning, and every product with S is a 3x3 one."""
     T, n = Lam.shape[1], len(order)
     slot = {j: i for i, j in enumerate(order)}
     up = [slot.get(parents[j], n) for j in order]
@@ -130,28 +121,26 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
             continue
         if j in unknown:
             p, Gj = P[:, j], G[:, j]
-            px = cross_matrix(p)
+            # the twist a local turn u gives: (G u, p x G u) = S u, S = [G; [p]x G]
+            pxG = cross_matrix(p) @ Gj
             E = elim[i]
-            LS = E[..., :3] + E[..., 3:] @ px  # [T, 6, 3]
-            H = LS[:, :3] + _t(px) @ LS[:, 3:]  # S^T Lam S
+            LS = E[..., :3] @ Gj + E[..., 3:] @ pxG  # [T, 6, 3]
+            H = _t(Gj) @ LS[:, :3] + _t(pxG) @ LS[:, 3:]  # S^T Lam S
             # the rows' own J^T J of this turn: sum w [y - p]x^T [y - p]x = tr(M) I - M
             r = raw[i]
             s1 = r[:, 1:4]
             M = (r[:, 4 + _FULL].reshape(T, 3, 3) - s1[:, :, None] * p[:, None, :]
                  - p[:, :, None] * s1[:, None, :] + r[:, 0, None, None] * p[:, :, None] * p[:, None, :])
             Hrows = np.trace(M, axis1=1, axis2=2)[:, None, None] * np.eye(3) - M
-            diag = (Gj * (Hrows @ Gj)).sum(1)  # its local axes' diagonal
-            Hl = _t(Gj) @ H @ Gj  # in the joint's local axes
-            Hl[:, [0, 1, 2], [0, 1, 2]] += lam * (1.0 + diag)
+            H[:, [0, 1, 2], [0, 1, 2]] += lam * (1.0 + (Gj * (Hrows @ Gj)).sum(1))
             f = free_axes[unknown[j]]
             if f.all():
-                K = Gj @ _inverse3(Hl) @ _t(Gj)
+                K = _inverse3(H)
             else:  # the inverse on the free axes alone: locked rows and columns held apart
                 keep = f[:, None] & f[None, :]
-                Ki = _inverse3(np.where(keep, Hl, np.diag(~f).astype(float)))
-                K = Gj @ np.where(keep, Ki, 0.0) @ _t(Gj)
-            Sb = eb[i, :, :3] + _cross(eb[i, :, 3:], p)  # S^T b
-            kept[j] = (LS, K, Sb)
+                K = np.where(keep, _inverse3(np.where(keep, H, np.diag(~f).astype(float))), 0.0)
+            Sb = (_t(Gj) @ eb[i, :, :3, None] + _t(pxG) @ eb[i, :, 3:, None])[..., 0]  # S^T b
+            kept[j] = (LS, K, Sb, Gj, pxG)
             if not feeds[i]:
                 continue
             LK = LS @ K
@@ -171,9 +160,9 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
         t = twist[i]
         t[:] = twist[up[i]]
         if j in kept:
-            LS, K, Sb = kept[j]
-            u = -(K @ ((_t(LS) @ t[..., None])[..., 0] + Sb)[..., None])[..., 0]
-            t[:, :3] += u
-            t[:, 3:] += _cross(P[:, j], u)
-            steps[:, unknown[j]] = (_t(G[:, j]) @ u[..., None])[..., 0]
+            LS, K, Sb, Gj, pxG = kept[j]
+            u = -(K @ (_t(LS) @ t[..., None] + Sb[..., None]))  # [T, 3, 1], local
+            t[:, :3] += (Gj @ u)[..., 0]
+            t[:, 3:] += (pxG @ u)[..., 0]
+            steps[:, unknown[j]] = u[..., 0]
     return steps, root_step
