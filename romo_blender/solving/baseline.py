@@ -13,6 +13,7 @@ of each marker in its joint's frame) and the take is fitted again.
 """
 
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
@@ -58,6 +59,27 @@ def _initial_root(X, vis, layout, skel, mo):
     return np.eye(3), rest[0]
 
 
+@dataclass
+class Rows:
+    """How a chunk's residual rows ride the skeleton, for its Gauss-Newton steps."""
+
+    below: np.ndarray  # bool [R, J]: the joints each row moves with
+    host: np.ndarray  # [R] the joint each row rides (-1: the world, the root translation only)
+    order: np.ndarray  # the hosts and their ancestors, parents first
+    parents: np.ndarray
+    solved: np.ndarray  # the joints solved for
+    free_axes: np.ndarray  # bool [len(solved), 3]
+    fix_root: bool
+
+
+def gauss_newton_step(x, X, W, P, G, rows: Rows, lam):
+    """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3])."""
+    slot = np.where(rows.host >= 0, np.searchsorted(rows.order, rows.host), len(rows.order))
+    Lam, b, moments = host_quadratics(x, X, W, slot, len(rows.order) + 1)
+    return tree_step(Lam, b, moments, rows.parents, rows.order, rows.solved, P, G, lam, rows.free_axes,
+                     not rows.fix_root)
+
+
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
               joint_weight=0.0, free=None, fix_root=False, dof=None):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
@@ -89,16 +111,13 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     constrained = [j for j in ju if not dof[j].all()]
     # each row rides a host: a marker its joint, a joint target the joint's parent (-1: the world)
     host_joint = np.concatenate([joints, parents[jsel] if joint_targets is not None else []]).astype(int)
-    order = np.flatnonzero(A.any(0))  # the hosts and their ancestors, parents first
-    slot = np.searchsorted(order, host_joint)
-    host = np.where(host_joint >= 0, slot, len(order))
+    rows = Rows(A, host_joint, np.flatnonzero(A.any(0)), parents, ju, dof[ju], fix_root)
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        Lam, b, moments = host_quadratics(x, X, W, host, len(order) + 1)
-        step, root_step = tree_step(Lam, b, moments, parents, order, ju, P, G, lam, dof[ju], not fix_root)
+        step, root_step = gauss_newton_step(x, X, W, P, G, rows, lam)
         if not fix_root:
             root = root + root_step
         L = L.copy()

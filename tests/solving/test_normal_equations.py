@@ -95,3 +95,15 @@ def test_tree_step_with_the_root_fixed_and_some_joints_free():
     assert np.array_equal(r, root) and np.array_equal(Lout[:, ~free], L[:, ~free])
     assert np.abs(Lout[:, free] - L[:, free]).max() > 1e-3
     assert np.abs(Lout - L_ref).max() < 1e-5
+
+
+def test_the_bench_baseline_takes_the_same_steps():
+    from romo_blender.dev.benchmarks.dense_refinement import dense_refinement
+    skel, joints, mo, root, L, X, W, targets = _problem(6, T=3)
+    args = (X, W, skel, joints, mo, root.copy(), L.copy())
+    kw = dict(iters=2, lam=LAM, joint_targets=targets, joint_weight=0.5, dof=JOINT_DOF)
+    r, Lt, _ = fit_chunk(*args, **kw)
+    with dense_refinement():
+        rd, Ld, _ = fit_chunk(*args, **kw)
+    assert np.abs(Lt - L).max() > 1e-3
+    assert np.abs(Lt - Ld).max() < 1e-5 and np.abs(r - rd).max() < 1e-6

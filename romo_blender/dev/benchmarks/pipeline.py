@@ -2,7 +2,9 @@
 
 Baselines in the same run: per-frame labelling against labelling through
 tracklets; the optimisation solver (baseline_solve) against the hybrid
-solver; a keyframe_insert bake of a few bones against the bulk bake.
+solver; the solve with the refinement's dense steps (dense_refinement, before
+issue 21) against today's tree steps; a keyframe_insert bake of a few bones
+against the bulk bake.
 
 How the networks run (onnx_sessions.RunConfig) is timed against today's path
 (onnx_sessions.TODAY, the code before issue 21) in the same run: labelling and
@@ -76,6 +78,21 @@ def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, **
     report.update({f"{stage}_{k}_fps": frames / v for k, v in s.items()})
 
 
+def refinement_versus_dense(report, frames, repeats, fn, *a):
+    """Rows ``solve_dense_refinement_fps`` (the solve with the refinement's steps taken the
+    dense way, the path before issue 21) and ``solve_refinement_speedup`` (the tree step's
+    solve over it), timed in turn with the default solve (best_times)."""
+    from .dense_refinement import dense_refinement
+
+    def dense():
+        with dense_refinement():
+            fn(*a)
+    s = best_times({"tree": lambda: fn(*a), "dense": dense}, repeats)
+    report["solve_tree_refinement_fps"] = frames / s["tree"]
+    report["solve_dense_refinement_fps"] = frames / s["dense"]
+    report["solve_refinement_speedup"] = s["dense"] / s["tree"]
+
+
 def run(report: dict, args) -> None:
     from ...labelling.labelled_take import assemble
     from ...labelling.networks import label_capture
@@ -100,6 +117,7 @@ def run(report: dict, args) -> None:
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
     solved = solve_capture(markers, layout, EVAL_SOLVE)
     versus_today(report, "solve", T, repeats, default, solve_capture, markers, layout, EVAL_SOLVE)
+    refinement_versus_dense(report, T, repeats, solve_capture, markers, layout, EVAL_SOLVE)
     from ...solving.baseline import fit_take
     n = min(T, 240)  # the optimiser is slow: a slice, reported per frame
     X = solved.markers[:n]
