@@ -21,7 +21,7 @@ its window's median).
 
 import numpy as np
 
-from ..body.rotations import angle_deg, continuous_quaternions, median_rotations, slerp, unit
+from ..body.rotations import angle_deg, continuous_quaternions, slerp, unit
 
 WINDOW_S = 0.35  # median window: spikes up to ~20 frames at 120 Hz are found
 MAX_DEVIATION_DEG = 30.0  # a frame this far from its window's median may be a spike...
@@ -41,9 +41,8 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
     # a frame's speed test covers the step into it and the step out of it
     fast = (turn > max_turn_deg_s) | (np.concatenate([turn[1:], np.zeros((1,) + turn.shape[1:])]) > max_turn_deg_s)
     far = np.zeros(fast.shape, bool)
-    turned = np.flatnonzero(fast.any(0))  # a joint that never turns fast has no spike: no median
-    if len(turned):
-        far[:, turned] = angle_deg(q[:, turned], median_rotations(q[:, turned], window)) > max_deviation_deg
+    for j in np.flatnonzero(fast.any(0)):  # a joint that never turns fast has no spike: no median
+        far[:, j] = _far_around(q[:, j], fast[:, j], window, max_deviation_deg)
     # keep the runs of deviating frames (per joint) that hold a fast step
     run = np.cumsum(np.concatenate([far[:1], far[1:] & ~far[:-1]]), axis=0) * far  # run ids, 0 = not far
     J = far.shape[1]
@@ -51,6 +50,41 @@ def find_spikes(q: np.ndarray, frame_rate: float, max_deviation_deg: float = MAX
     hit = np.zeros(J * (T + 1), bool)
     hit[ids[far & fast]] = True
     return far & hit[ids]
+
+
+def _far_around(q: np.ndarray, fast: np.ndarray, window: int, max_deviation_deg: float) -> np.ndarray:
+    """bool [T]: frames of one joint (quaternions q [T, 4]) further than ``max_deviation_deg``
+    from their window's median, exact on every run of such frames that holds a ``fast`` frame
+    and False elsewhere: the medians are taken only around the fast frames, widened until
+    each such run's ends are read (the whole take's medians were most of the flip repair)."""
+    T, r = len(q), window // 2
+    far = np.zeros(T, bool)
+    known = np.zeros(T, bool)
+    todo = _widen(fast, window)
+    while todo.any():
+        at = np.flatnonzero(todo)
+        win = np.clip(at[:, None] + np.arange(-r, r + 1), 0, T - 1)  # edges repeated, as median_rotations
+        far[at] = angle_deg(q[at], unit(np.median(q[win], axis=1))) > max_deviation_deg
+        known |= todo
+        # a run holding a fast frame must end on read frames on both sides
+        starts = np.flatnonzero(far & ~np.concatenate([[False], far[:-1]]))
+        ends = np.flatnonzero(far & ~np.concatenate([far[1:], [False]]))
+        held = np.add.reduceat(fast & far, starts) > 0 if len(starts) else np.zeros(0, bool)
+        edge = np.zeros(T, bool)
+        for a, b in zip(starts[held], ends[held]):
+            if a > 0 and not known[a - 1]:
+                edge[a - 1] = True
+            if b < T - 1 and not known[b + 1]:
+                edge[b + 1] = True
+        todo = _widen(edge, window) & ~known
+    return far
+
+
+def _widen(mask: np.ndarray, width: int) -> np.ndarray:
+    """bool [T]: frames within ``width`` of a ``mask`` frame."""
+    c = np.concatenate([[0], np.cumsum(mask)])
+    t = np.arange(len(mask))
+    return c[np.minimum(t + width + 1, len(mask))] - c[np.maximum(t - width, 0)] > 0
 
 
 def repair_spikes(q: np.ndarray, bad: np.ndarray) -> np.ndarray:

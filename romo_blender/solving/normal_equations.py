@@ -124,28 +124,32 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
             # the twist a local turn u gives: (G u, p x G u) = S u, S = [G; [p]x G]
             pxG = cross_matrix(p) @ Gj
             E = elim[i]
-            LS = E[..., :3] @ Gj + E[..., 3:] @ pxG  # [T, 6, 3]
-            H = _t(Gj) @ LS[:, :3] + _t(pxG) @ LS[:, 3:]  # S^T Lam S
-            # the rows' own J^T J of this turn: sum w [y - p]x^T [y - p]x = tr(M) I - M
+            S = np.concatenate([Gj, pxG], 1)  # [T, 6, 3]; contiguous products are ~3x faster
+            St = np.ascontiguousarray(_t(S))
+            LSt = St @ E  # (Lam S)^T
+            H = LSt @ S  # S^T Lam S
+            # the damping reads the rows' own J^T J of this turn (no eliminated subtree in it):
+            # sum w [y - p]x^T [y - p]x = tr(M) I - M
             r = raw[i]
             s1 = r[:, 1:4]
             M = (r[:, 4 + _FULL].reshape(T, 3, 3) - s1[:, :, None] * p[:, None, :]
                  - p[:, :, None] * s1[:, None, :] + r[:, 0, None, None] * p[:, :, None] * p[:, None, :])
-            Hrows = np.trace(M, axis1=1, axis2=2)[:, None, None] * np.eye(3) - M
-            H[:, [0, 1, 2], [0, 1, 2]] += lam * (1.0 + (Gj * (Hrows @ Gj)).sum(1))
+            # its diagonal on the local axes g: g^T (tr(M) I - M) g = tr(M) - g^T M g
+            diag = np.trace(M, axis1=1, axis2=2)[:, None] - (Gj * (M @ Gj)).sum(1)
+            H.reshape(T, 9)[:, ::4] += lam * (1.0 + diag)
             f = free_axes[unknown[j]]
             if f.all():
                 K = _inverse3(H)
             else:  # the inverse on the free axes alone: locked rows and columns held apart
                 keep = f[:, None] & f[None, :]
                 K = np.where(keep, _inverse3(np.where(keep, H, np.diag(~f).astype(float))), 0.0)
-            Sb = (_t(Gj) @ eb[i, :, :3, None] + _t(pxG) @ eb[i, :, 3:, None])[..., 0]  # S^T b
-            kept[j] = (LS, K, Sb, Gj, pxG)
+            Sb = St @ eb[i, :, :, None]  # S^T b [T, 3, 1]
+            kept[j] = (S, LSt, K, Sb)
             if not feeds[i]:
                 continue
-            LK = LS @ K
-            E -= LK @ _t(LS)
-            eb[i] -= (LK @ Sb[..., None])[..., 0]
+            LS = np.ascontiguousarray(_t(LSt))
+            E -= LS @ (K @ LSt)
+            eb[i] -= (LS @ (K @ Sb))[..., 0]
         elim[up[i]] += elim[i]
         eb[up[i]] += eb[i]
         raw[up[i]] += raw[i]
@@ -160,9 +164,8 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
         t = twist[i]
         t[:] = twist[up[i]]
         if j in kept:
-            LS, K, Sb, Gj, pxG = kept[j]
-            u = -(K @ (_t(LS) @ t[..., None] + Sb[..., None]))  # [T, 3, 1], local
-            t[:, :3] += (Gj @ u)[..., 0]
-            t[:, 3:] += (pxG @ u)[..., 0]
+            S, LSt, K, Sb = kept[j]
+            u = -(K @ (LSt @ t[..., None] + Sb))  # [T, 3, 1], local
+            t += (S @ u)[..., 0]
             steps[:, unknown[j]] = u[..., 0]
     return steps, root_step

@@ -60,3 +60,46 @@ def test_unobserved_joints_have_no_marker_on_or_below_them():
     parents = np.array([-1, 0, 1, 0, 3])  # 0 - 1 - 2 and 0 - 3 - 4
     assert unobserved_joints(parents, [2]).tolist() == [False, False, False, True, True]
     assert unobserved_joints(parents, [1, 3]).tolist() == [False, False, True, False, True]
+
+
+def _spikes_from_whole_take_medians(q, rate):
+    """find_spikes as defined: every frame's window median read, then the runs of far frames
+    that hold a fast step (the reference for the medians read only around fast frames)."""
+    from romo_blender.body.rotations import continuous_quaternions, median_rotations, unit
+    from romo_blender.solving import flip_repair as fr
+    window = max(3, int(round(fr.WINDOW_S * rate)) | 1)
+    q = continuous_quaternions(unit(q))
+    far = angle_deg(q, median_rotations(q, window)) > fr.MAX_DEVIATION_DEG
+    turn = np.zeros(far.shape)
+    turn[1:] = angle_deg(q[1:], q[:-1]) * rate
+    fast = (turn > fr.MAX_TURN_DEG_S) | (np.concatenate([turn[1:], np.zeros((1,) + turn.shape[1:])]) > fr.MAX_TURN_DEG_S)
+    out = np.zeros_like(far)
+    for j in range(far.shape[1]):
+        t = 0
+        while t < len(far):
+            if far[t, j]:
+                e = t
+                while e + 1 < len(far) and far[e + 1, j]:
+                    e += 1
+                out[t:e + 1, j] = fast[t:e + 1, j].any()
+                t = e + 1
+            else:
+                t += 1
+    return out
+
+
+def test_spikes_match_the_whole_take_medians_on_random_takes():
+    from romo_blender.body.rotations import matrix_to_quaternion, rotvec_to_matrix
+    rng = np.random.default_rng(0)
+    found = 0
+    for _ in range(60):
+        T, J = int(rng.integers(30, 500)), 4
+        rv = np.cumsum(rng.normal(0, 0.02, (T, J, 3)), 0)
+        for _ in range(int(rng.integers(0, 6))):  # flips of 1-80 frames, some longer than a window
+            a, n, j = int(rng.integers(0, T)), int(rng.integers(1, 80)), int(rng.integers(0, J))
+            rv[a:a + n, j] += rng.normal(0, 1.5, 3)
+        q = matrix_to_quaternion(rotvec_to_matrix(rv))
+        ref = _spikes_from_whole_take_medians(q, 120.0)
+        found += ref.any()
+        assert np.array_equal(find_spikes(q, 120.0), ref)
+    assert found > 20
