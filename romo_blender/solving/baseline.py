@@ -111,13 +111,18 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     constrained = [j for j in ju if not dof[j].all()]
     # each row rides a host: a marker its joint, a joint target the joint's parent (-1: the world)
     host_joint = np.concatenate([joints, parents[jsel] if joint_targets is not None else []]).astype(int)
-    rows = Rows(A, host_joint, np.flatnonzero(A.any(0)), parents, ju, dof[ju], fix_root)
+    # the steps read only rows that move an unknown, on the hosts between them and the unknowns
+    moves = A[:, ju].any(1) | (not fix_root)
+    hosts = A[moves].any(0)
+    if fix_root:  # nothing above the top solved joints moves: their quadratics go nowhere
+        hosts &= _ancestors(parents, np.arange(J))[:, ju].any(1)
+    rows = Rows(A[moves], host_joint[moves], np.flatnonzero(hosts), parents, ju, dof[ju], fix_root)
     for _ in range(iters):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        step, root_step = gauss_newton_step(x, X, W, P, G, rows, lam)
+        step, root_step = gauss_newton_step(x[:, moves], X[:, moves], W[:, moves], P, G, rows, lam)
         if not fix_root:
             root = root + root_step
         L = L.copy()
