@@ -22,7 +22,7 @@ from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import kabsch, rotvec_to_matrix
 from ..body.skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
-from .normal_equations import host_quadratics, tree_step
+from .normal_equations import host_gradients, host_quadratics, tree_factor, tree_solve
 
 
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
@@ -72,22 +72,32 @@ class Rows:
     fix_root: bool
 
 
-def gauss_newton_step(x, X, W, P, G, rows: Rows, lam):
-    """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3])."""
+def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None):
+    """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3],
+    the system's factor). ``factor``: an earlier pose's, to take a chord step with (the
+    gradient of this pose, that pose's curvature); None: this pose's, the exact step."""
     slot = np.where(rows.host >= 0, np.searchsorted(rows.order, rows.host), len(rows.order))
-    Lam, b, moments = host_quadratics(x, X, W, slot, len(rows.order) + 1)
-    return tree_step(Lam, b, moments, rows.parents, rows.order, rows.solved, P, G, lam, rows.free_axes,
-                     not rows.fix_root)
+    if factor is None:
+        Lam, b, moments = host_quadratics(x, X, W, slot, len(rows.order) + 1)
+        factor = tree_factor(Lam, moments, rows.parents, rows.order, rows.solved, P, G, lam, rows.free_axes,
+                             not rows.fix_root)
+    else:
+        b = host_gradients(x, X, W, slot, len(rows.order) + 1)
+    return tree_solve(factor, b, P, G) + (factor,)
 
 
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
-              joint_weight=0.0, free=None, fix_root=False, dof=None):
+              joint_weight=0.0, free=None, fix_root=False, dof=None, refresh=1):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
     root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
     ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
     put them). ``free`` [J] bool: the joints that may turn (default all); ``fix_root``
     keeps the root translation; ``dof`` [J, 3] bool: the local axes each joint turns
-    about (default all; joints with fewer are kept on them, e.g. finger hinges).
+    about (default all; joints with fewer are kept on them, e.g. finger hinges). ``refresh``:
+    the system is rebuilt every ``refresh`` iterations, the steps between are chord steps
+    (this pose's gradient through the last rebuilt system; 1: every step exact). A frame a
+    chord step made worse takes it back and an exact step instead: far from the minimum a
+    stale system can overshoot (acrobatic takes did, to NaN, without this).
     Returns (root, L, rms marker residual)."""
     J = skel.n_joints
     parents = np.asarray(skel.parents)
@@ -117,33 +127,50 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     if fix_root:  # nothing above the top solved joints moves: their quadratics go nowhere
         hosts &= _ancestors(parents, np.arange(J))[:, ju].any(1)
     rows = Rows(A[moves], host_joint[moves], np.flatnonzero(hosts), parents, ju, dof[ju], fix_root)
-    for _ in range(iters):
+    def pose(L, root):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        step, root_step = gauss_newton_step(x[:, moves], X[:, moves], W[:, moves], P, G, rows, lam)
+        return G, P, x, (((x - X) * W[..., None]) ** 2).sum((1, 2))
+
+    factor, chord, last = None, False, None
+    G, P, x, cost = pose(L, root)
+    for it in range(iters + 1):
+        if chord:  # a frame whose cost a chord step raised takes it back, and an exact step next
+            worse = cost > last[2] * (1 + 1e-12) + 1e-18
+            if worse.any():
+                L, root = np.where(worse[:, None, None, None], last[0], L), np.where(worse[:, None], last[1], root)
+                G, P, x, cost = pose(L, root)
+                factor = None
+        if it == iters:
+            break
+        chord = factor is not None and it % refresh != 0
+        last = (L, root, cost)
+        step, root_step, factor = gauss_newton_step(x[:, moves], X[:, moves], W[:, moves], P, G, rows, lam,
+                                                    factor if chord else None)
         if not fix_root:
             root = root + root_step
         L = L.copy()
         L[:, ju] = L[:, ju] @ rotvec_to_matrix(step)
         for j in constrained:  # a step about free axes leaves a second-order turn about the others
             L[:, j] = project_joint(L[:, j], dof[j])
-    G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
-    x = attach(G, P, joints, mo)
-    m0 = x.shape[1]
-    res = np.linalg.norm(x - X[:, :m0], axis=-1)
+        G, P, x, cost = pose(L, root)
+    m0 = len(joints)
+    res = np.linalg.norm(x[:, :m0] - X[:, :m0], axis=-1)
     w = W[:, :m0] > 0
     rms = float(np.sqrt((res ** 2 * w).sum() / max(w.sum(), 1)))
     return root, L, rms
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, damping=(1e-2, 1e-2)):
+           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, damping=(1e-2, 1e-2),
+           refresh=(1, 1)):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
     (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's;
-    ``damping``: the LM lambda of the body's pass and of the fingers')."""
+    ``damping``: the LM lambda of the body's pass and of the fingers'; ``refresh``: their
+    fit_chunk refresh)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -160,8 +187,8 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     hands[np.asarray(skel.parents)[N_BODY:]] = True
     hand_m = np.array([p != "body" for p in layout.parts])
     hand_pass_m = hand_m | hands[joints]
-    passes = [(~fingers, ~hand_m, False, iters, damping[0])] + \
-        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters, damping[1])]
+    passes = [(~fingers, ~hand_m, False, iters, damping[0], refresh[0])] + \
+        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters, damping[1], refresh[1])]
          if hand_m.any() else [])
     # as many equal spans of <= chunk frames as keep every thread busy to the end; a short
     # take on one thread (61 frames: 0.10 s on one, 0.25 s on two fighting over the GIL)
@@ -170,17 +197,17 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     edges = np.linspace(0, len(X), n_spans + 1).round().astype(int)
     spans = [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
     with single_thread_blas(), ThreadPoolExecutor(max(1, min(threads, len(spans)))) as pool:
-        for free, mk, fix, n_iter, lam in passes:
+        for free, mk, fix, n_iter, lam, every in passes:
             Wp = W * mk
             jt = None
             if joint_targets is not None:
                 jt = np.where(free[None, :, None], joint_targets, np.nan)
 
-            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter, lam=lam):
+            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter, lam=lam, every=every):
                 a, b = span
                 return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter, lam,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
-                                 free=free, fix_root=fix, dof=dof)
+                                 free=free, fix_root=fix, dof=dof, refresh=every)
 
             # chunks are independent (no warm start across them): same result on any thread count
             for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):

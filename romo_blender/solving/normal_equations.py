@@ -29,6 +29,22 @@ _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 _FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 
 
+def host_gradients(y, X, W, host, n_hosts):
+    """``Phi^T r`` [n, T, 6] of each host's rows alone (host_quadratics' b, for chord steps)."""
+    T, R = W.shape
+    yc = np.ascontiguousarray(np.transpose(y, (2, 1, 0)))
+    w = np.ascontiguousarray((W * W).T)
+    mom = np.empty((6, R, T))
+    e = mom[3:]
+    np.multiply(w, yc - np.transpose(X, (2, 1, 0)), out=e)
+    for k in range(3):  # (y x e)_k
+        a, c = (k + 1) % 3, (k + 2) % 3
+        np.subtract(yc[a] * e[c], yc[c] * e[a], out=mom[k])
+    onehot = np.zeros((n_hosts, R))
+    onehot[host, np.arange(R)] = 1.0
+    return np.ascontiguousarray((onehot @ mom).transpose(1, 2, 0))
+
+
 def host_quadratics(y, X, W, host, n_hosts):
     """Gauss-Newton quadratic (6x6 ``Phi^T Phi`` [n, T, 6, 6], ``Phi^T r`` [n, T, 6]) of each
     host's rows in the twist the host sees, and the rows' weight, first and second moments
@@ -91,25 +107,35 @@ def _t(M):
     return np.swapaxes(M, -1, -2)
 
 
-def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, with_root):
-    """The damped step of every solved joint, as local rotation vectors [T, n, 3] for
-    ``solved``'s joints, and the root translation's [T, 3] (zeros without ``with_root``).
+class TreeFactor:
+    """A chunk's damped Gauss-Newton system eliminated along the tree (tree_factor): what
+    turns a gradient into a step (tree_solve), reusable for later gradients (a chord step,
+    the Hessian of an earlier pose with the gradient of the current one)."""
 
-    Lam, b, moments: host_quadratics (consumed) over hosts ``order`` (joint ids, parents first, every
-    host's ancestors included) plus a last host, the world (rows only the root translation
-    moves). ``solved`` [n] joint ids; P, G the pose; the damping is ``lam * (1 + diag)`` of
-    each unknown's local axis (Levenberg-Marquardt, on the full ``J^T J``'s diagonal);
-    ``free_axes`` [n, 3] bool: the local axes each solved joint turns about (the others are
-    not unknowns: its turn is solved in the free axes' span, exactly).
+    def __init__(self, order, up, unknown, feeds, kept, root_inverse):
+        self.order, self.up, self.unknown, self.feeds = order, up, unknown, feeds
+        self.kept = kept  # solved joint -> (LS, LSt, K): its coupling to its subtree, its inverse
+        self.root_inverse = root_inverse  # [T, 3, 3] or None (root translation fixed)
+
+
+def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with_root):
+    """Eliminate the damped Gauss-Newton system along the tree, leaves first.
+
+    Lam, moments: host_quadratics (consumed) over hosts ``order`` (joint ids, parents first,
+    every host's ancestors included) plus a last host, the world (rows only the root
+    translation moves). ``solved`` [n] joint ids; P, G the pose; the damping is ``lam * (1 +
+    diag)`` of each unknown's local axis (Levenberg-Marquardt, on the full ``J^T J``'s
+    diagonal); ``free_axes`` [n, 3] bool: the local axes each solved joint turns about (the
+    others are not unknowns: its turn is solved in the free axes' span, exactly).
 
     Each joint is solved in its local axes, so the damping and the locked axes need no
-    turning, and every product with S is a 3x3 one."""
+    turning, and every product with S (the twist of a local turn) is a 3x3 one."""
     T, n = Lam.shape[1], len(order)
     slot = {j: i for i, j in enumerate(order)}
     up = [slot.get(parents[j], n) for j in order]
     unknown = {j: k for k, j in enumerate(solved)}
     # summed into each host's subtree in place: its unknowns eliminated, and its rows' moments
-    elim, eb, raw = Lam, b, moments
+    elim, raw = Lam, moments
     # a subtree passes its quadratic up only to unknowns above it (the translation moves all)
     feeds = np.full(n, with_root)
     for i, j in enumerate(order):
@@ -121,11 +147,8 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
             continue
         if j in unknown:
             p, Gj = P[:, j], G[:, j]
-            # the twist a local turn u gives: (G u, p x G u) = S u, S = [G; [p]x G]
-            pxG = cross_matrix(p) @ Gj
+            S, St = twist_columns(p, Gj)
             E = elim[i]
-            S = np.concatenate([Gj, pxG], 1)  # [T, 6, 3]; contiguous products are ~3x faster
-            St = np.ascontiguousarray(_t(S))
             LSt = St @ E  # (Lam S)^T
             H = LSt @ S  # S^T Lam S
             # the damping reads the rows' own J^T J of this turn (no eliminated subtree in it):
@@ -143,28 +166,57 @@ def tree_step(Lam, b, moments, parents, order, solved, P, G, lam, free_axes, wit
             else:  # the inverse on the free axes alone: locked rows and columns held apart
                 keep = f[:, None] & f[None, :]
                 K = np.where(keep, _inverse3(np.where(keep, H, np.diag(~f).astype(float))), 0.0)
-            Sb = St @ eb[i, :, :, None]  # S^T b [T, 3, 1]
-            kept[j] = (S, LSt, K, Sb)
+            LS = np.ascontiguousarray(_t(LSt)) if feeds[i] else None
+            kept[j] = (LS, LSt, K)
             if not feeds[i]:
                 continue
-            LS = np.ascontiguousarray(_t(LSt))
             E -= LS @ (K @ LSt)
-            eb[i] -= (LS @ (K @ Sb))[..., 0]
         elim[up[i]] += elim[i]
-        eb[up[i]] += eb[i]
         raw[up[i]] += raw[i]
+    root_inverse = None
+    if with_root:  # the translation: the last unknown up, the first down
+        root_inverse = _inverse3(elim[n, :, 3:, 3:] + (lam * (1.0 + raw[n, :, 0]))[:, None, None] * np.eye(3))
+    return TreeFactor(order, up, unknown, feeds, kept, root_inverse)
+
+
+def twist_columns(p, Gj):
+    """S [T, 6, 3] and S^T: the twist (G u, p x G u) a local turn u about p gives (contiguous:
+    the products with them are ~3x faster than on transposed views)."""
+    S = np.concatenate([Gj, cross_matrix(p) @ Gj], 1)
+    return S, np.ascontiguousarray(_t(S))
+
+
+def tree_solve(factor: TreeFactor, b, P, G):
+    """The step for gradient b [n, T, 6] (host_quadratics' or host_gradients', consumed) at
+    pose P, G through ``factor``: local rotation vectors [T, n solved, 3] and the root
+    translation's [T, 3]. With the factor of the same pose this is the exact damped step."""
+    T, n = b.shape[1], len(factor.order)
+    up, unknown, feeds, kept = factor.up, factor.unknown, factor.feeds, factor.kept
+    cols = {}
+    for i in reversed(range(n)):
+        j = factor.order[i]
+        if j not in unknown and not feeds[i]:
+            continue
+        if j in kept:
+            S, St = twist_columns(P[:, j], G[:, j])
+            Sb = St @ b[i, :, :, None]  # S^T b [T, 3, 1]
+            cols[j] = (S, Sb)
+            if not feeds[i]:
+                continue
+            LS, _, K = kept[j]
+            b[i] -= (LS @ (K @ Sb))[..., 0]
+        b[up[i]] += b[i]
     twist = np.zeros((n + 1, T, 6))
     root_step = np.zeros((T, 3))
-    if with_root:  # the translation: the last unknown up, the first down
-        Hr = elim[n, :, 3:, 3:] + (lam * (1.0 + raw[n, :, 0]))[:, None, None] * np.eye(3)
-        root_step = -(_inverse3(Hr) @ eb[n, :, 3:, None])[..., 0]
+    if factor.root_inverse is not None:
+        root_step = -(factor.root_inverse @ b[n, :, 3:, None])[..., 0]
         twist[n, :, 3:] = root_step
-    steps = np.zeros((T, len(solved), 3))
-    for i, j in enumerate(order):
+    steps = np.zeros((T, len(unknown), 3))
+    for i, j in enumerate(factor.order):
         t = twist[i]
         t[:] = twist[up[i]]
         if j in kept:
-            S, LSt, K, Sb = kept[j]
+            (S, Sb), (_, LSt, K) = cols[j], kept[j]
             u = -(K @ (LSt @ t[..., None] + Sb))  # [T, 3, 1], local
             t += (S @ u)[..., 0]
             steps[:, unknown[j]] = u[..., 0]

@@ -47,6 +47,7 @@ MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest 
 REFINE_ITERS = 12
 REFINE_FINGER_ITERS = 4
 REFINE_DAMPING = (1e-2, 1e-2)  # LM lambda of the body's and the fingers' refinement passes
+REFINE_REFRESH = (1, 1)  # their systems rebuilt every this many iterations (chord steps between)
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 OUTLIER_PASSES = 2
@@ -321,7 +322,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
                   finger_hinges: bool = False, joint_weight: float = REFINE_JOINT_WEIGHT,
                   finger_iters: Optional[int] = None, repair_refined: bool = False,
-                  damping=REFINE_DAMPING) -> SolveResult:
+                  damping=REFINE_DAMPING, refresh=REFINE_REFRESH) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -386,7 +387,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, joint_weight, refine_iters,
                          finger_iters=min(refine_iters, REFINE_FINGER_ITERS) if finger_iters is None else finger_iters,
-                         dof=dof, damping=damping)
+                         dof=dof, damping=damping, refresh=refresh)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     if repair_flips and repair_refined and refine_iters > 0:

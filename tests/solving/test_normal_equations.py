@@ -107,3 +107,35 @@ def test_the_bench_baseline_takes_the_same_steps():
         rd, Ld, _ = fit_chunk(*args, **kw)
     assert np.abs(Lt - L).max() > 1e-3
     assert np.abs(Lt - Ld).max() < 1e-5 and np.abs(r - rd).max() < 1e-6
+
+
+def test_chord_steps_reach_the_same_minimum():
+    # chord steps reuse an earlier pose's system with the current gradient: slower steps, the
+    # same minimum (a stale gradient would stop elsewhere); compared on the fitted markers,
+    # since a marker turning about itself leaves the pose free along that turn
+    from romo_blender.body.skeleton import N_BODY
+    skel, joints, mo, root, L, X, W, targets = _problem(7, T=3)
+    W = np.broadcast_to(joints < N_BODY, W.shape).astype(float)  # the body, every marker seen
+    targets[:, N_BODY:] = np.nan
+    args = (X, W, skel, joints, mo, root.copy(), L.copy())
+
+    def markers(r, Lr):
+        G, P = forward_kinematics(Lr, skel.offsets, r, skel.parents)
+        return attach(G, P, joints, mo)
+
+    kw = dict(iters=100, lam=LAM, joint_targets=targets, joint_weight=0.5, free=np.arange(skel.n_joints) < N_BODY)
+    exact = markers(*fit_chunk(*args, refresh=1, **kw)[:2])
+    chord = markers(*fit_chunk(*args, refresh=4, **kw)[:2])
+    short = markers(*fit_chunk(*args, refresh=4, **dict(kw, iters=2))[:2])
+    assert np.abs(short - exact).max() > 1e-3  # two steps are not there yet
+    assert np.abs(chord - exact).max() < 1e-4
+
+
+def test_a_chord_step_that_overshoots_is_taken_back():
+    # far from the minimum with little damping, a stale system overshoots: the frame goes
+    # back and steps exactly, so the fit stays finite and no worse than where it started
+    skel, joints, mo, root, L, X, W, targets = _problem(7, T=3)
+    start = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), iters=0)[2]
+    r, Lc, rms = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), iters=60, lam=1e-3, refresh=4,
+                           joint_targets=targets, joint_weight=0.5)
+    assert np.isfinite(Lc).all() and np.isfinite(r).all() and rms < start

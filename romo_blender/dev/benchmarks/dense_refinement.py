@@ -10,8 +10,9 @@ from ...body.rotations import skew
 from ...solving import baseline
 
 
-def dense_step(x, X, W, P, G, rows, lam):
-    """baseline.gauss_newton_step, the dense way (the code of 7bb5ac0's fit_chunk)."""
+def dense_step(x, X, W, P, G, rows, lam, factor=None):
+    """baseline.gauss_newton_step, the dense way (the code of 7bb5ac0's fit_chunk: every step
+    exact, ``factor`` ignored)."""
     T, M = W.shape
     axes = [np.flatnonzero(f) for f in rows.free_axes]
     col = np.cumsum([0] + [len(a) for a in axes])
@@ -34,7 +35,7 @@ def dense_step(x, X, W, P, G, rows, lam):
     step = np.zeros((T, len(rows.solved), 3))
     for k, a in enumerate(axes):
         step[:, k, a] = delta[:, r0 + col[k]:r0 + col[k + 1]]
-    return step, (np.zeros((T, 3)) if rows.fix_root else delta[:, :3])
+    return step, (np.zeros((T, 3)) if rows.fix_root else delta[:, :3]), None
 
 
 @contextmanager
