@@ -47,7 +47,8 @@ MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest 
 REFINE_ITERS = 12
 REFINE_FINGER_ITERS = 4
 REFINE_DAMPING = (1e-2, 1e-2)  # LM lambda of the body's and the fingers' refinement passes
-REFINE_REFRESH = (1, 1)  # their systems rebuilt every this many iterations (chord steps between)
+REFINE_REFRESH = (3, 2)  # their systems rebuilt every this many iterations, chord steps between (chosen on
+# validation seeds 810000-810009 + 6 acrobatic: body MPJRE 2.5430 -> 2.5436 deg, flip frames 16 -> 17)
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 OUTLIER_PASSES = 2
