@@ -89,8 +89,9 @@ def test_calibrated_rom_beats_the_per_take_estimate(rom):
     assert any("LTHI was never seen" in w for w in sub.warnings)  # and its offset is the layout's
     assert sub.residual_mm["mean"] < 1.0 and sub.source["frames"] == rom.capture.n_frames
     # The left toe is left out: it shows its turn through one marker (LTOE), and its fitted range
-    # on this 12 s ROM falls either side of the 15 deg limit on inputs 1 micrometre apart
-    # (14.5 or 17.7 deg; the truth's 32): a calibration weakness the notes carry, not this check's.
+    # on this 12 s ROM fell either side of the 15 deg limit on inputs 1 micrometre apart (14.5 or
+    # 17.7 deg with exact refinement steps, 19.2-19.4 with chord steps; the truth's 32): a
+    # calibration weakness the notes carry, not this check's.
     assert not any("barely moved" in w and "left_foot" not in w for w in sub.warnings)
 
 
