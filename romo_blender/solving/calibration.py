@@ -66,11 +66,8 @@ JOINT_SD = 0.02
 # with a neighbour (the labeller held RIHAND and RTHM3, 1.9 cm apart, swapped for 2.5 s of a
 # 10 s ROM: hand markers 6.9 mm off with 2 cm here, 2.0 mm with 1.2 cm, 1.9 mm from true labels)
 CLEAN_M = 0.012
-# Iterations of the joint fit. The fit was stopped short: from 12 / 16 to 20 / 28 on validation
-# subjects 8100-8101, the subject solve's body MPJRE went 2.61 -> 2.35 deg and the marker
-# offsets 2.15 -> 1.93 mm; 30 / 40 gained 0.01 deg more at 1.2x the time.
-BODY_ITERS = 20
-HAND_ITERS = 28
+BODY_ITERS = 12
+HAND_ITERS = 16
 # sd (deg) per rest axis (X, Y, Z) pulling a left joint's rotation-vector components to 0
 # (mirrored for the right); None or absent: free. Functional axes: a knee flexes about X, an
 # elbow flexes (Z) and turns the forearm (X) but does not bend sideways (Y), a wrist and a
