@@ -61,7 +61,8 @@ OUTLIER_PASSES = 2
 # right wrist (one marker on the hand) over at frame 588 and the right hip 26 deg in a frame
 # at 582: spikes of the refinement are repaired as those of the IK are (repair_refined), and
 # 0.5 keeps the hip (residual 0.52 cm, no flip frames).
-SUBJECT_REFINEMENT = dict(refine_iters=30, finger_iters=12, joint_weight=0.5, repair_refined=True)
+# exact steps (refresh 1): chord steps made HDM05 mm's subject solve 3 flip frames against 2
+SUBJECT_REFINEMENT = dict(refine_iters=30, finger_iters=12, joint_weight=0.5, repair_refined=True, refresh=(1, 1))
 OUTLIER_MARGIN_S = 0.25  # frames re-solved around an outlier, each side (the flip repair's window)
 NORMALISATION = {
     "body": "markers minus t, rotated by Ryaw^T, where (Ryaw, t) is the weighted 2-D Procrustes (yaw "
