@@ -29,20 +29,32 @@ _PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 _FULL = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 
 
+def _by_component(y, W):
+    """y as [3, R, T] and the weights' squares as [R, T]: each moment a contiguous [R, T]."""
+    return np.ascontiguousarray(np.transpose(y, (2, 1, 0))), np.ascontiguousarray((W * W).T)
+
+
+def _residual_moments(yc, w, X, e, ye):
+    """w (y - X) into e [3, R, T] and y x w (y - X) into ye [3, R, T]."""
+    np.multiply(w, yc - np.transpose(X, (2, 1, 0)), out=e)
+    for k in range(3):
+        a, c = (k + 1) % 3, (k + 2) % 3
+        np.subtract(yc[a] * e[c], yc[c] * e[a], out=ye[k])
+
+
+def _host_sums(mom, host, n_hosts):
+    """[C, n, T]: each component [C, R, T] summed over each host's rows (one product each)."""
+    onehot = np.zeros((n_hosts, mom.shape[1]))
+    onehot[host, np.arange(mom.shape[1])] = 1.0
+    return onehot @ mom
+
+
 def host_gradients(y, X, W, host, n_hosts):
     """``Phi^T r`` [n, T, 6] of each host's rows alone (host_quadratics' b, for chord steps)."""
-    T, R = W.shape
-    yc = np.ascontiguousarray(np.transpose(y, (2, 1, 0)))
-    w = np.ascontiguousarray((W * W).T)
-    mom = np.empty((6, R, T))
-    e = mom[3:]
-    np.multiply(w, yc - np.transpose(X, (2, 1, 0)), out=e)
-    for k in range(3):  # (y x e)_k
-        a, c = (k + 1) % 3, (k + 2) % 3
-        np.subtract(yc[a] * e[c], yc[c] * e[a], out=mom[k])
-    onehot = np.zeros((n_hosts, R))
-    onehot[host, np.arange(R)] = 1.0
-    return np.ascontiguousarray((onehot @ mom).transpose(1, 2, 0))
+    yc, w = _by_component(y, W)
+    mom = np.empty((6, W.shape[1], W.shape[0]))
+    _residual_moments(yc, w, X, mom[3:], mom[:3])
+    return np.ascontiguousarray(_host_sums(mom, host, n_hosts).transpose(1, 2, 0))
 
 
 def host_quadratics(y, X, W, host, n_hosts):
@@ -51,22 +63,14 @@ def host_quadratics(y, X, W, host, n_hosts):
     [n, T, 10] (S0, S1, S2's six entries; host-major): rows y [T, R, 3], targets X, weights
     W [T, R] (residual ``W (y - X)``), ``host`` [R] in 0..n_hosts-1."""
     T, R = W.shape
-    # per component, [R, T] each: one matrix product per component sums them per host
-    yc = np.ascontiguousarray(np.transpose(y, (2, 1, 0)))
-    w = np.ascontiguousarray((W * W).T)
+    yc, w = _by_component(y, W)
     mom = np.empty((16, R, T))
     mom[0] = w
     np.multiply(w, yc, out=mom[1:4])
     for k, (a, c) in enumerate(_PAIRS):
         np.multiply(mom[1 + a], yc[c], out=mom[4 + k])
-    e = mom[10:13]
-    np.multiply(w, yc - np.transpose(X, (2, 1, 0)), out=e)
-    for k in range(3):  # (y x e)_k
-        a, c = (k + 1) % 3, (k + 2) % 3
-        np.subtract(yc[a] * e[c], yc[c] * e[a], out=mom[13 + k])
-    onehot = np.zeros((n_hosts, R))
-    onehot[host, np.arange(R)] = 1.0
-    s = onehot @ mom  # [16, n, T]
+    _residual_moments(yc, w, X, mom[10:13], mom[13:16])
+    s = _host_sums(mom, host, n_hosts)  # [16, n, T]
     S0, (x, y_, z) = s[0], s[1:4]
     xx, xy, xz, yy, yz, zz = s[4:10]
     Lam = np.zeros((n_hosts, T, 6, 6))
