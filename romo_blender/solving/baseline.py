@@ -64,8 +64,8 @@ class Rows:
     """How a chunk's residual rows ride the skeleton, for its Gauss-Newton steps."""
 
     below: np.ndarray  # bool [R, J]: the joints each row moves with
-    host: np.ndarray  # [R] the joint each row rides (-1: the world, the root translation only)
-    order: np.ndarray  # the hosts and their ancestors, parents first
+    slot: np.ndarray  # [R] each row's host in ``order`` (len(order): the world, the root translation only)
+    order: np.ndarray  # the joints the rows ride and those between them and the unknowns, parents first
     parents: np.ndarray
     solved: np.ndarray  # the joints solved for
     free_axes: np.ndarray  # bool [len(solved), 3]
@@ -76,13 +76,12 @@ def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None):
     """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3],
     the system's factor). ``factor``: an earlier pose's, to take a chord step with (the
     gradient of this pose, that pose's curvature); None: this pose's, the exact step."""
-    slot = np.where(rows.host >= 0, np.searchsorted(rows.order, rows.host), len(rows.order))
     if factor is None:
-        Lam, b, moments = host_quadratics(x, X, W, slot, len(rows.order) + 1)
+        Lam, b, moments = host_quadratics(x, X, W, rows.slot, len(rows.order) + 1)
         factor = tree_factor(Lam, moments, rows.parents, rows.order, rows.solved, P, G, lam, rows.free_axes,
                              not rows.fix_root)
     else:
-        b = host_gradients(x, X, W, slot, len(rows.order) + 1)
+        b = host_gradients(x, X, W, rows.slot, len(rows.order) + 1)
     return tree_solve(factor, b, P, G) + (factor,)
 
 
@@ -101,10 +100,10 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     Returns (root, L, rms marker residual)."""
     J = skel.n_joints
     parents = np.asarray(skel.parents)
-    A = _ancestors(parents, joints)
+    anc = _ancestors(parents, np.arange(J))  # [J, J]: joint k is joint j or an ancestor of it
+    A = anc[joints]
     if joint_targets is not None:  # a joint's position moves with its strict ancestors
-        Aj = _ancestors(parents, np.arange(J))
-        Aj[np.arange(J), np.arange(J)] = False
+        Aj = anc & ~np.eye(J, dtype=bool)
         A = np.concatenate([A, Aj])
         known = np.isfinite(joint_targets).all(-1)  # NaN: no estimate for that joint
         X = np.concatenate([X, np.where(known[..., None], joint_targets, 0.0)], 1)
@@ -125,8 +124,11 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     moves = A[:, ju].any(1) | (not fix_root)
     hosts = A[moves].any(0)
     if fix_root:  # nothing above the top solved joints moves: their quadratics go nowhere
-        hosts &= _ancestors(parents, np.arange(J))[:, ju].any(1)
-    rows = Rows(A[moves], host_joint[moves], np.flatnonzero(hosts), parents, ju, dof[ju], fix_root)
+        hosts &= anc[:, ju].any(1)
+    order = np.flatnonzero(hosts)
+    host = host_joint[moves]
+    slot = np.where(host >= 0, np.searchsorted(order, host), len(order))
+    rows = Rows(A[moves], slot, order, parents, ju, dof[ju], fix_root)
     def pose(L, root):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
@@ -164,13 +166,11 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, damping=(1e-2, 1e-2),
-           refresh=(1, 1)):
+           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, refresh=(1, 1)):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
     (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's;
-    ``damping``: the LM lambda of the body's pass and of the fingers'; ``refresh``: their
-    fit_chunk refresh)."""
+    ``refresh``: the body's pass's and the fingers' fit_chunk refresh)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -187,8 +187,8 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     hands[np.asarray(skel.parents)[N_BODY:]] = True
     hand_m = np.array([p != "body" for p in layout.parts])
     hand_pass_m = hand_m | hands[joints]
-    passes = [(~fingers, ~hand_m, False, iters, damping[0], refresh[0])] + \
-        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters, damping[1], refresh[1])]
+    passes = [(~fingers, ~hand_m, False, iters, refresh[0])] + \
+        ([(hands, hand_pass_m, True, iters if finger_iters is None else finger_iters, refresh[1])]
          if hand_m.any() else [])
     # as many equal spans of <= chunk frames as keep every thread busy to the end; a short
     # take on one thread (61 frames: 0.10 s on one, 0.25 s on two fighting over the GIL)
@@ -197,15 +197,15 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
     edges = np.linspace(0, len(X), n_spans + 1).round().astype(int)
     spans = [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
     with single_thread_blas(), ThreadPoolExecutor(max(1, min(threads, len(spans)))) as pool:
-        for free, mk, fix, n_iter, lam, every in passes:
+        for free, mk, fix, n_iter, every in passes:
             Wp = W * mk
             jt = None
             if joint_targets is not None:
                 jt = np.where(free[None, :, None], joint_targets, np.nan)
 
-            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter, lam=lam, every=every):
+            def fit(span, Wp=Wp, jt=jt, free=free, fix=fix, n_iter=n_iter, every=every):
                 a, b = span
-                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter, lam,
+                return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
                                  free=free, fix_root=fix, dof=dof, refresh=every)
 

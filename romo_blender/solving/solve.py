@@ -46,7 +46,6 @@ MIN_BODY_MARKERS = 6  # fewer visible body markers: the frame holds its nearest 
 # best at 4 (8 cost 0.03 cm).
 REFINE_ITERS = 12
 REFINE_FINGER_ITERS = 4
-REFINE_DAMPING = (1e-2, 1e-2)  # LM lambda of the body's and the fingers' refinement passes
 REFINE_REFRESH = (3, 2)  # their systems rebuilt every this many iterations, chord steps between (chosen on
 # validation seeds 810000-810009 + 6 acrobatic: body MPJRE 2.5430 -> 2.5436 deg, flip frames 16 -> 17)
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
@@ -324,7 +323,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
                   finger_hinges: bool = False, joint_weight: float = REFINE_JOINT_WEIGHT,
                   finger_iters: Optional[int] = None, repair_refined: bool = False,
-                  damping=REFINE_DAMPING, refresh=REFINE_REFRESH) -> SolveResult:
+                  refresh=REFINE_REFRESH) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -339,7 +338,9 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     calibrated on these frames). ``finger_hinges``: joints turn only about their anatomical
     axes (skeleton.JOINT_DOF: finger hinges, knuckles without a turn about the bone) in
     the IK and the refinement (off by default: on takes through the labeller the hinges
-    jump more in noisy hand sections, see the README's solving section).
+    jump more in noisy hand sections, see the README's solving section). ``refresh`` (body,
+    fingers): the refinement rebuilds its systems every this many iterations, chord steps
+    between (baseline.fit_chunk; (1, 1): every step exact, as the subject refinement takes them).
     ``progress(done, total)`` is called between the stages (networks, IK, refinement),
     where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
@@ -389,7 +390,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, joint_weight, refine_iters,
                          finger_iters=min(refine_iters, REFINE_FINGER_ITERS) if finger_iters is None else finger_iters,
-                         dof=dof, damping=damping, refresh=refresh)
+                         dof=dof, refresh=refresh)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     if repair_flips and repair_refined and refine_iters > 0:
