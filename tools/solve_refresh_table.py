@@ -23,13 +23,24 @@ from romo_blender.synth.motion import acro_weights  # noqa: E402
 from romo_blender.synth.takes import generate_take  # noqa: E402
 
 
+def refresh_pair(text):
+    """'3,2' -> (3, 2): the body's and the fingers' refresh, whole numbers >= 1."""
+    try:
+        pair = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        pair = ()
+    if len(pair) != 2 or min(pair) < 1:
+        raise argparse.ArgumentTypeError(f"expected BODY,FINGERS as two whole numbers >= 1, got {text!r}")
+    return pair
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seed", type=int, default=810000, help="first validation seed (acrobatic takes: +500)")
     p.add_argument("--takes", type=int, default=10)
     p.add_argument("--acro", type=int, default=6, help="takes with half acrobatics")
     p.add_argument("--frames", type=int, default=480)
-    p.add_argument("--refresh", nargs="+", default=["1,1", "3,2", "4,4"], metavar="BODY,FINGERS")
+    p.add_argument("--refresh", nargs="+", type=refresh_pair, default=[(1, 1), (3, 2), (4, 4)], metavar="BODY,FINGERS")
     a = p.parse_args()
     layout = load_layout("production")
     model = SolverModel(layout)
@@ -37,8 +48,7 @@ def main():
     takes += [generate_take(layout, a.frames, seed=a.seed + 500 + k, noise="production", weights=acro_weights(0.5))
               for k in range(a.acro)]
     inputs = [filled_truth_markers(t, layout) for t in takes]
-    for setting in a.refresh:
-        refresh = tuple(int(v) for v in setting.split(","))
+    for refresh in a.refresh:
         errors, flips, t0 = ([], [], []), [], time.perf_counter()
         for k, (take, (_, meas, Xf, vis)) in enumerate(zip(takes, inputs)):
             r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas, refresh=refresh)
