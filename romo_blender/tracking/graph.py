@@ -38,6 +38,12 @@ from ..constants import REFERENCE_RATE
 # Threads for edge building. 1: on this 2-core machine a second thread made
 # the 10-minute take 35% slower under load (cache and memory bandwidth shared).
 THREADS = 1
+# Adjacent-frame matching (``_match_adjacent``): chunks of 512 frames of 90 points, large
+# enough that numpy's calls, not Python, hold the time, so two threads run side by side
+# (1.9x on 2 cores); each chunk's edges are dropped once it is matched.
+ADJACENT_THREADS = 2
+ADJACENT_TABLE = 1 << 19
+_VELOCITY_SPAN = 1 << 16  # nodes per span of label_velocities
 _FEATURE_BATCH = 1 << 13  # edges per feature-distance batch
 # Largest change of a point's per-frame step (m per 120 Hz frame, i.e. acceleration * dt^2)
 # for its label-derived velocity to be trusted: 2 cm is 290 m/s^2, beyond a hand's in a flip.
@@ -210,35 +216,62 @@ class FeatureCosine:
 
     Keeps only the inverse norms (one float per sample) besides the caller's
     [T, P, F] array, so a long take's features are never copied; float16
-    features work too (computed in float32).
+    features work too (computed in float32). A row's inverse norm is computed
+    when a block or an edge first reads it (NaN until then): the adjacent-frame
+    matching converts every row's block once anyway.
     """
 
     def __init__(self, features: np.ndarray):
         T, P, F = features.shape
         self.rows = features.reshape(T * P, F)
-        norm = np.empty(T * P, np.float32)
-        for s in range(0, T * P, 1 << 16):
-            blk = self.rows[s:s + (1 << 16)].astype(np.float32, copy=False)
-            norm[s:s + len(blk)] = np.sqrt(np.einsum("ij,ij->i", blk, blk))
-        with np.errstate(divide="ignore"):
-            self.inv = np.where(norm > 0, 1.0 / norm, 0.0).astype(np.float32)
+        self.inv = np.full(T * P, np.nan, np.float32)
 
-    def distance(self, flat_a: np.ndarray, flat_b: np.ndarray) -> np.ndarray:
-        """float32 cosine distances; callers pass cache-sized batches."""
+    @staticmethod
+    def _inverse_norms(rows32: np.ndarray) -> np.ndarray:
+        norm = np.sqrt(np.einsum("ij,ij->i", rows32, rows32))
+        with np.errstate(divide="ignore"):
+            return np.where(norm > 0, 1.0 / norm, 0.0).astype(np.float32)
+
+    def _inverse(self, flat: np.ndarray) -> np.ndarray:
+        """Inverse norms of rows ``flat``, computing the ones not read before."""
+        inv = self.inv.take(flat)
+        missing = np.isnan(inv)
+        if missing.any():
+            rows = flat.compress(missing)
+            inv[missing] = self.inv[rows] = self._inverse_norms(
+                self.rows.take(rows, axis=0).astype(np.float32, copy=False))
+        return inv
+
+    def block(self, lo: int, hi: int) -> np.ndarray:
+        """float32 rows lo..hi-1, to read many edges' distances from (``distance(block=)``);
+        their inverse norms are stored on the way (threads may overlap: same values)."""
+        rows32 = self.rows[lo:hi].astype(np.float32, copy=False)
+        self.inv[lo:hi] = self._inverse_norms(rows32)
+        return rows32
+
+    def distance(self, flat_a: np.ndarray, flat_b: np.ndarray, block=None, lo: int = 0) -> np.ndarray:
+        """float32 cosine distances; callers pass cache-sized batches, and ``block`` (rows
+        from ``lo``, see ``block``) when they have the rows converted already."""
         if len(flat_a) == 0:
             return np.zeros(0, np.float32)
-        lo = int(min(flat_a.min(), flat_b.min()))
-        hi = int(max(flat_a.max(), flat_b.max())) + 1
-        if self.rows.dtype != np.float32 and hi - lo <= 2 * (len(flat_a) + len(flat_b)):
-            # float16 rows: converting the few frames' block an edge batch spans once is 3x
-            # cheaper than converting each edge's two rows (every row is in ~6 edges)
-            block = self.rows[lo:hi].astype(np.float32)
+        if block is None:
+            lo = int(min(flat_a.min(), flat_b.min()))
+            hi = int(max(flat_a.max(), flat_b.max())) + 1
+            if self.rows.dtype != np.float32 and hi - lo <= 2 * (len(flat_a) + len(flat_b)):
+                # float16 rows: converting the few frames' block an edge batch spans once is 3x
+                # cheaper than converting each edge's two rows (every row is in ~6 edges)
+                block = self.block(lo, hi)
+        if block is not None:
             fa, fb = block.take(flat_a - lo, axis=0), block.take(flat_b - lo, axis=0)
         else:
             fa = self.rows.take(flat_a, axis=0).astype(np.float32, copy=False)
             fb = self.rows.take(flat_b, axis=0).astype(np.float32, copy=False)
         cos = np.einsum("ij,ij->i", fa, fb)
-        out = 1.0 - cos * self.inv.take(flat_a) * self.inv.take(flat_b)
+        if block is not None:  # its rows' inverse norms were stored with it
+            inv_a, inv_b = self.inv.take(flat_a), self.inv.take(flat_b)
+        else:
+            inv_a, inv_b = self._inverse(flat_a), self._inverse(flat_b)
+        out = 1.0 - cos * inv_a * inv_b
         return np.clip(out, 0.0, 2.0, out=out)
 
 
@@ -300,11 +333,7 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
             i, j = src_index.take(i), dst_index.take(j)
         w = d * np.float32(gap_scale)
         if cosine is not None:
-            fa, fb = nodes.flat.take(i), nodes.flat.take(j)
-            # Batches of edges (ordered by source) whose feature rows fit in cache.
-            fd = np.concatenate([cosine.distance(fa[b:b + _FEATURE_BATCH], fb[b:b + _FEATURE_BATCH])
-                                 for b in range(0, len(fa), _FEATURE_BATCH)]) if len(fa) else \
-                np.zeros(0, np.float32)
+            fd = _feature_distances(nodes, cosine, i, j)
             keep = fd <= th_fet
             w = (w + np.float32(lambda_fet) * fd).compress(keep)
             i, j = i.compress(keep), j.compress(keep)
@@ -322,17 +351,107 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
+def _feature_distances(nodes: Nodes, cosine: FeatureCosine, i: np.ndarray, j: np.ndarray,
+                       block=None, lo: int = 0) -> np.ndarray:
+    """float32 cosine distances of edges (i, j), in batches whose feature rows fit in cache
+    (edges ordered by source read nearby rows); ``block`` / ``lo`` as ``FeatureCosine.distance``."""
+    if len(i) == 0:
+        return np.zeros(0, np.float32)
+    fa, fb = nodes.flat.take(i), nodes.flat.take(j)
+    return np.concatenate([cosine.distance(fa[b:b + _FEATURE_BATCH], fb[b:b + _FEATURE_BATCH], block, lo)
+                           for b in range(0, len(fa), _FEATURE_BATCH)])
+
+
+def _two_smallest(key: np.ndarray, end: np.ndarray, n_ends: int):
+    """Per end (0..n_ends-1): the edge with the smallest key and the edge with the next one
+    (-1 none). Keys are ``sortable_key``'s: unique, the edge index in the low 32 bits."""
+    low = np.int64(0xFFFFFFFF)
+    best = np.full(n_ends, _KEY_MAX, np.int64)
+    np.minimum.at(best, end, key)
+    first = np.where(best < _KEY_MAX, best & low, -1)
+    rest = key.copy()
+    rest[first[first >= 0]] = _KEY_MAX
+    best.fill(_KEY_MAX)
+    np.minimum.at(best, end, rest)
+    second = np.where(best < _KEY_MAX, best & low, -1)
+    return first, second
+
+
+def _match_frames(nodes: Nodes, grid: "FrameGrid", c: int, scale, cosine, lambda_fet, th_fet):
+    """Accepted (i, j) of greedy matching between the frames of grid chunk c and the next ones.
+
+    Matching frame t to t + 1 involves no other frame, so each chunk of source frames is
+    matched on its own, in memory a chunk's edges need. Feature distances are read only
+    where they can change the result: an edge that is the lightest (in position) at both
+    ends, whose full weight is below the position weight of every other edge at those ends,
+    is taken by the greedy whatever the other edges' features are (it has the smallest key
+    at both ends), and the edges touching its ends are never needed. The rest (ends with a
+    close rival) go through the full weights and ``greedy_matching``: the same result as
+    matching all edges with their full weights.
+    """
+    got = grid.pairs(c)
+    if got is None:
+        return None
+    i, j, d = got
+    w_pos = d * np.float32(scale)  # a lower bound of each edge's full weight
+    i0, j0 = int(i[0]), int(j.min())
+    li, lj = i - np.int32(i0), j - np.int32(j0)
+    nl, nr = int(li[-1]) + 1, int(lj.max()) + 1
+    if cosine is None:
+        won = greedy_matching(li, lj, sortable_key(w_pos), nl, nr)
+        return i.compress(won), j.compress(won)
+    # the chunk's feature rows, converted once (its frames and the next one's)
+    lo = int(nodes.flat[i0])
+    block = cosine.block(lo, int(nodes.flat[j0 + nr - 1]) + 1)
+    key = sortable_key(w_pos)
+    first_l, second_l = _two_smallest(key, li, nl)
+    first_r, second_r = _two_smallest(key, lj, nr)
+    cand = first_l[first_l >= 0]
+    cand = cand[first_r.take(lj.take(cand)) == cand]  # lightest at both ends
+    fd = _feature_distances(nodes, cosine, i.take(cand), j.take(cand), block, lo)
+    w = w_pos.take(cand) + np.float32(lambda_fet) * fd
+    inf = np.float32(np.inf)
+    rival_l, rival_r = second_l.take(li.take(cand)), second_r.take(lj.take(cand))
+    sure = (fd <= th_fet) \
+        & (np.where(rival_l >= 0, w_pos.take(np.maximum(rival_l, 0)), inf) > w) \
+        & (np.where(rival_r >= 0, w_pos.take(np.maximum(rival_r, 0)), inf) > w)
+    sure = cand.compress(sure)
+    used_l = np.zeros(nl, bool)
+    used_r = np.zeros(nr, bool)
+    used_l[li.take(sure)] = True
+    used_r[lj.take(sure)] = True
+    rest = np.flatnonzero(~(used_l.take(li) | used_r.take(lj)))  # in edge order: same ties
+    ri, rj = i.take(rest), j.take(rest)
+    fd = _feature_distances(nodes, cosine, ri, rj, block, lo)
+    keep = fd <= th_fet
+    w = (w_pos.take(rest) + np.float32(lambda_fet) * fd).compress(keep)
+    ri, rj = ri.compress(keep), rj.compress(keep)
+    won = greedy_matching(ri - np.int32(i0), rj - np.int32(j0), sortable_key(w), nl, nr)
+    return (np.concatenate([i.take(sure), ri.compress(won)]),
+            np.concatenate([j.take(sure), rj.compress(won)]))
+
+
 def _match_adjacent(nodes: Nodes, src_pos, radius, scale, cosine, lambda_fet, th_fet):
     """(succ, pred) int32 from greedy matching of each frame to the next,
-    frame t taken at ``src_pos`` (the positions, or predicted positions)."""
+    frame t taken at ``src_pos`` (the positions, or predicted positions).
+    Chunks of frames are matched on ADJACENT_THREADS threads (``_match_frames``)."""
     n = len(nodes)
     succ = np.full(n, -1, np.int32)
     pred = np.full(n, -1, np.int32)
-    grid = FrameGrid(nodes.frame, src_pos, nodes.frame, nodes.pos, 1, radius)
-    i, j, w = _weighted_edges(nodes, grid, scale, cosine, lambda_fet, th_fet)
-    won = greedy_matching(i, j, sortable_key(w), n, n)
-    succ[i[won]] = j[won]
-    pred[j[won]] = i[won]
+    grid = FrameGrid(nodes.frame, src_pos, nodes.frame, nodes.pos, 1, radius, ADJACENT_TABLE)
+
+    def chunk(c):
+        return _match_frames(nodes, grid, c, scale, cosine, lambda_fet, th_fet)
+
+    if ADJACENT_THREADS > 1 and grid.n_chunks > 1:
+        with ThreadPoolExecutor(ADJACENT_THREADS) as pool:
+            parts = list(pool.map(chunk, range(grid.n_chunks)))
+    else:
+        parts = [chunk(c) for c in range(grid.n_chunks)]
+    for got in parts:
+        if got is not None:
+            succ[got[0]] = got[1]
+            pred[got[1]] = got[0]
     return succ, pred
 
 
@@ -363,22 +482,42 @@ def label_velocities(nodes: Nodes, labels: np.ndarray, frame_rate: float, back: 
     ``back`` frames before (one swapped frame leaves three untrusted): markers of a limb
     move alike, so even a swapped namesake's step is a good guess. 0 where none is found."""
     prev = label_predecessors(nodes, labels)
-    has = prev >= 0
-    pp = np.where(has, prev, 0)
-    step = np.zeros_like(nodes.pos)
-    step[has] = nodes.pos[has] - nodes.pos[prev[has]]
-    jump = np.linalg.norm(step - step[pp], axis=1)
-    steady = has & (prev[pp] >= 0) & (jump <= MAX_STEP_CHANGE * (REFERENCE_RATE / frame_rate) ** 2)
-    velocity = np.where(steady[:, None], step, 0.0).astype(np.float32)
-    found = steady.copy()
-    src = prev
-    for _ in range(back):
-        ok = ~found & (src >= 0)
-        cand = np.where(ok, src, 0)
-        ok &= steady[cand]
-        velocity[ok] = step[cand[ok]]
-        found |= ok
-        src = np.where(src >= 0, prev[np.maximum(src, 0)], -1)
+    limit = MAX_STEP_CHANGE * (REFERENCE_RATE / frame_rate) ** 2
+    velocity = np.empty_like(nodes.pos)
+    # Spans of nodes on two threads, each with the back + 2 frames before it that its
+    # namesakes' steps read: arrays a cache holds, and 1-D gathers (several times
+    # faster than row gathers).
+    spans = range(0, len(prev), _VELOCITY_SPAN)
+
+    def span(a):
+        b = min(len(prev), a + _VELOCITY_SPAN)
+        h = int(np.searchsorted(nodes.frame, (nodes.frame[a] - (back + 2)).astype(nodes.frame.dtype)))
+        p = prev[h:b] - np.int32(h)
+        p[p < 0] = -1  # namesakes before the halo: never read for the span's nodes
+        has = p >= 0
+        pp = np.where(has, p, 0)
+        step = [np.where(has, c - c.take(pp), np.float32(0)) for c in nodes.pos[h:b].T]
+        change = [c - c.take(pp) for c in step]
+        jump = np.sqrt(change[0] * change[0] + change[1] * change[1] + change[2] * change[2])
+        steady = has & (p.take(pp) >= 0) & (jump <= limit)
+        # source of each node's velocity: itself where steady, else its nearest steady namesake
+        src_of = np.where(steady, np.arange(b - h, dtype=np.int32), np.int32(-1))
+        src = p
+        for _ in range(back):
+            cand = np.maximum(src, 0)
+            ok = (src_of < 0) & (src >= 0) & steady.take(cand)
+            src_of = np.where(ok, cand, src_of)
+            src = np.where(src >= 0, p.take(cand), np.int32(-1))
+        found, at = src_of[a - h:] >= 0, np.maximum(src_of[a - h:], 0)
+        for k in range(3):
+            velocity[a:b, k] = np.where(found, step[k].take(at), np.float32(0))
+
+    if ADJACENT_THREADS > 1 and len(spans) > 1:
+        with ThreadPoolExecutor(ADJACENT_THREADS) as pool:
+            list(pool.map(span, spans))
+    else:
+        for a in spans:
+            span(a)
     return velocity
 
 

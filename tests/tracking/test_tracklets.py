@@ -338,12 +338,14 @@ def test_edge_threads_change_nothing(monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(*got))
 
 
-def test_bench_tracklet_threads_rows():
+def test_bench_tracklet_rows_against_the_path_before():
     import argparse
     from romo_blender.dev.benchmarks.tracklets import run
     report = {}
     run(report, argparse.Namespace(tracklet_frames=300, repeats=1))
-    assert report["tracklet_1thread_s"] > 0 and report["tracklet_2threads_s"] > 0
+    assert report["tracklet_s"] > 0 and report["tracklet_before_s"] > 0 and report["tracklet_speedup"] > 0
+    if report["tracklet_stage_peak_mb"] is not None:  # Linux: the stage's own peak
+        assert report["tracklet_stage_peak_mb"] >= report["tracklet_stage_extra_mb"] >= 0
 
 
 def test_cli_arguments_round_trip():

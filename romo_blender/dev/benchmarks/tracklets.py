@@ -170,6 +170,56 @@ def _maxrss_mb() -> float:
     return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
+def _status_mb(field: str) -> Optional[float]:
+    """VmRSS / VmHWM (MB) from /proc/self/status; None where there is none (not Linux)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return None
+
+
+class StagePeak:
+    """The peak resident memory of a block of code: the process's peak is reset to its
+    resident size on entry (Linux: /proc/self/clear_refs), so ``peak_mb`` is the most the
+    process held inside the block (its inputs included) and ``extra_mb`` what the block
+    added to what it started with. Both None where the peak cannot be reset."""
+
+    def __enter__(self):
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+            self.start_mb = _status_mb("VmRSS")
+        except OSError:
+            self.start_mb = None
+        return self
+
+    def __exit__(self, *exc):
+        peak = _status_mb("VmHWM") if self.start_mb is not None else None
+        self.peak_mb = peak
+        self.extra_mb = None if peak is None else round(peak - self.start_mb, 1)
+        return False
+
+
+def clustering(take, conf, params):
+    """(seconds, StagePeak) of the clustering as the pipeline runs it: nodes, the motion
+    pass's per-frame labels from the confidences, the tracklet graph and its chains."""
+    from ...tracking.graph import flatten_nodes
+    from ...tracking.tracklets import build_tracklets, per_frame_labels
+    with StagePeak() as peak:
+        t = time.perf_counter()
+        nodes = flatten_nodes(take.positions)
+        labels = None
+        if conf is not None and params.motion:  # the motion pass's velocities come from the labels
+            labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes)
+        trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
+        seconds = time.perf_counter() - t
+    return seconds, peak, trk
+
+
 def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
                     with_labels: bool = True, feature_dim: int = 64, params=None,
                     conf_dtype=np.float16) -> dict:
@@ -181,33 +231,31 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     scores, conflicts) on generated confidences, stored as ``conf_dtype``:
     float16 by default, since float32 confidences of a 10-minute take are 2.4 GB
     on their own. They exist before the clustering, as in the pipeline: with
-    ``params.motion`` their argmax labels give the velocities (in tracklet_s). *_cpu_s: the same in process CPU time, steadier than
-    wall time on a busy machine. cluster_peak_mb / peak_mb: the process's peak
-    resident memory (ru_maxrss) after clustering / at the end, inputs and their
-    generation included, so upper bounds. Timed without tracemalloc, which
-    slows numpy-heavy code ~1.5x.
+    ``params.motion`` their argmax labels give the velocities (in tracklet_s). *_cpu_s: the
+    same in process CPU time (both threads counted). stage_peak_mb: the process's peak
+    resident memory during the clustering, its inputs included; stage_extra_mb: what the
+    clustering added to them (``StagePeak``). cluster_peak_mb / peak_mb: the process's peak
+    (ru_maxrss) after clustering / at the end, the inputs' generation included, so upper
+    bounds. Timed without tracemalloc, which slows numpy-heavy code ~1.5x.
     """
-    from ...tracking.graph import flatten_nodes
-    from ...tracking.tracklets import TrackletParams, build_tracklets, label_tracklets, per_frame_labels
+    from ...tracking.tracklets import TrackletParams, label_tracklets
 
     params = params or TrackletParams()
     # features float16, as label_capture stores a take's
     take = marker_take(frames, points, seed=seed, feature_dim=feature_dim, with_confidences=False,
                        feature_dtype=np.float16)
     inputs = take.positions.nbytes + take.features.nbytes
-    conf = labels = None
+    conf = None
     if with_labels:  # the confidences exist before clustering, as in the pipeline
         conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
         inputs += conf.nbytes
-    t0, c0 = time.perf_counter(), time.process_time()
-    nodes = flatten_nodes(take.positions)  # once, as label_tracklets does
-    if conf is not None and params.motion:  # the motion pass's velocities come from the labels
-        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes)
-    trk = build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
-    t1, c1 = time.perf_counter(), time.process_time()
+    c0 = time.process_time()
+    seconds, peak, trk = clustering(take, conf if params.motion else None, params)
+    c1 = time.process_time()
     out = {"frames": frames, "points": points, "samples": int(len(trk.nodes)),
-           "tracklets": int(trk.count), "tracklet_s": round(t1 - t0, 3),
-           "tracklet_cpu_s": round(c1 - c0, 3), "cluster_peak_mb": _maxrss_mb(), "motion": params.motion}
+           "tracklets": int(trk.count), "tracklet_s": round(seconds, 3),
+           "tracklet_cpu_s": round(c1 - c0, 3), "stage_peak_mb": peak.peak_mb,
+           "stage_extra_mb": peak.extra_mb, "cluster_peak_mb": _maxrss_mb(), "motion": params.motion}
     if with_labels:
         t1, c1 = time.perf_counter(), time.process_time()
         labels, _, _ = label_tracklets(take.positions, take.features, conf, take.frame_rate,
@@ -221,46 +269,38 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     return out
 
 
-if __name__ == "__main__":
-    import json
-    import sys
-
-    print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))
-
-
-def clustering_with_threads(take, conf, params, threads: int) -> float:
-    """Seconds of the clustering (as in bench_tracklets) with its edges built on ``threads``
-    threads (tracking.graph.THREADS), the module's setting restored after."""
-    from ...tracking import graph
-    from ...tracking.tracklets import build_tracklets, per_frame_labels
-    before, graph.THREADS = graph.THREADS, threads
-    try:
-        t = time.perf_counter()
-        nodes = graph.flatten_nodes(take.positions)
-        labels = per_frame_labels(take.positions, conf.reshape(-1, conf.shape[2]), nodes=nodes) if params.motion else None
-        build_tracklets(take.positions, take.features, take.frame_rate, params, labels, nodes)
-        return time.perf_counter() - t
-    finally:
-        graph.THREADS = before
-
-
 def run(report: dict, args) -> None:
-    """bench stage: a 10-minute 120 Hz take with 90 points per frame; then its clustering
-    with the edges on one thread (today's path) and on two (tracking.graph.THREADS), alternating,
-    ``--repeats`` times each (the best of each kept)."""
+    """bench stage: a 10-minute 120 Hz take with 90 points per frame, clustered and labelled;
+    then its clustering by today's path and by the path before (``tracklet_baseline``),
+    alternating, ``--repeats`` times each (the best of each kept, with its memory)."""
     from ...tracking.tracklets import TrackletParams
+    from .tracklet_baseline import previous_tracklets
     frames = int(getattr(args, "tracklet_frames", 72000))
     out = bench_tracklets(frames=frames, points=90)
     report["tracklet_take"] = f"{out['frames']} frames x {out['points']} points"
-    for key in ("tracklet_s", "tracklet_cpu_s", "label_s", "label_accuracy", "cluster_peak_mb"):
+    for key in ("tracklet_cpu_s", "label_s", "label_accuracy", "cluster_peak_mb", "input_mb"):
         if key in out:
             report[key if key.startswith("tracklet") else f"tracklet_{key}"] = out[key]
     take = marker_take(frames, 90, seed=0, feature_dim=64, with_confidences=False, feature_dtype=np.float16)
     conf = label_confidences(take.truth, 90, 0.15, np.random.default_rng(0), np.float16)
     params = TrackletParams()
-    best = {}
+    best = {"today": (out["tracklet_s"], out["stage_peak_mb"], out["stage_extra_mb"])}
     for r in range(max(1, int(getattr(args, "repeats", 2)))):
-        for threads in ((1, 2) if r % 2 == 0 else (2, 1)):
-            s = clustering_with_threads(take, conf, params, threads)
-            best[threads] = min(best.get(threads, s), s)
-    report["tracklet_1thread_s"], report["tracklet_2threads_s"] = best[1], best[2]
+        for path in (("before", "today") if r % 2 == 0 else ("today", "before")):
+            if path == "before":
+                with previous_tracklets():
+                    seconds, peak, _ = clustering(take, conf, params)
+            else:
+                seconds, peak, _ = clustering(take, conf, params)
+            if path not in best or seconds < best[path][0]:
+                best[path] = (round(seconds, 3), peak.peak_mb, peak.extra_mb)
+    for path, name in (("today", "tracklet"), ("before", "tracklet_before")):
+        report[f"{name}_s"], report[f"{name}_stage_peak_mb"], report[f"{name}_stage_extra_mb"] = best[path]
+    report["tracklet_speedup"] = round(best["before"][0] / max(best["today"][0], 1e-9), 2)
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    print(json.dumps(bench_tracklets(*(int(a) for a in sys.argv[1:]))))
