@@ -27,13 +27,13 @@ Distances are in metres. Thresholds are specified per frame step of a 120 Hz
 capture and scale with elapsed time (see ``pos_radius``).
 """
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
 
 from ..constants import REFERENCE_RATE
+from ..parallel import map_threads
 
 # Threads for edge building. 1: on this 2-core machine a second thread made
 # the 10-minute take 35% slower under load (cache and memory bandwidth shared).
@@ -339,12 +339,7 @@ def _weighted_edges(nodes: Nodes, grid: FrameGrid, gap_scale, cosine: Optional[F
             i, j = i.compress(keep), j.compress(keep)
         return i, j, w
 
-    if THREADS > 1 and grid.n_chunks > 1:
-        with ThreadPoolExecutor(THREADS) as pool:
-            parts = list(pool.map(chunk, range(grid.n_chunks)))
-    else:
-        parts = [chunk(c) for c in range(grid.n_chunks)]
-    parts = [p for p in parts if p is not None]
+    parts = [p for p in map_threads(chunk, range(grid.n_chunks), THREADS) if p is not None]
     if not parts:
         e = np.zeros(0, np.int32)
         return e, e.copy(), np.zeros(0, np.float32)
@@ -443,12 +438,7 @@ def _match_adjacent(nodes: Nodes, src_pos, radius, scale, cosine, lambda_fet, th
     def chunk(c):
         return _match_frames(nodes, grid, c, scale, cosine, lambda_fet, th_fet)
 
-    if ADJACENT_THREADS > 1 and grid.n_chunks > 1:
-        with ThreadPoolExecutor(ADJACENT_THREADS) as pool:
-            parts = list(pool.map(chunk, range(grid.n_chunks)))
-    else:
-        parts = [chunk(c) for c in range(grid.n_chunks)]
-    for got in parts:
+    for got in map_threads(chunk, range(grid.n_chunks), ADJACENT_THREADS):
         if got is not None:
             succ[got[0]] = got[1]
             pred[got[1]] = got[0]
@@ -512,12 +502,7 @@ def label_velocities(nodes: Nodes, labels: np.ndarray, frame_rate: float, back: 
         for k in range(3):
             velocity[a:b, k] = np.where(found, step[k].take(at), np.float32(0))
 
-    if ADJACENT_THREADS > 1 and len(spans) > 1:
-        with ThreadPoolExecutor(ADJACENT_THREADS) as pool:
-            list(pool.map(span, spans))
-    else:
-        for a in spans:
-            span(a)
+    map_threads(span, spans, ADJACENT_THREADS)
     return velocity
 
 

@@ -33,8 +33,10 @@ from typing import Optional, Tuple
 import numpy as np
 
 from ..errors import RomoError
+from ..parallel import map_threads
 from .graph import greedy_matching
 
+MEDIAN_THREADS = 2  # _column_medians' halves side by side
 _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs
 MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
@@ -75,7 +77,15 @@ def label_positions(positions: np.ndarray, labels: np.ndarray, n_labels: int) ->
 
 
 def _column_medians(d: np.ndarray) -> np.ndarray:
-    """Median of each column's finite values (np.sort puts NaN last; nanmedian is far slower)."""
+    """Median of each column's finite values (np.sort puts NaN last; nanmedian is far slower);
+    halves of the columns on two threads (the sort releases the GIL)."""
+    half = (d.shape[1] + 1) // 2
+    if MEDIAN_THREADS < 2 or d.shape[1] < 2 or d.size < (1 << 16):
+        return _medians(d)
+    return np.concatenate(map_threads(_medians, (d[:, :half], d[:, half:]), MEDIAN_THREADS))
+
+
+def _medians(d: np.ndarray) -> np.ndarray:
     count = np.isfinite(d).sum(0)
     srt = np.sort(d, axis=0)
     lo = np.take_along_axis(srt, np.maximum(count - 1, 0)[None] // 2, 0)[0]

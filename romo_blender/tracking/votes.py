@@ -6,10 +6,9 @@ tracklet k is the nodes order[starts[k]:starts[k+1]] in time order. Label
 index N (the last confidence column) is null; outputs use -1 for null.
 """
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
+from ..parallel import map_threads
 from .graph import greedy_matching
 
 FIX_NONE = -2  # "no fix" in a fix array; -1 fixes a sample to null
@@ -40,13 +39,7 @@ def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:
         negative = (bits < 0).any()  # -0.0 or below: the float order differs from the bits'
         out[s:s + len(bits)] = (bits.view(np.float16).astype(np.float32) if negative else bits).argmax(axis=1)
 
-    blocks = range(0, len(flat), _ROWS)
-    if ARGMAX_THREADS > 1 and len(blocks) > 1:  # gathers and argmax release the GIL
-        with ThreadPoolExecutor(ARGMAX_THREADS) as pool:
-            list(pool.map(block, blocks))
-    else:
-        for s in blocks:
-            block(s)
+    map_threads(block, range(0, len(flat), _ROWS), ARGMAX_THREADS)  # gathers and argmax release the GIL
     return out
 
 

@@ -95,3 +95,17 @@ def test_argmax_threads_change_nothing(monkeypatch):
         monkeypatch.setattr(votes, "ARGMAX_THREADS", threads)
         got.append(votes.node_argmax(conf, flat))
     assert np.array_equal(*got) and np.array_equal(got[0], conf[flat].astype(np.float32).argmax(1))
+
+
+def test_median_threads_change_nothing(monkeypatch):
+    from romo_blender.tracking import rigid_check
+    rng = np.random.default_rng(9)
+    d = rng.random((400, 333)).astype(np.float32)
+    d[rng.random(d.shape) < 0.1] = np.nan
+    d[:, 5] = np.nan  # a column with no finite value
+    got = []
+    for threads in (1, 2):
+        monkeypatch.setattr(rigid_check, "MEDIAN_THREADS", threads)
+        got.append(rigid_check._column_medians(d))
+    assert np.array_equal(*got, equal_nan=True)
+    assert np.isnan(got[0][5]) and np.allclose(got[0][:5], np.nanmedian(d[:, :5], axis=0))
