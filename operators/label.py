@@ -15,7 +15,7 @@ import numpy as np
 from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.labelled_take import drop_unsure
-from ..romo_blender.labelling.networks import label_capture
+from ..romo_blender.labelling.networks import FINGERLESS_NOTE, label_capture
 from .jobs import JobOperator, threaded
 from .label_state import LabelState
 from .take_store import capture_for_collection, take_collection
@@ -58,6 +58,9 @@ class LabelJob(JobOperator):
         # The take check's swaps, shown first in Review & Fix; Ctrl+Z undoes them with the step.
         self._take["romo_take_swaps"] = json.dumps([vars(s) for s in result.take_swaps])
         self._take["romo_take_swaps_shown"] = 0  # Next Problem shows them first
+        self._take["romo_hands"] = int(result.hands)  # 0: no finger markers, the report says so
+        if not result.hands:
+            self.report({"WARNING"}, f"{self._take.name}: {FINGERLESS_NOTE}")
         for swap in result.take_swaps:
             check = "Absent Check" if swap.kind == "absent" else "Take Check"
             self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "

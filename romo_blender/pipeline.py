@@ -32,6 +32,7 @@ class TakeResult:
     solved: Optional[SolveResult] = None  # None when not solved
     timings: Dict[str, float] = field(default_factory=dict)  # read_s, label_s, solve_s
     take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap the labelling made
+    hands: bool = True  # False: no finger markers were found, the body network labelled every point
 
     @property
     def present(self) -> np.ndarray:
@@ -47,14 +48,15 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
                  null_threshold: float = DEFAULT_NULL_THRESHOLD, solve: bool = True,
                  on_labelled: Optional[Callable[[TakeResult], None]] = None,
                  allow_truncated: bool = False,
-                 progress: Optional[Callable[[str, Optional[float]], None]] = None, subject=None) -> TakeResult:
+                 progress: Optional[Callable[[str, Optional[float]], None]] = None, subject=None,
+                 hands="auto") -> TakeResult:
     """``source``: a C3D path or a Capture. ``on_labelled(result)`` runs before the solve (the
     process command stages the labelled C3D there). ``allow_truncated``: read a file holding
     fewer frames than its header declares (``raw.frames_declared`` keeps the header's count).
     ``progress(stage, fraction)`` is called as the take moves on: ``reading``, ``labelling``
     (fraction of frames, per network chunk), ``tracklets``, ``solving`` (fraction of its
     steps); fraction None where a stage has no measure. ``subject``: a calibrated performer
-    (io.subject_file.SubjectFile) the solve uses."""
+    (io.subject_file.SubjectFile) the solve uses. ``hands``: as ``label_capture``'s."""
     progress = progress or (lambda stage, fraction: None)
     timings = {}
     t = time.perf_counter()
@@ -64,7 +66,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     t = time.perf_counter()
     progress("labelling", 0.0)
-    result = label_capture(raw, layout, per_frame=True,
+    result = label_capture(raw, layout, per_frame=True, hands=hands,
                            progress=lambda done, total: progress("labelling", done / total))
     if not per_frame:  # label_capture's own tracklet step, called here to report it as a stage
         progress("tracklets", None)
@@ -73,7 +75,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     labels = drop_unsure(result.labels, result.confidence, null_threshold)
     take = assemble(raw, labels, layout.names, result.confidence)
     out = TakeResult(raw, layout, labels, result.confidence, result.tracklet_ids, take, timings=timings,
-                     take_swaps=result.take_swaps)
+                     take_swaps=result.take_swaps, hands=result.hands)
     if on_labelled is not None:
         on_labelled(out)
     if solve:

@@ -33,6 +33,9 @@ def add_arguments(p):
     p.add_argument("--layout", default="production", help="marker layout name or TOML file (default production)")
     p.add_argument("--per-frame", action="store_true", help="label each frame alone (no tracklets)")
     p.add_argument("--no-solve", action="store_true", help="stop after labelling")
+    p.add_argument("--hands", choices=["auto", "on", "off"], default="auto",
+                   help="the layout's hand networks: auto (used where the take has finger markers), on, or "
+                        "off (a body-only capture: every point labelled by the body network)")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
@@ -106,7 +109,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
                           per_frame=options["per_frame"], null_threshold=options["null_threshold"],
                           solve=not options["no_solve"], on_labelled=labelled,
                           allow_truncated=options.get("allow_truncated", False), progress=progress,
-                          subject=options.get("subject"))
+                          subject=options.get("subject"), hands=options.get("hands", "auto"))
     if progress is not None:
         progress("writing", None)
     raw, layout, take, res = result.raw, result.layout, result.take, result.solved
@@ -118,7 +121,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
         "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
         **labelling_summary(take),
         "take_swaps": [vars(s) for s in result.take_swaps],  # the take check's whole-take swaps
-        "warnings": take_warnings(path, raw, result.take_swaps, layout),
+        "warnings": take_warnings(path, raw, result.take_swaps, layout, result.hands),
     }
     if res is not None:
         from ..io.bvh_write import write_bvh
@@ -244,7 +247,7 @@ def run(args) -> int:
                "blend": args.blend, "params": params, "solve": solve,
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,
                "names": studio_names(layout, read_alias_file(args.alias, layout)) if args.alias else None,
-               "subject": subject}
+               "subject": subject, "hands": {"auto": "auto", "on": True, "off": False}[args.hands]}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

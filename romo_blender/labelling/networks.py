@@ -39,6 +39,12 @@ CHUNK = 256  # frames labelled together (the flip guard's batch); onnx_sessions 
 HEADINGS = 4  # heading candidates tried per frame by heading-frame models (see label_frames)
 SEG_UNSURE = 0.03  # a point at least this probably of another part may change to it (see label_frames)
 RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try the other headings
+# A take whose hands the segmentation finds at most this many points in (median over probe
+# frames, the fuller hand) has no finger markers: a body-only capture of a layout with hands.
+# Its back-of-hand and wrist markers are then all the hands hold, and the hand network (trained
+# on ten-marker hands) takes them for fingers, so every point goes to the body network.
+FINGERLESS_MAX_POINTS = 4
+FINGER_PROBE_FRAMES = 48
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "
                  "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
@@ -223,6 +229,7 @@ class LabelResult:
     per_frame: bool = True
     tracklet_ids: Optional[np.ndarray] = None  # int32 [T, P] when labelled through tracklets
     take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap made
+    hands: bool = True  # False: the take had no finger markers, its points were all labelled as body
 
 
 def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -275,14 +282,15 @@ def label_part(net, pts, mask, sel, mirror, cols, N, scores, feats, context=None
     return claimed
 
 
-def _body_pass(layout, st, pts, mask, R, model_dir):
+def _body_pass(layout, st, pts, mask, R, model_dir, hands: bool = True):
     """Segmentation and body labelling of frames rotated by R [B, 3, 3]; also the fit of
-    each frame's heading: the mean matched (non-null) probability of its body points."""
+    each frame's heading: the mean matched (non-null) probability of its body points.
+    ``hands`` False: no segmentation, every point is the body network's."""
     N = layout.n_markers
     pk = rotate_into(pts, mask, R)
     net, card = load_model(layout, "body", model_dir)
     unsure = (card.get("body_context") or {}).get("seg_unsure")  # body models trained so say so
-    if "seg" in st:
+    if "seg" in st and hands:
         seg, _ = load_model(layout, "seg", model_dir)
         logits = _run(seg, pk, mask)[0]
         parts = logits.argmax(2)
@@ -349,9 +357,11 @@ def default_headings(align_card: dict) -> int:
 
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
                  headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
-                 rotations: Optional[np.ndarray] = None):
+                 rotations: Optional[np.ndarray] = None, hands: bool = True):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
     ``rotations`` [B, 3, 3] replaces the alignment network's (and the guard's) rotations.
+    ``hands`` False labels every point with the body network (a take without finger markers,
+    see ``finger_markers_present``): no segmentation, no hand networks.
 
     ``headings`` > 1 is a guard against the alignment's front/back flips: frames whose
     body fit (mean matched probability of the body points) is more than ``retry_margin``
@@ -378,7 +388,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
                         "frames (align_target in their cards); retrain or restore them together")
     R0 = project_so3(_run(net, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
-    out = _body_pass(layout, st, pts, mask, R0, model_dir)
+    out = _body_pass(layout, st, pts, mask, R0, model_dir, hands)
     K = 1 if rotations is not None else max(1, int(default_headings(acard) if headings is None else headings))
     fit = out["fit"]
     retry = np.nonzero(fit < np.percentile(fit, 90) - retry_margin)[0] if K > 1 else np.zeros(0, int)
@@ -387,7 +397,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
         n = len(retry)
         Rk = np.einsum("bij,kjl->kbil", R0[retry], turns).reshape(len(turns) * n, 3, 3)
         alt = _body_pass(layout, st, np.tile(pts[retry], (len(turns), 1, 1)), np.tile(mask[retry], (len(turns), 1)),
-                         Rk, model_dir)
+                         Rk, model_dir, hands)
         fits = np.concatenate([out["fit"][retry][None], alt["fit"].reshape(len(turns), n)])
         best = fits.argmax(0)
         won = np.nonzero(best > 0)[0]
@@ -396,7 +406,7 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
             if out[k] is not None:
                 out[k][retry[won]] = alt[k][src]
     scores, feats, parts, R, pk = (out[k] for k in ("scores", "feats", "parts", "R", "pk"))
-    if "hand" in st:
+    if "hand" in st and hands:
         net, hcard = load_model(layout, "hand", model_dir)
         radius = hcard.get("hand_context_m")  # models trained with wrist context say so
         left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
@@ -421,10 +431,43 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     return scores[:, :P], feats[:, :P], parts[:, :P], R
 
 
+def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = None,
+                          frames: int = FINGER_PROBE_FRAMES) -> np.ndarray:
+    """[probe frames, 2]: points the segmentation gives the left and right hand in up to
+    ``frames`` frames spread over the take (pos [T, P, 3], NaN absent)."""
+    vis = np.isfinite(pos).all(2)
+    have = np.flatnonzero(vis.any(1))
+    if len(have) == 0:
+        return np.zeros((0, 2), int)
+    at = have[np.unique(np.linspace(0, len(have) - 1, min(frames, len(have))).astype(int))]
+    m = vis[at]
+    order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max())]
+    rows = np.arange(len(at))[:, None]
+    cm = m[rows, order]
+    cp = np.where(cm[..., None], pos[at][rows, order], 0).astype(np.float32)
+    parts = label_frames(cp, cm, layout, model_dir, headings=1)[2]
+    return np.stack([(parts == 1).sum(1), (parts == 2).sum(1)], 1)
+
+
+FINGERLESS_NOTE = ("no finger markers found in the take: every point was labelled by the body network "
+                   "(the layout's finger markers stay empty)")
+
+
+def finger_markers_present(pos: np.ndarray, layout, model_dir: Optional[str] = None) -> bool:
+    """Whether a take of a layout with hand networks has finger markers: the fuller hand holds
+    more than FINGERLESS_MAX_POINTS points in the median probe frame. True for layouts
+    without hand networks (nothing changes for them)."""
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    if "hand" not in stages(layout):
+        return True
+    counts = hand_points_per_frame(np.asarray(pos, np.float32), layout, model_dir)
+    return len(counts) == 0 or float(np.median(counts, 0).max()) > FINGERLESS_MAX_POINTS
+
+
 def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
                   headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
-                  pipeline: str = "romo") -> LabelResult:
+                  pipeline: str = "romo", hands="auto") -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -432,9 +475,14 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     Sinkhorn scores) unless ``per_frame``, which returns the networks' per-frame labels.
     ``progress(done, total)`` is called per chunk.
     ``pipeline="single"`` runs the single-network baseline instead (evaluation only).
+    ``hands``: "auto" (the take's finger markers looked for, ``finger_markers_present``),
+    True (the layout's hand networks label the hands) or False (every point is the body
+    network's: a body-only capture); ``result.hands`` says which ran.
     """
     if pipeline not in PIPELINES:
         raise RomoError(f"unknown labelling pipeline {pipeline!r} (use {' or '.join(PIPELINES)})")
+    if not (isinstance(hands, bool) or (isinstance(hands, str) and hands == "auto")):
+        raise RomoError(f"hands must be 'auto', True or False, got {hands!r}")
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     pos = np.asarray(capture.positions, dtype=np.float32)
     T, P = pos.shape[:2]
@@ -448,6 +496,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     parts = np.full((T, P), -1, np.int8)
     heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
     feats = None
+    if hands == "auto":
+        hands = pipeline == SINGLE or finger_markers_present(pos, layout, model_dir)
 
     def run(frames, rotations=None):
         """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
@@ -458,7 +508,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
         cp = np.where(cm[..., None], pos[frames][rows, order], 0)
         if pipeline == SINGLE:
             return (order, cm) + single_network_frames(cp, cm, layout, model_dir)
-        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations)
+        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations, hands)
 
     def store(frames, order, cm, s, f, pt, R):
         nonlocal feats
@@ -492,7 +542,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     if feats is None:
         feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
-    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True)
+    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True, hands=bool(hands))
     if per_frame:
         return result
     return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes,

@@ -36,11 +36,15 @@ def solve_summary(res: SolveResult, layout) -> dict:
     }
 
 
-def take_warnings(source: str, capture, take_swaps, layout=None) -> List[str]:
+def take_warnings(source: str, capture, take_swaps, layout=None, hands: bool = True) -> List[str]:
     """The report's warning lines: each whole-take move the take-level checks made
-    (take_check.TakeSwap), a file holding fewer frames than its header declares, and, with
-    ``layout``, a file whose own labels are another shipped layout's."""
+    (take_check.TakeSwap), a take of a layout with hands labelled without its hand networks
+    (``hands`` False: no finger markers found), a file holding fewer frames than its header
+    declares, and, with ``layout``, a file whose own labels are another shipped layout's."""
+    from ..labelling.networks import FINGERLESS_NOTE
     lines = [f"{source}: {s.message()}" for s in take_swaps]
+    if not hands:
+        lines.append(f"{source}: {FINGERLESS_NOTE}")
     if capture.truncated:
         lines.append(f"{source}: {capture.truncation_note()}; processed what is there")
     hint = layout_hint(capture.labels, layout) if layout is not None else None

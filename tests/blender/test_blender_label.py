@@ -76,3 +76,25 @@ def test_process_file_operator_writes_everything(label_models, scene, tmp_path):
     assert b"HIERARCHY" in (out / "take.bvh").read_bytes()[:20]
     with pytest.raises(RuntimeError, match="missing.c3d"):
         bpy.ops.romo.process_file(filepath=str(tmp_path / "missing.c3d"), output_dir=str(out))
+
+
+def test_a_body_only_take_is_labelled_by_the_body_network(label_models, scene, tmp_path):
+    """A production take without finger markers: Label finds none and labels every point with
+    the body network; the take keeps romo_hands = 0, which the report's warning reads."""
+    import bpy
+    from dataclasses import replace
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    take = generate_take("production", n_frames=120, seed=1011, noise="production")
+    fingers = [i for i, part in enumerate(layout.parts) if part != "body"]
+    on_finger = np.isin(take.truth["point_marker"], fingers)
+    take.capture = replace(take.capture, positions=np.where(on_finger[..., None], np.nan, take.capture.positions))
+    take.truth["point_marker"] = np.where(on_finger, -2, take.truth["point_marker"])
+    coll, truth = import_synthetic_take(tmp_path, "bodyonly", 0, 0, take=take)
+    scene.romo.layout = "production"
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert coll["romo_hands"] == 0
+    state = addon_module("label_state").LabelState.load(coll)
+    assert not np.isin(state.labels, fingers).any()
+    assert accuracy(state.labels, truth, state.raw.visible) > 0.98

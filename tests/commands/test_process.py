@@ -146,3 +146,15 @@ def test_labelled_c3d_in_a_studios_names_and_a_bad_alias_file(tmp_path, models):
     (tmp_path / "bad.toml").write_text('[aliases]\nL_Knee = "KNEE"\n')
     proc = run_cli("process", take, "-o", out, "--no-solve", "--alias", tmp_path / "bad.toml")
     assert proc.returncode == 2 and "aliases name no marker of layout 'production': L_Knee = 'KNEE'" in proc.stderr
+
+
+def test_hands_off_labels_a_body_only_take_and_says_so(tmp_path, models):
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.synth.takes import generate_take
+    write_c3d(generate_take("production", n_frames=60, seed=4).capture, tmp_path / "t.c3d")
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out", "--hands", "off", "--no-solve")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "out" / "t.report.json").read_text())
+    assert any("no finger markers" in w for w in report["warnings"])
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out", "--hands", "maybe")
+    assert proc.returncode == 2 and "--hands" in proc.stderr and "Traceback" not in proc.stderr
