@@ -43,8 +43,8 @@ RETRY_MARGIN = 0.05  # frames fitting this much worse than the batch's best try 
 # frames, the fuller hand) has no finger markers: a body-only capture of a layout with hands.
 # Its back-of-hand and wrist markers are then all the hands hold, and the hand network (trained
 # on ten-marker hands) takes them for fingers, so every point goes to the body network.
-FINGERLESS_MAX_POINTS = 4
-FINGER_PROBE_FRAMES = 48
+FINGERLESS_MAX_POINTS = 5
+FINGER_PROBE_FRAMES = 32
 NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the real points, "
                  "rotated into the heading frame by the alignment model (R^T p), part clouds "
                  "re-centred on their own median; left hand mirrored x -> -x; padding rows 0, mask 0")
@@ -282,6 +282,22 @@ def label_part(net, pts, mask, sel, mirror, cols, N, scores, feats, context=None
     return claimed
 
 
+def _segment(layout, pk, mask, model_dir):
+    """(parts [B, P]: 0 body, 1 left hand, 2 right hand; their probabilities [B, P, 3]) of
+    frames already rotated into the canonical frame."""
+    seg, _ = load_model(layout, "seg", model_dir)
+    logits = _run(seg, pk, mask)[0]
+    seg_p = np.exp(logits - logits.max(2, keepdims=True))
+    seg_p /= seg_p.sum(2, keepdims=True)
+    return logits.argmax(2), seg_p
+
+
+def _all_body(mask):
+    seg_p = np.zeros(mask.shape + (3,), np.float32)
+    seg_p[..., 0] = 1
+    return np.zeros(mask.shape, dtype=np.int64), seg_p
+
+
 def _body_pass(layout, st, pts, mask, R, model_dir, hands: bool = True):
     """Segmentation and body labelling of frames rotated by R [B, 3, 3]; also the fit of
     each frame's heading: the mean matched (non-null) probability of its body points.
@@ -290,16 +306,7 @@ def _body_pass(layout, st, pts, mask, R, model_dir, hands: bool = True):
     pk = rotate_into(pts, mask, R)
     net, card = load_model(layout, "body", model_dir)
     unsure = (card.get("body_context") or {}).get("seg_unsure")  # body models trained so say so
-    if "seg" in st and hands:
-        seg, _ = load_model(layout, "seg", model_dir)
-        logits = _run(seg, pk, mask)[0]
-        parts = logits.argmax(2)
-        seg_p = np.exp(logits - logits.max(2, keepdims=True))
-        seg_p /= seg_p.sum(2, keepdims=True)
-    else:
-        parts = np.zeros(mask.shape, dtype=np.int64)
-        seg_p = np.zeros(mask.shape + (3,), np.float32)
-        seg_p[..., 0] = 1
+    parts, seg_p = _segment(layout, pk, mask, model_dir) if "seg" in st and hands else _all_body(mask)
     F = int(card.get("architecture", {}).get("c", 64))
     scores = np.zeros(mask.shape + (N + 1,), np.float32)
     feats = np.zeros(mask.shape + (F,), np.float32)
@@ -445,7 +452,11 @@ def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = No
     rows = np.arange(len(at))[:, None]
     cm = m[rows, order]
     cp = np.where(cm[..., None], pos[at][rows, order], 0).astype(np.float32)
-    parts = label_frames(cp, cm, layout, model_dir, headings=1)[2]
+    cp, cm = _pad_to_min_points(cp, cm)
+    pts, _ = centre(cp, cm)
+    net, _ = load_model(layout, "align", model_dir)
+    parts = _segment(layout, rotate_into(pts, cm, project_so3(_run(net, pts, cm)[0])), cm, model_dir)[0]
+    parts = np.where(cm, parts, -1)
     return np.stack([(parts == 1).sum(1), (parts == 2).sum(1)], 1)
 
 
