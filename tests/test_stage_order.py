@@ -15,7 +15,7 @@ CORE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
 # Lowest first: a module may import its own stage and those before it, never one after.
 STAGES = ["base", "body", "io", "synth", "tracking", "labelling", "solving", "pipeline",
           "training", "dev", "commands", "cli"]
-BASE = {"errors", "blas", "constants", "onnx_sessions"}  # romo_blender/*.py below every stage
+BASE = {"errors", "blas", "constants", "onnx_sessions", "parallel"}  # romo_blender/*.py below every stage
 
 
 def stage_of(module: str) -> str:
