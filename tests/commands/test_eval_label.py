@@ -100,3 +100,19 @@ def test_a_take_in_other_names_evaluates_identically_through_alias(tmp_path, cmu
 
     assert f1("--c3d", plain) == f1("--c3d", tmp_path / "renamed.c3d", "--alias", tmp_path / "names.toml")
     assert f1("--c3d", tmp_path / "renamed.c3d") < f1("--c3d", plain)  # without: two markers count as ghosts
+
+
+def test_fingerless_takes_are_listed():
+    from romo_blender.body.layouts import load_layout
+    layout = load_layout("production")
+    if not all(os.path.isfile(os.path.join(ROOT, "models", f"production_{s}.onnx")) for s in ("align", "seg", "body", "hand")):
+        pytest.skip("production models not built")
+    fingers = ",".join(n for n, part in zip(layout.names, layout.parts) if part != "body")
+    out = {}
+    for drop in (fingers, "0"):
+        proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--synth", "--seeds", "2000",
+                               "--frames", "40", "--drop-markers", drop, "--json"],
+                              capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+        out[drop] = json.loads(proc.stdout)["fingerless_takes"]
+    assert out[fingers] == ["seed2000"] and out["0"] == []

@@ -438,6 +438,8 @@ def run(args) -> dict:
         out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params),
                "take_swaps": [f"{_name(c, i)}: {s.a},{s.b}" for i, (c, r) in enumerate(zip(cases, relabels))
                               for s in r.take_swaps]}
+    # the takes labelled without the hand networks (no finger markers found)
+    out["fingerless_takes"] = [_name(c, i) for i, (c, r) in enumerate(zip(cases, results)) if not r.hands]
     if len(cases) > 1:  # the per-take table
         out["per_take"] = []
         for i, (c, lab) in enumerate(zip(cases, labels)):
