@@ -168,7 +168,6 @@ class Case:
 
 def load_cases(args):
     """(layout, [Case], description of the source) for ``--synth`` or ``--c3d`` arguments."""
-    from ...io.capture import Capture
     if args.synth:
         from ...synth.takes import generate_take
         from ...synth.motion import opt_in_weights
