@@ -438,6 +438,16 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     return scores[:, :P], feats[:, :P], parts[:, :P], R
 
 
+def compact_frames(pos: np.ndarray, vis: np.ndarray, frames: np.ndarray):
+    """Frames ``frames`` of a take with their visible points first, padded to the most any of
+    them has: (order [B, K]: each compact slot's column, mask [B, K], points [B, K, 3], 0 padded)."""
+    m = vis[frames]
+    order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max(initial=0))]
+    rows = np.arange(len(frames))[:, None]
+    cm = m[rows, order]
+    return order, cm, np.where(cm[..., None], pos[frames][rows, order], 0)
+
+
 def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = None,
                           frames: int = FINGER_PROBE_FRAMES) -> np.ndarray:
     """[probe frames, 2]: points the segmentation gives the left and right hand in up to
@@ -447,12 +457,8 @@ def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = No
     if len(have) == 0:
         return np.zeros((0, 2), int)
     at = have[np.unique(np.linspace(0, len(have) - 1, min(frames, len(have))).astype(int))]
-    m = vis[at]
-    order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max())]
-    rows = np.arange(len(at))[:, None]
-    cm = m[rows, order]
-    cp = np.where(cm[..., None], pos[at][rows, order], 0).astype(np.float32)
-    cp, cm = _pad_to_min_points(cp, cm)
+    _, cm, cp = compact_frames(pos, vis, at)
+    cp, cm = _pad_to_min_points(cp.astype(np.float32), cm)
     pts, _ = centre(cp, cm)
     net, _ = load_model(layout, "align", model_dir)
     parts = _segment(layout, rotate_into(pts, cm, project_so3(_run(net, pts, cm)[0])), cm, model_dir)[0]
@@ -512,11 +518,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
 
     def run(frames, rotations=None):
         """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
-        m = vis[frames]
-        order = np.argsort(~m, axis=1, kind="stable")[:, :int(m.sum(1).max(initial=0))]
-        rows = np.arange(len(frames))[:, None]
-        cm = m[rows, order]
-        cp = np.where(cm[..., None], pos[frames][rows, order], 0)
+        order, cm, cp = compact_frames(pos, vis, frames)
         if pipeline == SINGLE:
             return (order, cm) + single_network_frames(cp, cm, layout, model_dir)
         return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations, hands)

@@ -79,9 +79,9 @@ def label_positions(positions: np.ndarray, labels: np.ndarray, n_labels: int) ->
 def _column_medians(d: np.ndarray) -> np.ndarray:
     """Median of each column's finite values (np.sort puts NaN last; nanmedian is far slower);
     halves of the columns on two threads (the sort releases the GIL)."""
-    half = (d.shape[1] + 1) // 2
     if MEDIAN_THREADS < 2 or d.shape[1] < 2 or d.size < (1 << 16):
         return _medians(d)
+    half = (d.shape[1] + 1) // 2
     return np.concatenate(map_threads(_medians, (d[:, :half], d[:, half:]), MEDIAN_THREADS))
 
 

@@ -205,8 +205,8 @@ class StagePeak:
 
 
 def clustering(take, conf, params):
-    """(seconds, StagePeak) of the clustering as the pipeline runs it: nodes, the motion
-    pass's per-frame labels from the confidences, the tracklet graph and its chains."""
+    """(seconds, StagePeak, Tracklets) of the clustering as the pipeline runs it: nodes, the
+    motion pass's per-frame labels from the confidences, the tracklet graph and its chains."""
     from ...tracking.graph import flatten_nodes
     from ...tracking.tracklets import build_tracklets, per_frame_labels
     with StagePeak() as peak:
