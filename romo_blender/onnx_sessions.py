@@ -27,6 +27,9 @@ class RunConfig:
     spinning: bool = True  # onnxruntime's threads spin while they wait for work
     batch: int = 0  # rows per run call (0: the whole batch in one call)
     workers: int = 1  # Python threads running a batch's calls side by side
+    # a folder whose networks replace the shipped ones of the same file name where it has one
+    # (the bench's baseline: graphs exported before a change of the same weights)
+    model_dir: Optional[str] = None
 
 
 # What the code did before issue 21: onnxruntime's own thread count (2 on the 2-core
@@ -73,6 +76,8 @@ def session_options(config: RunConfig):
 def session(path: str, config: Optional[RunConfig] = None):
     """The onnxruntime session of ``path`` for ``config`` (default: current()); cached."""
     config = config or current()
+    if config.model_dir is not None and os.path.isfile(os.path.join(config.model_dir, os.path.basename(path))):
+        path = os.path.join(config.model_dir, os.path.basename(path))
     key = (os.path.abspath(path), config.threads, config.spinning)
     with _LOCK:
         sess = _SESSIONS.get(key)

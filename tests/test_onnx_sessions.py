@@ -73,3 +73,19 @@ def test_label_frames_same_under_every_config():
         with O.using(config):
             got = L.label_frames(fb.points, fb.mask, PROD)
         assert all(np.array_equal(g, w) for g, w in zip(got, want))
+
+
+@needs_models
+def test_model_dir_replaces_only_the_files_it_holds(tmp_path):
+    """RunConfig.model_dir (the bench's baseline graphs): a network of that name in the folder
+    is run instead of the shipped one; a name it lacks falls back to the shipped file."""
+    import shutil
+    body = L.model_paths("production", "body")[0]
+    shutil.copy(body, tmp_path / os.path.basename(HAND))  # a stand-in under the hand's name
+    swapped = O.RunConfig(threads=1, model_dir=str(tmp_path))
+    feeds = _probe(P=20)
+    got = O.run(HAND, feeds, swapped)
+    assert got[0].shape[-1] == O.session(body, O.TODAY).run(None, feeds)[0].shape[-1] != \
+        O.session(HAND, O.TODAY).run(None, feeds)[0].shape[-1]
+    seg = L.model_paths("production", "seg")[0]
+    assert all(np.array_equal(a, b) for a, b in zip(O.run(seg, feeds, swapped), O.session(seg, O.TODAY).run(None, feeds)))

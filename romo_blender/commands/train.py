@@ -1,6 +1,8 @@
 """``train label --layout NAME``: train the labelling networks on synthetic frames and
 export them to ONNX with model cards (needs torch: requirements-train.txt)."""
 
+import os
+
 from ..errors import RomoError
 
 HELP = "train networks (label, solve) on synthetic data with torch on the CPU; export ONNX to models/"
@@ -79,6 +81,10 @@ def add_arguments(p):
     s.add_argument("--checkpoints", default="checkpoints", help="checkpoint folder (default checkpoints/)")
     s.add_argument("--eval-every", type=float, default=60.0, help="seconds between validation lines")
     s.set_defaults(_train=run_set)
+    r = sub.add_parser("reexport", help="export a folder's labelling networks again from their own weights "
+                                        "(today's graph, outputs checked equal)")
+    r.add_argument("--models", default=None, help="model folder (default: the repository's models/)")
+    r.set_defaults(_train=run_reexport)
     try:  # training/ is left out of the extension zip
         from ..training import solve_cli
     except ImportError:
@@ -126,6 +132,19 @@ def run_set(args) -> int:
     opt_in_weights(0.0, args.hard_poses)  # a bad share too
     train_set(layout, args.minutes, args.init_from, args.out, args.checkpoints, args.seed,
               eval_every=args.eval_every, absent=_absent(args.absent), hard=args.hard_poses)
+    return 0
+
+
+def run_reexport(args) -> int:
+    from ..training import import_torch
+    import_torch(1)
+    from ..constants import MODEL_DIR
+    from ..training.reexport import reexport_label_nets
+    folder = args.models or MODEL_DIR
+    if not os.path.isdir(folder):
+        raise RomoError(f"--models: no such folder {folder}")
+    for name, worst in reexport_label_nets(folder):
+        print(f"{name}: re-exported, outputs within {worst:.2g} of the file's")
     return 0
 
 

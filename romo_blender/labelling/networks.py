@@ -32,6 +32,7 @@ from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
 from ..onnx_sessions import run as run_network, session as open_session
+from .half import to_float16
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
@@ -530,7 +531,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
         lab = one_to_one(s, cm)
         r, c = np.nonzero(cm)
         t, dst = frames[r], order[r, c]  # every visible point of the frames: a relabel overwrites all
-        scores[t, dst], feats[t, dst], labels[t, dst], parts[t, dst] = s[r, c], f[r, c], lab[r, c], pt[r, c]
+        scores[t, dst] = to_float16(s[r, c])  # astype's bits, without its slow path for tiny probabilities
+        feats[t, dst], labels[t, dst], parts[t, dst] = f[r, c], lab[r, c], pt[r, c]
         heading[frames] = R
 
     for a in range(0, T, chunk):

@@ -115,6 +115,18 @@ class SegNet(nn.Module):
         return self.head(torch.cat([x, g], -1))
 
 
+def _augmented(scores, null, mask):
+    """(z [B, P + 1, N + 1]: scores with the dustbin row and column holding ``null``, dead
+    rows at NEG; live [B, P + 1, 1]: real rows and the dustbin row; rowmask [B, P + 1])."""
+    B, P, N = scores.shape
+    dust_row = torch.arange(P + 1) == P
+    rowmask = torch.cat([mask, torch.zeros(B, 1, dtype=mask.dtype)], 1) > 0.5  # [B, P+1]
+    live = (rowmask | dust_row[None])[..., None]
+    z = torch.cat([torch.cat([scores, null.expand(B, P, 1)], 2),
+                   torch.cat([null.expand(B, 1, N), torch.zeros(B, 1, 1, dtype=scores.dtype)], 2)], 1)
+    return torch.where(live, z, torch.full_like(z, NEG)), live, rowmask
+
+
 def log_sinkhorn(scores, null, mask, iters):
     """Log-domain Sinkhorn on scores [B, P, N] augmented with a dustbin row and column
     holding the scalar ``null``. Real rows (points) end summing to 1 over the N labels +
@@ -125,12 +137,7 @@ def log_sinkhorn(scores, null, mask, iters):
     Alternating row/column normalisation written with potentials u (rows) and v (columns)
     so each iteration is two logsumexps; the dustbins' potentials stay 0 (unnormalised)."""
     B, P, N = scores.shape
-    dust_row = torch.arange(P + 1) == P
-    rowmask = torch.cat([mask, torch.zeros(B, 1, dtype=mask.dtype)], 1) > 0.5  # [B, P+1]
-    live = (rowmask | dust_row[None])[..., None]
-    z = torch.cat([torch.cat([scores, null.expand(B, P, 1)], 2),
-                   torch.cat([null.expand(B, 1, N), torch.zeros(B, 1, 1, dtype=scores.dtype)], 2)], 1)
-    z = torch.where(live, z, torch.full_like(z, NEG))
+    z, live, rowmask = _augmented(scores, null, mask)
     is_label = (torch.arange(N + 1) < N).to(z.dtype)[None, None, :]  # [1, 1, N+1]
     u = torch.zeros(B, P + 1, 1, dtype=z.dtype)
     v = torch.zeros(B, 1, N + 1, dtype=z.dtype)
@@ -140,6 +147,29 @@ def log_sinkhorn(scores, null, mask, iters):
         u = -torch.logsumexp(z + v, 2, keepdim=True) * rows
     out = z + u + v
     return torch.where(live, out, torch.full_like(out, NEG))
+
+
+def softmax_sinkhorn(scores, null, mask, iters):
+    """log_sinkhorn's result with each normalisation a log-softmax of the whole matrix (what
+    the ONNX models run: onnxruntime's ReduceLogSumExp was a third of the body network's time,
+    its LogSoftmax is a vectorised kernel of its own). log_sinkhorn recomputes each potential
+    from the other; here the matrix carries both: the row step is z + v - lse_j(z + v), the
+    column step its transpose, with the dustbin row and column (and padding) left as they
+    are. Same matrix to float32 rounding (tests/labelling/test_labelling.py). Both steps work
+    along the last axis: onnxruntime's softmax kernels give a row the same bits whatever
+    else is in the call (its ReduceSum and MatMul do not), so a frame's labels never depend
+    on which frames share its call."""
+    B, P, N = scores.shape
+    z, live, rowmask = _augmented(scores, null, mask)
+    rows = rowmask[..., None]  # [B, P+1, 1]
+    labels = (torch.arange(N + 1) < N)[None, :, None]  # [1, N+1, 1], in the transposed matrix
+    y = z
+    for _ in range(iters):
+        t = y.transpose(1, 2)  # [B, N+1, P+1]: the column step along the last axis
+        t = torch.where(labels, torch.log_softmax(t, 2), t)
+        y = t.transpose(1, 2)
+        y = torch.where(rows, torch.log_softmax(y, 2), y)
+    return torch.where(live, y, torch.full_like(y, NEG))
 
 
 class LabelNet(nn.Module):
@@ -155,7 +185,10 @@ class LabelNet(nn.Module):
 
     def forward(self, pts, mask):
         f = self.backbone(pts, mask)
-        z = log_sinkhorn(self.head(f), self.null.reshape(1, 1, 1), mask, self.iters)
+        # the same matrix either way: logsumexps to train (stable gradients), log-softmaxes
+        # in eval mode, which is what export_onnx traces (the faster graph to run)
+        sinkhorn = log_sinkhorn if self.training else softmax_sinkhorn
+        z = sinkhorn(self.head(f), self.null.reshape(1, 1, 1), mask, self.iters)
         return z, f
 
 

@@ -49,6 +49,30 @@ def test_sinkhorn_rows_cols_and_dustbins():
     assert abs(float(p[1, P, :N].sum()) - float(p[1, :5, N].sum())) < 1e-3
 
 
+def test_softmax_sinkhorn_is_log_sinkhorn():
+    """The ONNX models' Sinkhorn (log-softmaxes) gives the training one's matrix: random,
+    confident (+-40), hopeless and padded rows, any iteration count."""
+    torch = pytest.importorskip("torch")
+    from romo_blender.training.nets import NEG, log_sinkhorn, softmax_sinkhorn
+    g = torch.Generator().manual_seed(1)
+    B, P, N = 3, 9, 6
+    s = torch.randn(B, P, N, generator=g) * 4
+    s[0, 2] = 40.0 * (torch.arange(N) == 3)  # very confident point
+    s[0, 5] = -45.0  # matches nothing
+    s[2, :, 1] = 38.0  # every point claims one label
+    mask = torch.ones(B, P)
+    mask[1, 6:] = 0
+    null = torch.tensor(-4.5).reshape(1, 1, 1)
+    for iters in (1, 3, 10):
+        a, b = log_sinkhorn(s, null, mask, iters), softmax_sinkhorn(s, null, mask, iters)
+        live = a > NEG / 2
+        assert torch.equal(live, b > NEG / 2)
+        assert float((a - b)[live].abs().max()) < 2e-4, iters
+    z = softmax_sinkhorn(s, null, mask, 200).exp()
+    real = mask > 0.5
+    assert torch.allclose(z[:, :P].sum(2)[real], torch.ones(int(real.sum())), atol=1e-5)
+
+
 def test_onnx_export_matches_torch(tmp_path):
     torch = pytest.importorskip("torch")
     pytest.importorskip("onnx")

@@ -11,14 +11,18 @@ How the networks run (onnx_sessions.RunConfig) is timed against today's path
 solving under both, alternating, ``--repeats`` times each (the best of each
 kept, so a busy moment of the machine counts against neither), and each lever
 alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
-``*_speedup`` row is the default's rate over today's.
+``*_speedup`` row is the default's rate over today's. Today's path and the
+``logsumexp_graphs`` lever run the labelling networks as exported before their
+Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git).
 """
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from ...onnx_sessions import TODAY, RunConfig, current, session, using
+from .graph_baseline import BEFORE, previous_graphs
 
 # each lever alone, as its own row beside today's path (issue 21)
 LEVERS = {
@@ -66,11 +70,11 @@ def _take(args):
     return generate_take("production", n_frames=frames, seed=5, noise="production")
 
 
-def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, **kw):
+def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, today=TODAY, **kw):
     """Rows ``<stage>_fps`` (fn(*a, **kw) with the networks run as ``config``),
-    ``<stage>_today_fps`` (as TODAY), ``<stage>_speedup`` and ``<stage>_<lever>_fps`` for
+    ``<stage>_today_fps`` (as ``today``), ``<stage>_speedup`` and ``<stage>_<lever>_fps`` for
     each of ``levers``, all timed in turn (best_times)."""
-    jobs = {"today": under(TODAY, fn, *a, **kw), "default": under(config, fn, *a, **kw)}
+    jobs = {"today": under(today, fn, *a, **kw), "default": under(config, fn, *a, **kw)}
     jobs.update({k: under(c, fn, *a, **kw) for k, c in (levers or {}).items()})
     s = best_times(jobs, repeats)
     report[f"{stage}_fps"], report[f"{stage}_today_fps"] = frames / s.pop("default"), frames / s.pop("today")
@@ -108,10 +112,17 @@ def run(report: dict, args) -> None:
 
     repeats = int(getattr(args, "repeats", 2))
     default = current()
-    warm([TODAY, default, *LEVERS.values()], layout)
+    before = previous_graphs()  # today's path ran the logsumexp graphs: so does its row
+    today = replace(TODAY, model_dir=before)
+    levers = dict(LEVERS)
+    if before is None:
+        report["label_graph_baseline"] = f"unavailable: no git history of {BEFORE} (today's rows use the shipped graphs)"
+    else:
+        levers["logsumexp_graphs"] = replace(default, model_dir=before)
+    warm([today, default, *levers.values()], layout)
     versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
-                 levers=LEVERS)
-    versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False)
+                 levers=levers, today=today)
+    versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today)
     result = label_capture(raw, layout, per_frame=False)
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers

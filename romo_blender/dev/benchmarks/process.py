@@ -1,7 +1,8 @@
 """``process`` of the bundled sample take, wall clock of the whole command in a fresh
 Python (start, imports, models, labelled C3D + BVH + quality picture + report; no .blend):
 ``sample_process_s`` with the networks run as onnx_sessions.current() says, and
-``sample_process_today_s`` with today's path (onnx_sessions.TODAY), alternating,
+``sample_process_today_s`` with today's path (onnx_sessions.TODAY and the labelling graphs
+before issue 21's re-export, graph_baseline), alternating,
 ``--repeats`` times each (the best of each kept)."""
 
 import os
@@ -10,16 +11,18 @@ import sys
 import tempfile
 
 from ...constants import REPO_ROOT
+from .graph_baseline import previous_graphs
 from .pipeline import best_times
 
 SAMPLE = os.path.join(REPO_ROOT, "samples", "sample_production.c3d")
-# the command's own entry point, its networks run as CONFIG says
-SCRIPT = ("import sys\nfrom romo_blender import onnx_sessions as O\nfrom romo_blender.cli import main\n"
-          "with O.using(getattr(O, sys.argv[1])):\n    code = main(sys.argv[2:])\nsys.exit(code)")
+# the command's own entry point, its networks run as CONFIG says (from MODEL_DIR's files where given)
+SCRIPT = ("import dataclasses, sys\nfrom romo_blender import onnx_sessions as O\nfrom romo_blender.cli import main\n"
+          "config = dataclasses.replace(getattr(O, sys.argv[1]), model_dir=sys.argv[2] or None)\n"
+          "with O.using(config):\n    code = main(sys.argv[3:])\nsys.exit(code)")
 
 
-def process_job(config_name: str, out: str):
-    cmd = [sys.executable, "-c", SCRIPT, config_name, "process", SAMPLE, "-o", out]
+def process_job(config_name: str, out: str, model_dir: str = ""):
+    cmd = [sys.executable, "-c", SCRIPT, config_name, model_dir, "process", SAMPLE, "-o", out]
 
     def job():
         subprocess.run(cmd, cwd=REPO_ROOT, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -28,7 +31,8 @@ def process_job(config_name: str, out: str):
 
 def run(report: dict, args) -> None:
     with tempfile.TemporaryDirectory(prefix="romo_bench_process_") as out:
-        s = best_times({"today": process_job("TODAY", os.path.join(out, "today")),
+        before = previous_graphs(out)  # today's path: the labelling graphs before issue 21's re-export
+        s = best_times({"today": process_job("TODAY", os.path.join(out, "today"), before or ""),
                         "default": process_job("DEFAULT", os.path.join(out, "default"))},
                        int(getattr(args, "repeats", 2)))
     report["sample_process_s"], report["sample_process_today_s"] = s["default"], s["today"]
