@@ -13,16 +13,20 @@ kept, so a busy moment of the machine counts against neither), and each lever
 alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
 ``*_speedup`` row is the default's rate over today's. Today's path and the
 ``logsumexp_graphs`` lever run the labelling networks as exported before their
-Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git).
+Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git); the
+``astype_store`` and ``sorted_medians`` rows put back the code before two levers of
+the labelling stage (label_baselines), each alone.
 """
 
 import time
+from contextlib import ExitStack, contextmanager
 from dataclasses import replace
 
 import numpy as np
 
 from ...onnx_sessions import TODAY, RunConfig, current, session, using
 from .graph_baseline import BEFORE, previous_graphs
+from .label_baselines import CODE_LEVERS, astype_store
 
 # each lever alone, as its own row beside today's path (issue 21)
 LEVERS = {
@@ -70,16 +74,37 @@ def _take(args):
     return generate_take("production", n_frames=frames, seed=5, noise="production")
 
 
-def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, today=TODAY, **kw):
+def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, today=TODAY, code_levers=None, **kw):
     """Rows ``<stage>_fps`` (fn(*a, **kw) with the networks run as ``config``),
     ``<stage>_today_fps`` (as ``today``), ``<stage>_speedup`` and ``<stage>_<lever>_fps`` for
-    each of ``levers``, all timed in turn (best_times)."""
+    each of ``levers`` (RunConfigs) and of ``code_levers`` (name -> a context manager putting
+    back the code before that lever, run as ``config``), all timed in turn (best_times)."""
     jobs = {"today": under(today, fn, *a, **kw), "default": under(config, fn, *a, **kw)}
     jobs.update({k: under(c, fn, *a, **kw) for k, c in (levers or {}).items()})
+    for k, patch in (code_levers or {}).items():
+        jobs[k] = patched(patch, under(config, fn, *a, **kw))
+    if code_levers:  # today's path is the code before them too
+        jobs["today"] = patched(lambda: _all(code_levers.values()), jobs["today"])
     s = best_times(jobs, repeats)
     report[f"{stage}_fps"], report[f"{stage}_today_fps"] = frames / s.pop("default"), frames / s.pop("today")
     report[f"{stage}_speedup"] = report[f"{stage}_fps"] / report[f"{stage}_today_fps"]
     report.update({f"{stage}_{k}_fps": frames / v for k, v in s.items()})
+
+
+def patched(patch, job):
+    """``job`` run inside the context manager ``patch()`` makes."""
+    def run_patched():
+        with patch():
+            return job()
+    return run_patched
+
+
+@contextmanager
+def _all(patches):
+    with ExitStack() as stack:
+        for p in patches:
+            stack.enter_context(p())
+        yield
 
 
 def refinement_versus_dense(report, frames, repeats, fn, *a):
@@ -121,8 +146,9 @@ def run(report: dict, args) -> None:
         levers["logsumexp_graphs"] = replace(default, model_dir=before)
     warm([today, default, *levers.values()], layout)
     versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
-                 levers=levers, today=today)
-    versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today)
+                 levers=levers, today=today, code_levers={"astype_store": astype_store})
+    versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today,
+                 code_levers=CODE_LEVERS)
     result = label_capture(raw, layout, per_frame=False)
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers
