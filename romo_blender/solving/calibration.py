@@ -18,7 +18,9 @@ Steps of :func:`calibrate`:
    finger's end joint following its middle one (``DIP_PIP_RATIO``), and functional axes:
    joints that turn about one or two axes are held near their rest axes (``AXIS_SD_DEG``),
    which decides each segment's turn about its bone, and rotations no marker separates
-   (spine1 from spine2, the neck from the head) are shared out evenly;
+   (spine1 from spine2, the neck from the head) are shared out evenly; after each block's
+   fit, each segment's turn about its bone, which no marker sees, is set where those priors
+   want it (joint_fit.settle_twists: the fit creeps along those directions);
 4. what the ROM lacks: a joint that never moved through ``MIN_RANGE_DEG`` is named with the
    range it covered, and a marker never seen keeps the layout's offset (``warnings``).
 
@@ -42,7 +44,7 @@ from ..io.capture import Capture
 from ..io.subject_file import SubjectFile
 from .functional import bone_lengths, functional_centres
 from .gap_fill import capture_markers
-from .joint_fit import FitProblem, fit, with_joint_targets
+from .joint_fit import FitProblem, fit, settle_twists, with_joint_targets
 from .params import MAX_FILL_GAP, SolveParams
 from .solve import MIN_BODY_MARKERS, SolverModel, calibrate_marker_offsets, marker_residuals, solve_capture
 
@@ -67,6 +69,10 @@ JOINT_SD = 0.02
 # 10 s ROM: hand markers 6.9 mm off with 2 cm here, 2.0 mm with 1.2 cm, 1.9 mm from true labels)
 CLEAN_M = 0.012
 BODY_ITERS = 12
+# after each block's fit, every limb and spine segment turned about its bone to the priors'
+# minimum (joint_fit.settle_twists): subjects 8100-8101 body MPJRE 1.94 -> 1.84 deg (toe prior at
+# 5 deg), the upper arms most (right shoulder 4.90 -> 3.99 deg)
+SETTLE_TWISTS = True
 HAND_ITERS = 16
 # sd (deg) per rest axis (X, Y, Z) pulling a left joint's rotation-vector components to 0
 # (mirrored for the right); None or absent: free. Functional axes: a knee flexes about X, an
@@ -75,11 +81,14 @@ HAND_ITERS = 16
 # bone; a collar's lift and push (Y, Z) stay small (one marker: its shoulder's centre alone
 # left it 1-2 deg off, 0.1-0.5 with 4 deg here). Shared out evenly: what no marker separates
 # (spine1 from spine2 and spine3, the neck from the head). The ankle weakly: one toe marker
-# leaves the foot's turn about the vertical to the frames where the foot is at rest. A prior
-# on every axis of every joint (30 deg) biased the rest: a wrist held 5 deg flexed on average
-# pitched the hand's frame by 4 deg and twisted the forearm's by 2.
+# leaves the foot's turn about the vertical to the frames where the foot is at rest.
+# A toe (one marker, a hinge in the fit) flexes little in a ROM: without a pull toward its rest
+# its flexion and its marker's offset traded freely, and validation subjects 8100-8101 came out
+# with a toe 12 deg off in every take (5, 10, 20 deg on 8100-8103: body MPJRE 1.94 (two subjects),
+# 1.95, 1.93). A prior on every axis of every joint (30 deg) biased the rest: a wrist held
+# 5 deg flexed on average pitched the hand's frame by 4 deg and twisted the forearm's by 2.
 AXIS_SD_DEG = {"left_knee": (None, 1.5, 5), "left_elbow": (None, 1.5, None), "left_wrist": (2, None, None),
-               "left_collar": (2, 4, 4), "left_ankle": (30, 30, 30),
+               "left_collar": (2, 4, 4), "left_ankle": (30, 30, 30), "left_foot": (20, None, None),
                "spine1": (15, 15, 15), "spine2": (15, 15, 15), "spine3": (15, 15, 15),
                "neck": (15, 15, 15), "head": (15, 15, 15)}
 # least range (deg, the widest rotation-vector axis, 0.5th-99.5th percentile) a ROM should
@@ -219,6 +228,8 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
                       mo_prior, lengths.copy())
         pb = with_joint_targets(pb, start.estimated_joints, np.flatnonzero(pb.free_rot | pb.free_len), 1 / JOINT_SD)
         fit(pb, BODY_ITERS if part == "body" else HAND_ITERS)
+        if SETTLE_TWISTS:
+            settle_twists(pb, range(N_BODY))
         lengths, mo, root, L = pb.lengths, pb.mo[:layout.n_markers], pb.root, pb.L
         progress(3 if part == "body" else 4, 5)
     offsets = dirs * lengths[:, None]

@@ -296,3 +296,76 @@ def _fit(pb, iters, lam, progress):
         if progress is not None:
             progress(it + 1, iters)
     return pb
+
+
+TWIST_STEPS_DEG = (8.0, 2.0, 0.5)  # the parabola steps of the twist search, coarse to fine
+TWIST_SPAN_DEG = 40.0  # the furthest it turns a segment
+
+
+def _twist_costs(pb: FitProblem, s: int, c: int, deltas: np.ndarray) -> np.ndarray:
+    """[K] the priors' cost with segment ``s`` turned by each of ``deltas`` (radians) about
+    its bone (toward its one child ``c``), the child and the segment's markers turned back:
+    every marker, joint and end site stays where it is, only the priors see the turn."""
+    axis = pb.dirs[c] / max(np.linalg.norm(pb.dirs[c]), 1e-12)
+    R = rotvec_to_matrix(deltas[:, None] * axis)  # [K, 3, 3]
+    cost = np.zeros(len(deltas))
+    if pb.rot_w is not None:
+        for j, turned in ((s, pb.L[None, :, s] @ R[:, None]), (c, np.swapaxes(R, 1, 2)[:, None] @ pb.L[None, :, c])):
+            if pb.rot_w[j].any():
+                cost += np.sum((pb.rot_w[j] * matrix_to_rotvec(turned)) ** 2, axis=(1, 2))
+    if pb.mo_w is not None:
+        ms = np.flatnonzero((pb.joints == s) & pb.free_mo & (pb.mo_w > 0))
+        if len(ms):
+            back = np.einsum("kji,mj->kmi", R, pb.mo[ms])  # R^T mo
+            cost += np.sum((pb.mo_w[ms, None] * (back - pb.mo0[ms])) ** 2, axis=(1, 2))
+    return cost
+
+
+def twist_joints(pb: FitProblem, joints) -> list:
+    """(segment, child) pairs of ``joints`` whose turn about the bone only the priors see: a
+    free joint with exactly one child, both turning about all three axes, no coupling."""
+    parents = np.asarray(pb.parents)
+    coupled = {c[i] for c in pb.couplings for i in (0, 1)}
+    out = []
+    for s in joints:
+        kids = np.flatnonzero(parents == s)
+        if len(kids) != 1:
+            continue
+        c = int(kids[0])
+        if (pb.free_rot[s] and pb.free_rot[c] and pb.dof[s].all() and pb.dof[c].all()
+                and s not in coupled and c not in coupled and np.linalg.norm(pb.dirs[c]) > 0):
+            out.append((int(s), c))
+    return out
+
+
+def settle_twists(pb: FitProblem, joints, sweeps: int = 2) -> dict:
+    """Turn each segment of ``joints`` about its bone to where the priors want it (the fit
+    creeps along these directions, which no marker sees: a ROM fit left an upper arm 8 deg
+    twisted after 12 iterations, 5 deg after 30). Exact for the markers: each segment's
+    markers and its child turn back, so only the rotation priors and the marker offsets'
+    prior decide. ``pb`` is updated in place; returns {segment: total turn in degrees}."""
+    turned = {}
+    pairs = twist_joints(pb, joints)
+    span = np.radians(TWIST_SPAN_DEG)
+    for _ in range(sweeps):
+        for s, c in pairs:
+            d = 0.0
+            for step in np.radians(TWIST_STEPS_DEG):  # the priors are near quadratic in the turn
+                a, b, e = _twist_costs(pb, s, c, np.array([d - step, d, d + step]))
+                den = a - 2 * b + e
+                move = 0.5 * (a - e) / den * step if den > 0 else (step if e < a else -step)
+                d = float(np.clip(d + np.clip(move, -4 * step, 4 * step), -span, span))
+            if _twist_costs(pb, s, c, np.array([d]))[0] >= _twist_costs(pb, s, c, np.zeros(1))[0]:
+                continue
+            axis = pb.dirs[c] / np.linalg.norm(pb.dirs[c])
+            R = rotvec_to_matrix(d * axis)
+            L = pb.L.copy()
+            L[:, s] = L[:, s] @ R
+            L[:, c] = R.T @ L[:, c]
+            pb.L = L
+            ms = np.flatnonzero(pb.joints == s)
+            mo = pb.mo.copy()
+            mo[ms] = mo[ms] @ R  # R^T m, row-wise
+            pb.mo = mo
+            turned[s] = turned.get(s, 0.0) + float(np.degrees(d))
+    return turned

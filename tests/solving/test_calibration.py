@@ -141,3 +141,42 @@ def test_solving_with_a_subject_uses_it():
     cmu = SubjectFile("c", "cmu41", truth.skeleton, np.zeros((41, 3)))
     with pytest.raises(RomoError, match="calibrated with layout 'cmu41'"):
         solve_capture(cap, LAYOUT, subject=cmu)
+
+
+def test_twists_no_marker_sees_settle_where_the_priors_want_them(posed_truth):
+    from romo_blender.body.skeleton import attach, forward_kinematics
+    from romo_blender.solving.calibration import axis_weights
+    from romo_blender.solving.joint_fit import settle_twists
+    tr, skel, R, G, P = posed_truth(3)
+    body = np.array([p == "body" for p in LAYOUT.parts])
+    dirs = skel.offsets / np.maximum(np.linalg.norm(skel.offsets, axis=1, keepdims=True), 1e-12)
+    lengths = np.linalg.norm(skel.offsets, axis=1)
+    free = np.arange(52) < N_BODY
+    s, c = JOINT_INDEX["left_shoulder"], JOINT_INDEX["left_elbow"]
+
+    def problem(turn_deg):
+        # the upper arm turned about its bone, the elbow and the arm's markers turned back: the
+        # same markers, a twist only the elbow's prior (no sideways bend) and the offsets' see
+        Rd = rotvec_to_matrix(np.radians(turn_deg) * dirs[c])
+        L, mo = R.copy(), tr["marker_offsets"].astype(np.float64).copy()
+        L[:, s], L[:, c] = L[:, s] @ Rd, Rd.T @ L[:, c]
+        on_s = np.asarray(LAYOUT.joints) == s
+        mo[on_s] = mo[on_s] @ Rd
+        return FitProblem(X=tr["markers"].astype(np.float64), W=np.where(body, 1000.0, 0.0) * np.ones((240, 1)),
+                          joints=LAYOUT.joints, parents=skel.parents, dirs=dirs, lengths=lengths,
+                          root_offset=skel.offsets[0], mo=mo, root=P[:, 0].copy(), L=L, free_rot=free,
+                          dof=JOINT_DOF, free_len=free, free_mo=body, rot_w=axis_weights(),
+                          mo0=tr["marker_offsets"].astype(np.float64), mo_w=np.where(body, 1 / 0.015, 0.0))
+
+    def markers(pb):
+        Gq, Pq = forward_kinematics(pb.L, pb.offsets, pb.root, pb.parents)
+        return attach(Gq, Pq, pb.joints, pb.mo)
+
+    pb, ref = problem(10.0), problem(0.0)
+    before = markers(pb)
+    turned, turned_ref = settle_twists(pb, range(N_BODY)), settle_twists(ref, range(N_BODY))
+    assert np.abs(markers(pb) - before).max() < 1e-9  # exact for every marker
+    # from 10 deg off, the arm lands where it lands from the truth: the priors' minimum,
+    # 1.5 deg from the truth on this take (its elbow bends a little sideways)
+    assert abs(turned[s] - turned_ref[s] + 10.0) < 0.2 and abs(turned_ref[s]) < 2.0
+    assert np.allclose(pb.L[:, c], ref.L[:, c], atol=0.005)
