@@ -69,10 +69,6 @@ JOINT_SD = 0.02
 # 10 s ROM: hand markers 6.9 mm off with 2 cm here, 2.0 mm with 1.2 cm, 1.9 mm from true labels)
 CLEAN_M = 0.012
 BODY_ITERS = 12
-# after each block's fit, every limb and spine segment turned about its bone to the priors'
-# minimum (joint_fit.settle_twists): subjects 8100-8101 body MPJRE 1.94 -> 1.84 deg (toe prior at
-# 5 deg), the upper arms most (right shoulder 4.90 -> 3.99 deg)
-SETTLE_TWISTS = True
 HAND_ITERS = 16
 # sd (deg) per rest axis (X, Y, Z) pulling a left joint's rotation-vector components to 0
 # (mirrored for the right); None or absent: free. Functional axes: a knee flexes about X, an
@@ -228,8 +224,10 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
                       mo_prior, lengths.copy())
         pb = with_joint_targets(pb, start.estimated_joints, np.flatnonzero(pb.free_rot | pb.free_len), 1 / JOINT_SD)
         fit(pb, BODY_ITERS if part == "body" else HAND_ITERS)
-        if SETTLE_TWISTS:
-            settle_twists(pb, range(N_BODY))
+        # each limb and spine segment turned about its bone to the priors' minimum: validation
+        # subjects 8100-8101 body MPJRE 1.94 -> 1.84 deg (toe prior at 5 deg), the upper arms
+        # most (right shoulder 4.90 -> 3.99 deg)
+        settle_twists(pb, range(N_BODY))
         lengths, mo, root, L = pb.lengths, pb.mo[:layout.n_markers], pb.root, pb.L
         progress(3 if part == "body" else 4, 5)
     offsets = dirs * lengths[:, None]

@@ -302,12 +302,17 @@ TWIST_STEPS_DEG = (8.0, 2.0, 0.5)  # the parabola steps of the twist search, coa
 TWIST_SPAN_DEG = 40.0  # the furthest it turns a segment
 
 
+def _twist_rotations(pb: FitProblem, c: int, deltas: np.ndarray) -> np.ndarray:
+    """[K, 3, 3] turns by ``deltas`` (radians) about the bone toward child ``c``."""
+    axis = pb.dirs[c] / max(np.linalg.norm(pb.dirs[c]), 1e-12)
+    return rotvec_to_matrix(deltas[:, None] * axis)
+
+
 def _twist_costs(pb: FitProblem, s: int, c: int, deltas: np.ndarray) -> np.ndarray:
     """[K] the priors' cost with segment ``s`` turned by each of ``deltas`` (radians) about
     its bone (toward its one child ``c``), the child and the segment's markers turned back:
     every marker, joint and end site stays where it is, only the priors see the turn."""
-    axis = pb.dirs[c] / max(np.linalg.norm(pb.dirs[c]), 1e-12)
-    R = rotvec_to_matrix(deltas[:, None] * axis)  # [K, 3, 3]
+    R = _twist_rotations(pb, c, deltas)
     cost = np.zeros(len(deltas))
     if pb.rot_w is not None:
         for j, turned in ((s, pb.L[None, :, s] @ R[:, None]), (c, np.swapaxes(R, 1, 2)[:, None] @ pb.L[None, :, c])):
@@ -355,10 +360,10 @@ def settle_twists(pb: FitProblem, joints, sweeps: int = 2) -> dict:
                 den = a - 2 * b + e
                 move = 0.5 * (a - e) / den * step if den > 0 else (step if e < a else -step)
                 d = float(np.clip(d + np.clip(move, -4 * step, 4 * step), -span, span))
-            if _twist_costs(pb, s, c, np.array([d]))[0] >= _twist_costs(pb, s, c, np.zeros(1))[0]:
+            kept, moved = _twist_costs(pb, s, c, np.array([0.0, d]))
+            if moved >= kept:
                 continue
-            axis = pb.dirs[c] / np.linalg.norm(pb.dirs[c])
-            R = rotvec_to_matrix(d * axis)
+            R = _twist_rotations(pb, c, np.array([d]))[0]
             L = pb.L.copy()
             L[:, s] = L[:, s] @ R
             L[:, c] = R.T @ L[:, c]

@@ -114,16 +114,13 @@ def test_median_threads_change_nothing(monkeypatch):
 def test_medians_by_partition_equal_the_sorted_ones():
     """rigid_check._medians (np.partition at the columns' middle indices) returns the values
     a full sort gives, for columns of every count of finite values (0, 1, 2, odd, even)."""
+    from romo_blender.dev.benchmarks.label_baselines import _sorted_medians
     from romo_blender.tracking import rigid_check
     rng = np.random.default_rng(4)
     d = rng.random((301, 120)).astype(np.float32)
     for j in range(d.shape[1]):  # column j keeps j * 2.5 finite values, at random rows
         d[rng.permutation(301)[int(j * 2.5):], j] = np.nan
     d[::2, 7] = 0.25  # ties
-    count = np.isfinite(d).sum(0)
-    srt = np.sort(d, axis=0)  # NaN last
-    lo = np.take_along_axis(srt, np.maximum(count - 1, 0)[None] // 2, 0)[0]
-    hi = np.take_along_axis(srt, np.maximum(count, 1)[None] // 2, 0)[0]
-    want = np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
+    want = _sorted_medians(d)  # the full sort rigid_check used before
     assert np.array_equal(rigid_check._medians(d), want, equal_nan=True)
     assert np.isnan(want[0]) and np.isfinite(want[1:]).all()

@@ -2,12 +2,11 @@
 a dense Jacobian per frame (rows x unknowns, float32 products) and a dense LU solve of the
 damped normal equations. Same steps as solving.normal_equations' tree step to 1e-6."""
 
-from contextlib import contextmanager
-
 import numpy as np
 
 from ...body.rotations import skew
 from ...solving import baseline
+from .swapped import swapped
 
 
 def dense_step(x, X, W, P, G, rows, lam, factor=None):
@@ -38,11 +37,6 @@ def dense_step(x, X, W, P, G, rows, lam, factor=None):
     return step, (np.zeros((T, 3)) if rows.fix_root else delta[:, :3]), None
 
 
-@contextmanager
 def dense_refinement():
     """The refinement's steps taken the dense way while inside (baseline.gauss_newton_step)."""
-    before, baseline.gauss_newton_step = baseline.gauss_newton_step, dense_step
-    try:
-        yield
-    finally:
-        baseline.gauss_newton_step = before
+    return swapped(baseline, "gauss_newton_step", dense_step)

@@ -4,12 +4,11 @@ path for float16 subnormals) and the rigid check's pair medians by a full sort. 
 the same values as today's code (tests/labelling/test_half.py, tests/tracking/
 test_tracklet_stage.py); only the time differs."""
 
-from contextlib import contextmanager
-
 import numpy as np
 
 from ...labelling import networks
 from ...tracking import rigid_check
+from .swapped import swapped
 
 
 def _astype_float16(x):
@@ -24,24 +23,14 @@ def _sorted_medians(d):
     return np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
 
 
-@contextmanager
-def _swapped(module, name, replacement):
-    before = getattr(module, name)
-    setattr(module, name, replacement)
-    try:
-        yield
-    finally:
-        setattr(module, name, before)
-
-
 def astype_store():
     """labelling.networks stores probabilities with numpy's astype (before labelling.half)."""
-    return _swapped(networks, "to_float16", _astype_float16)
+    return swapped(networks, "to_float16", _astype_float16)
 
 
 def sorted_medians():
     """The rigid check's medians by np.sort (before its np.partition)."""
-    return _swapped(rigid_check, "_medians", _sorted_medians)
+    return swapped(rigid_check, "_medians", _sorted_medians)
 
 
 CODE_LEVERS = {"astype_store": astype_store, "sorted_medians": sorted_medians}
