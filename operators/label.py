@@ -4,7 +4,8 @@ The raw collection is never touched. A new run replaces the previous labelled
 and unlabelled collections; the whole step is one undo step and, cancelled,
 changes nothing (Blender data is created only once the networks are done).
 "Re-label with my fixes" runs the tracklet labelling again with the artist's
-corrections as hard constraints.
+corrections as hard constraints. With a subject file set (the Subject panel), the labels
+are then checked against the performer's calibration (pipeline.final_labels), the fixes kept.
 """
 
 import json
@@ -14,11 +15,23 @@ import numpy as np
 
 from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.errors import RomoError
-from ..romo_blender.labelling.labelled_take import drop_unsure
 from ..romo_blender.labelling.networks import FINGERLESS_NOTE, label_capture
+from ..romo_blender.pipeline import final_labels
 from .jobs import JobOperator, threaded
 from .label_state import LabelState
+from .subject import scene_subject
 from .take_store import capture_for_collection, take_collection
+
+
+def label_and_check(raw, layout, per_frame, tracklet_params, fixes, null_threshold, subject, solve_params,
+                    progress=None):
+    """The networks and tracklets, then (pipeline.final_labels) unsure labels dropped and, with
+    a subject, the check against it: (LabelResult, labels, confidence, relabelled samples)."""
+    result = label_capture(raw, layout, per_frame=per_frame, tracklet_params=tracklet_params, fixes=fixes,
+                           progress=progress)
+    labels, confidence, _, changed = final_labels(raw, result, layout, null_threshold, subject, solve_params,
+                                                  fixes=fixes, progress=progress)
+    return result, labels, confidence, changed
 
 
 def summary(state, labelled, what="Labelled"):
@@ -45,16 +58,20 @@ class LabelJob(JobOperator):
             raise RomoError(f"take '{self._take.name}' has no points to label")
         self._fixes = self.fixes()
         self._null_threshold = settings.null_threshold
+        self._subject = scene_subject(context, self._layout)  # a bad subject file: one report line
+        self._solve_params = settings.solve_params()
 
     def job(self, context):
-        return threaded(label_capture, self._raw, self._layout, per_frame=self.per_frame,
-                        tracklet_params=self._params, fixes=self._fixes)
+        return threaded(label_and_check, self._raw, self._layout, self.per_frame, self._params, self._fixes,
+                        self._null_threshold, self._subject, self._solve_params)
 
-    def apply(self, context, result):
-        labels = drop_unsure(result.labels, result.confidence, self._null_threshold)
-        state = LabelState(self._take, self._layout, self._raw, labels, result.confidence,
+    def apply(self, context, job_result):
+        result, labels, confidence, changed = job_result
+        state = LabelState(self._take, self._layout, self._raw, labels, confidence,
                            self._fixes, result.tracklet_ids)
         message = summary(state, state.rebuild(context), self.bl_label)
+        if self._subject is not None:
+            message += f"; checked against subject '{self._subject.name}': {changed} samples relabelled"
         # The take check's swaps, shown first in Review & Fix; Ctrl+Z undoes them with the step.
         self._take["romo_take_swaps"] = json.dumps([vars(s) for s in result.take_swaps])
         self._take["romo_take_swaps_shown"] = 0  # Next Problem shows them first

@@ -17,8 +17,13 @@ from .io.capture import Capture
 from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assemble, drop_unsure
 from .labelling.networks import label_capture, through_tracklets, tracklet_defaults
 from .solving.params import SolveParams
-from .solving.solve import SolveResult, solve_capture
+from .solving.solve import SolveResult, recreated_markers, solve_capture
+from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams
+
+# subject check passes (each a solve of the take): the second mended a few more samples
+# on validation takes (tracking/subject_check.py)
+SUBJECT_CHECK_PASSES = 2
 
 
 @dataclass
@@ -33,6 +38,7 @@ class TakeResult:
     timings: Dict[str, float] = field(default_factory=dict)  # read_s, label_s, solve_s
     take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap the labelling made
     hands: bool = True  # False: no finger markers were found, the body network labelled every point
+    subject_changed: int = 0  # samples the subject check relabelled (0 without a subject)
 
     @property
     def present(self) -> np.ndarray:
@@ -56,7 +62,8 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     ``progress(stage, fraction)`` is called as the take moves on: ``reading``, ``labelling``
     (fraction of frames, per network chunk), ``tracklets``, ``solving`` (fraction of its
     steps); fraction None where a stage has no measure. ``subject``: a calibrated performer
-    (io.subject_file.SubjectFile) the solve uses. ``hands``: as ``label_capture``'s."""
+    (io.subject_file.SubjectFile): the labels are checked against it (subject_check, stage
+    ``checking labels``) and the solve uses it. ``hands``: as ``label_capture``'s."""
     progress = progress or (lambda stage, fraction: None)
     timings = {}
     t = time.perf_counter()
@@ -72,16 +79,66 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
         progress("tracklets", None)
         result = through_tracklets(raw, result, tracklet_params or tracklet_defaults(layout), None, layout)
     timings["label_s"] = time.perf_counter() - t
-    labels = drop_unsure(result.labels, result.confidence, null_threshold)
-    take = assemble(raw, labels, layout.names, result.confidence)
-    out = TakeResult(raw, layout, labels, result.confidence, result.tracklet_ids, take, timings=timings,
-                     take_swaps=result.take_swaps, hands=result.hands)
+    t = time.perf_counter()
+    labels, confidence, solved, changed = final_labels(
+        raw, result, layout, null_threshold, subject, solve_params,
+        progress=lambda done, total: progress("checking labels", done / total))
+    if subject is not None:
+        timings["subject_check_s"] = time.perf_counter() - t
+    take = assemble(raw, labels, layout.names, confidence)
+    out = TakeResult(raw, layout, labels, confidence, result.tracklet_ids, take, timings=timings,
+                     take_swaps=result.take_swaps, hands=result.hands,
+                     subject_changed=changed)
     if on_labelled is not None:
         on_labelled(out)
-    if solve:
+    if solve and solved is not None:
+        out.solved = solved  # the check's last solve is of these labels
+    elif solve:
         t = time.perf_counter()
         progress("solving", 0.0)
         out.solved = solve_capture(take.markers, layout, solve_params, subject=subject,
                                    progress=lambda done, total: progress("solving", done / total))
         timings["solve_s"] = time.perf_counter() - t
     return out
+
+
+def final_labels(raw: Capture, result, layout: Layout, null_threshold: float, subject=None, solve_params=None,
+                 fixes=None, progress=None):
+    """A labelling's result as the artist gets it: unsure labels dropped, then, with a
+    ``subject``, checked against it (subject_check; ``fixes`` stay). Returns labels [T, P],
+    confidences, the subject solve of those labels (or None) and how many samples the check
+    relabelled."""
+    labels = drop_unsure(result.labels, result.confidence, null_threshold)
+    if subject is None:
+        return labels, result.confidence, None, 0
+    locked = None
+    if fixes is not None:
+        from .tracking.tracklets import fixes_array
+        from .tracking.votes import FIX_NONE
+        locked = fixes_array(fixes, labels.shape, layout.n_markers) != FIX_NONE
+    checked, confidence, solved = subject_check(raw, labels, result.confidence, layout, subject, solve_params,
+                                                locked=locked, progress=progress)
+    return checked, confidence, solved, int((checked != labels).sum())
+
+
+def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layout: Layout, subject,
+                  solve_params=None, passes: int = SUBJECT_CHECK_PASSES,
+                  params: Optional[SubjectCheckParams] = None, locked=None, progress=None):
+    """Labels [T, P] checked against a calibrated subject (tracking.subject_check): the take
+    solved with the subject, every sample held to the marker the solve re-creates, up to
+    ``passes`` times; ``locked`` [T, P] samples (the artist's fixes) stay. Returns the labels,
+    their confidences (the check's where it relabelled) and the subject solve of exactly those
+    labels (None where the last pass changed some: the caller solves them)."""
+    progress = progress or (lambda done, total: None)
+    solved = None
+    for k in range(passes):
+        take = assemble(raw, labels, layout.names)
+        solved = solve_capture(take.markers, layout, solve_params, subject=subject,
+                               progress=lambda done, total: progress(k * total + done, passes * total))
+        pred = recreated_markers(solved, layout, subject.marker_offsets)
+        new, changed, conf = subject_relabel(raw.positions, labels, pred, params, locked)
+        if not changed.any():
+            break
+        labels, solved = new.astype(labels.dtype), None
+        confidence = np.where(changed, conf, confidence)
+    return labels, confidence, solved

@@ -128,8 +128,9 @@ def write_outputs(path, outdir, options, outputs, progress=None):
         out_bvh = os.path.join(outdir, f"{name}.bvh")
         write_bvh(outputs.path(out_bvh), res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
         report.update({"bvh": out_bvh, **solve_summary(res, layout)})
-        if options.get("subject") is not None:
-            report["subject"] = options["subject"].path
+    if options.get("subject") is not None:
+        report["subject"] = options["subject"].path
+        report["subject_relabelled"] = result.subject_changed  # samples the subject check relabelled
     filled = res.filled if res is not None else None
     shown = result.present if filled is None else result.present | filled
     quality = take_quality(name, layout, shown, filled, take.confidence, frame_rate=raw.frame_rate,

@@ -536,10 +536,15 @@ def marker_residuals(res: SolveResult, layout, offsets=None, markers=None, measu
     meas = res.measured if measured is None else measured
     offsets = res.marker_offsets if offsets is None else offsets
     mo = calibrate_marker_offsets(res, layout, X, meas) if offsets is None else offsets
-    j = np.asarray(layout.joints)
-    rec = res.joint_positions[:, j] + np.einsum("tmij,mj->tmi", res.global_rot[:, j], mo)
-    d = np.linalg.norm(rec - X, axis=-1)
+    d = np.linalg.norm(recreated_markers(res, layout, mo) - X, axis=-1)
     return np.where(meas, d, np.nan)
+
+
+def recreated_markers(res: SolveResult, layout: Layout, marker_offsets: np.ndarray) -> np.ndarray:
+    """[T, M, 3] where the solve puts each marker: its joint's position and rotation carrying
+    ``marker_offsets`` [M, 3] (in the joints' rest frames)."""
+    j = np.asarray(layout.joints)
+    return res.joint_positions[:, j] + np.einsum("tmij,mj->tmi", res.global_rot[:, j], marker_offsets)
 
 
 def flip_frames(res: SolveResult, max_speed: float = 25.0, max_turn_deg: float = 25.0, joints=slice(None)) -> int:

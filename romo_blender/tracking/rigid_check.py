@@ -175,7 +175,38 @@ def _partner_miss(X, a, b, d, pid, min_partners):
     return out
 
 
-def _taken(labels, T, N):
+def open_pairs(point_open: np.ndarray, label_open: np.ndarray, s: int, e: int):
+    """Every open point of each frame s..e-1 against every open label of it: (frame, point,
+    label) int arrays, frame-major. point_open [T, P], label_open [T, N] bool."""
+    ot, op = np.nonzero(point_open[s:e])
+    ot += s
+    lt, ll = np.nonzero(label_open[s:e])
+    lt += s
+    if len(ot) == 0 or len(lt) == 0:
+        return (np.zeros(0, np.int64),) * 3
+    pf = np.searchsorted(ot, np.arange(s, e + 1))
+    n_pts = np.diff(pf)[lt - s]  # open points in each open label's frame
+    # label slot j pairs with points pf[t]..pf[t+1] of its frame
+    rep = np.repeat(np.arange(len(lt)), n_pts)
+    first = np.repeat(pf[lt - s], n_pts)
+    within = np.arange(len(rep)) - np.repeat(np.cumsum(n_pts) - n_pts, n_pts)
+    pi = first + within
+    return ot[pi], op[pi], ll[rep]
+
+
+def match_open(t: np.ndarray, p: np.ndarray, lab: np.ndarray, cost: np.ndarray, P: int, N: int) -> np.ndarray:
+    """Greedy matching of candidate (frame t, point p, label lab) edges, cheapest first, each
+    point and each label once per frame: bool mask of the accepted candidates."""
+    if len(t) == 0:
+        return np.zeros(0, bool)
+    left, li = np.unique(t.astype(np.int64) * P + p, return_inverse=True)
+    right, ri = np.unique(t.astype(np.int64) * N + lab, return_inverse=True)
+    rank = np.empty(len(cost), np.int64)
+    rank[np.argsort(cost, kind="stable")] = np.arange(len(cost))
+    return greedy_matching(li, ri, rank, len(left), len(right))
+
+
+def taken_labels(labels, T, N):
     """bool [T, N + 1]: which labels some point holds in each frame."""
     taken = np.zeros((T, N + 1), bool)
     t, p = np.nonzero(labels >= 0)
@@ -186,7 +217,7 @@ def _taken(labels, T, N):
 def held_share(labels: np.ndarray, n_labels: int) -> np.ndarray:
     """float [n_labels]: the share of frames in which some point holds each label."""
     T = labels.shape[0]
-    return _taken(labels, T, n_labels)[:, :n_labels].mean(0) if T else np.zeros(n_labels)
+    return taken_labels(labels, T, n_labels)[:, :n_labels].mean(0) if T else np.zeros(n_labels)
 
 
 def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
@@ -244,21 +275,9 @@ def _one_pass(pos, lab, N, params, vis, locked):
     usable = ((~np.isnan(dist)).sum(1) >= params.min_partners) & ~rare  # labels with enough trusted partners
     for s in range(0, T, _CHUNK):
         e = min(T, s + _CHUNK)
-        ot, op = np.nonzero(point_open[s:e])
-        ot += s
-        # every open point of a frame against every open label of it
-        lt, ll = np.nonzero(label_open[s:e] & usable)
-        lt += s
-        if len(ot) == 0 or len(lt) == 0:
+        tt, pp, col = open_pairs(point_open, label_open & usable, s, e)
+        if len(tt) == 0:
             continue
-        pf = np.searchsorted(ot, np.arange(s, e + 1))
-        n_pts = np.diff(pf)[lt - s]  # open points in each open label's frame
-        # label slot j pairs with points pf[t]..pf[t+1] of its frame
-        rep = np.repeat(np.arange(len(lt)), n_pts)
-        first = np.repeat(pf[lt - s], n_pts)
-        within = np.arange(len(rep)) - np.repeat(np.cumsum(n_pts) - n_pts, n_pts)
-        pi = first + within
-        tt, pp, col = ot[pi], op[pi], ll[rep]
         ref = sure[tt[:, None], idx[col]]
         # Too few sure partners (the release took most of a group): measure against
         # the current labels instead, leaving out the point's own old label.
@@ -277,20 +296,15 @@ def _one_pass(pos, lab, N, params, vis, locked):
     new[t_l[bad], p_l[bad]] = -1
     if cand_t:
         ct, cp, cl, cc = (np.concatenate(v) for v in (cand_t, cand_p, cand_l, cand_c))
-        if len(ct):
-            left, li = np.unique(ct.astype(np.int64) * P + cp, return_inverse=True)
-            right, ri = np.unique(ct.astype(np.int64) * N + cl, return_inverse=True)
-            rank = np.empty(len(cc), np.int64)
-            rank[np.argsort(cc, kind="stable")] = np.arange(len(cc))
-            won = greedy_matching(li, ri, rank, len(left), len(right))
-            new[ct[won], cp[won]] = cl[won]
-            cost_out[ct[won], cp[won]] = cc[won]
+        won = match_open(ct, cp, cl, cc, P, N)
+        new[ct[won], cp[won]] = cl[won]
+        cost_out[ct[won], cp[won]] = cc[won]
     tr, pr, lr = t_l[bad], p_l[bad], l_l[bad]  # the released samples and their old labels
     # A point only just off its label (MARGINAL) that took another one while its own went
     # to nobody replaced two network labels by one geometric guess: undone. (CMU 85_02's
     # take-off: the right wrist marker 1.1 cm off its partners, the left one 1.3 cm, and the
     # left one fitting the right wrist's partners within 4 mm by chance.)
-    taken = _taken(new, T, N)
+    taken = taken_labels(new, T, N)
     steal = (new[tr, pr] >= 0) & (new[tr, pr] != lr) & ~taken[tr, lr] & (miss[tr, lr] < MARGINAL * params.release) \
         & ~rare[lr]
     new[tr[steal], pr[steal]] = lr[steal]
@@ -298,6 +312,6 @@ def _one_pass(pos, lab, N, params, vis, locked):
     # A released sample nothing better claimed keeps its label where that is still free.
     back = new[tr, pr] < 0
     tb, pb_, lb = tr[back], pr[back], lr[back]
-    free = ~_taken(new, T, N)[tb, lb]
+    free = ~taken_labels(new, T, N)[tb, lb]
     new[tb[free], pb_[free]] = lb[free]
     return new, cost_out

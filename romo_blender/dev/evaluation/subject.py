@@ -7,7 +7,8 @@ labels, or with ``labeller`` from the project's labeller and tracklets, and ever
 solved four ways: today's per-take solve (the plain keys), today's solve handed the true
 calibration (``calibrated_*``), the solve with the calibrated subject (``subject_*``) and the
 same subject solve handed the true calibration (``subject_oracle_*``, what a perfect
-calibration would give). The calibration's own errors are ``calibration_*`` (bone lengths
+calibration would give). Through the labeller, the two subject ways solve the labels after
+the subject check (what ``process --subject`` labels), the other two the labeller's own. The calibration's own errors are ``calibration_*`` (bone lengths
 and marker offsets against the subject's truth, mm), next to the per-take estimate's
 (``take_*``: the networks' averaged bones and the median-calibrated offsets).
 
@@ -39,11 +40,29 @@ def truth_capture(take, layout) -> Capture:
                    frame_rate=take.capture.frame_rate)
 
 
-def labelled_capture(take, layout) -> Capture:
-    """A synthetic take through the project's labeller and tracklets (no truth used)."""
+def labelled_capture(take, layout, subject=None):
+    """A synthetic take through the project's labeller and tracklets (no truth used): its
+    labelled markers, and with a calibrated ``subject`` also the markers after the subject
+    check (pipeline.subject_check, as ``process --subject`` labels) as a second Capture."""
+    from ...labelling.labelled_take import assemble
     from ...labelling.networks import tracklet_defaults
-    from ...pipeline import process_take
-    return process_take(take.capture, layout, tracklet_defaults(layout), solve=False).take.markers
+    from ...pipeline import process_take, subject_check
+    out = process_take(take.capture, layout, tracklet_defaults(layout), solve=False)
+    if subject is None:
+        return out.take.markers
+    labels, _, _ = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE)
+    scores = {**label_scores(take, out.labels, layout, "label_"),
+              **label_scores(take, labels, layout, "subject_label_")}
+    return out.take.markers, assemble(take.capture, labels, layout.names).markers, scores
+
+
+def label_scores(take, labels, layout, prefix) -> dict:
+    """Body and hand label F1 of a synthetic take's labels [T, P] against its truth."""
+    from .label import metrics
+    true = take.truth["point_marker"].astype(np.int64)
+    vis = take.capture.visible
+    m = metrics(np.where(true >= 0, true, -1)[vis], np.asarray(labels)[vis], layout)
+    return {f"{prefix}{k}": m[k] for k in ("body_f1", "hand_f1")}
 
 
 def calibration_errors(sub, truth, layout) -> dict:
@@ -65,24 +84,31 @@ class _Estimate:
                                                        robust=True)
 
 
-def solve_ways(take, layout, model, sub, capture=None):
-    """{way: (e_pos, e_rot, e_rel)} of one performance take (``capture``: its labelled
-    markers, default the truth's), and the per-take estimate's calibration errors."""
-    from ...solving.gap_fill import fill_markers
+def _solve_inputs(take, layout, capture):
+    """(X, measured, X filled, visible) of a take's labelled ``capture`` (None: the truth's)."""
+    from ...solving.gap_fill import capture_markers, fill_markers
     if capture is None:
-        X, meas, Xf, vis = filled_truth_markers(take, layout)
-    else:
-        from ...solving.gap_fill import capture_markers
-        X, _ = capture_markers(capture, layout)
-        meas = np.isfinite(X).all(-1)
-        Xf, _, _ = fill_markers(X, layout, measured=meas, max_fill_gap=EVAL_SOLVE.max_fill_gap)
-        vis = np.isfinite(Xf).all(-1)
+        return filled_truth_markers(take, layout)
+    X, _ = capture_markers(capture, layout)
+    meas = np.isfinite(X).all(-1)
+    Xf, _, _ = fill_markers(X, layout, measured=meas, max_fill_gap=EVAL_SOLVE.max_fill_gap)
+    return X, meas, Xf, np.isfinite(Xf).all(-1)
+
+
+def solve_ways(take, layout, model, sub, capture=None, subject_capture=None):
+    """{way: (e_pos, e_rot, e_rel)} of one performance take (``capture``: its labelled
+    markers, default the truth's; ``subject_capture``: the labels the subject ways solve,
+    default ``capture``), and the per-take estimate's calibration errors."""
+    inputs = {False: _solve_inputs(take, layout, capture)}
+    inputs[True] = inputs[False] if subject_capture is None else _solve_inputs(take, layout, subject_capture)
+    X, meas = inputs[False][:2]
     truth = dict(offsets=take.truth["bone_offsets"], marker_offsets=take.truth["marker_offsets"])
     opts = {"take": {}, CALIBRATED: truth, "subject": subject_options(sub, layout),
             "subject_oracle": dict(truth, **SUBJECT_REFINEMENT)}
     out, estimate = {}, None
     for way, kw in opts.items():
-        r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas, **kw)
+        _, meas_w, Xf, vis = inputs[way.startswith("subject")]
+        r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas_w, **kw)
         out[way] = pose_errors(r.local_rot, r.joint_positions, take.truth)
         if way == "take":
             estimate = calibration_errors(_Estimate(r, layout, X, meas), take.truth, layout)
@@ -93,7 +119,7 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
                     rom_seconds: float = ROM_SECONDS, labeller: bool = False, log=None) -> dict:
     """The keys of the module docstring over ``subjects`` sessions from ``seed``."""
     errs = {w: ([], [], []) for w in WAYS}
-    cal, est, secs, warnings = [], [], [], 0
+    cal, est, secs, warnings, label_rows = [], [], [], 0, []
     prefix = "chain_" if labeller else ""
     for k in range(subjects):
         s = seed + k
@@ -108,8 +134,9 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
         cal.append(calibration_errors(sub, rom.truth, layout))
         for i in range(takes):
             take = generate_take(layout, frames, seed=s + TAKE_SEED_STEP * (i + 1), subject=subject)
-            cap = labelled_capture(take, layout) if labeller else None
-            ways, estimate = solve_ways(take, layout, model, sub, cap)
+            cap, checked, scores = labelled_capture(take, layout, sub) if labeller else (None, None, {})
+            ways, estimate = solve_ways(take, layout, model, sub, cap, checked)
+            label_rows.append(scores)
             est.append(estimate)
             for w, e in ways.items():
                 for acc, x in zip(errs[w], e):
@@ -121,6 +148,8 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
     for w in WAYS:
         summary = pose_summary(*(np.concatenate(a) for a in errs[w]))
         out.update({(f"{prefix}{k}" if w == "take" else f"{prefix}{w}_{k}"): v for k, v in summary.items()})
+    for key in (label_rows[0] if label_rows and label_rows[0] else ()):  # label F1 (labeller): before / after the check
+        out[f"{prefix}{key}"] = float(np.mean([r[key] for r in label_rows]))
     for name, rows in (("calibration", cal), ("take", est)):
         for key in rows[0]:
             out[f"{prefix}{name}_{key}"] = float(np.mean([r[key] for r in rows]))
