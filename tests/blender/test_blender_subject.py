@@ -94,3 +94,36 @@ def test_process_file_with_a_subject_in_background_mode(label_models, scene, tmp
     arm = next(o for o in bpy.data.collections["t solved"].objects if o.type == "ARMATURE")
     shank = np.linalg.norm(skel.offsets[skel.index("left_ankle")])
     assert bone_length(arm, "left_ankle", "left_knee") == pytest.approx(shank, abs=1e-4)
+
+
+def test_label_with_a_subject_checks_the_labels_against_it(scene, tmp_path, label_models, solver_model):
+    """With the Subject field set, Label holds the networks' labels to the performer's
+    calibration (pipeline.final_labels): on this take it mends a few dozen samples the
+    networks got wrong; without the subject the same take keeps them."""
+    import bpy
+    from conftest import addon_module
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.body.skeleton import JOINT_NAMES
+    from romo_blender.io.subject_file import SubjectFile, save_subject
+    from romo_blender.solving.hybrid_ik import truth_skeleton
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    scene.romo.layout = "production"
+    take = generate_take("production", 240, seed=34, noise="production")
+    coll, truth = import_synthetic_take(tmp_path, "t", 0, 0, take=take)
+    activate(bpy, coll)
+    LabelState = addon_module("label_state").LabelState
+    vis = addon_module("take_store").capture_for_collection(coll).visible
+
+    def accuracy():
+        return float((LabelState.load(coll).labels == truth)[vis].mean())
+
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    plain = accuracy()
+    good = save_subject(tmp_path / "true.json", SubjectFile(
+        "true", "production", truth_skeleton(take.truth), take.truth["marker_offsets"], list(layout.names),
+        [JOINT_NAMES[j] for j in layout.joints]))
+    scene.romo.subject_file = good
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    checked = accuracy()
+    assert checked > plain + 0.002  # 99.46 -> 99.86 % of the samples when written
