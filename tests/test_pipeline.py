@@ -26,3 +26,34 @@ def test_stages_are_reported_in_order(label_models):
     direct = label_capture(capture, "production")
     np.testing.assert_array_equal(result.tracklet_ids, direct.tracklet_ids)
     np.testing.assert_array_equal(result.confidence, direct.confidence)
+
+
+def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_model):
+    """With a subject the labels are held to the performer's calibration before the labelled
+    C3D is written (stage ``checking labels``), and the take's solve is of exactly those
+    labels; without one the labels are the networks'."""
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.body.skeleton import JOINT_NAMES
+    from romo_blender.io.subject_file import SubjectFile
+    from romo_blender.labelling.labelled_take import assemble
+    from romo_blender.solving.hybrid_ik import truth_skeleton
+    from romo_blender.solving.solve import solve_capture
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    take = generate_take("production", 240, seed=34, noise="production")
+    sub = SubjectFile("true", "production", truth_skeleton(take.truth), take.truth["marker_offsets"],
+                      list(layout.names), [JOINT_NAMES[j] for j in layout.joints])
+    truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1)
+    vis = take.capture.visible
+    plain = process_take(take.capture, layout, solve=False)
+    calls, staged = [], []
+    checked = process_take(take.capture, layout, subject=sub, on_labelled=lambda r: staged.append(r.labels.copy()),
+                           progress=lambda stage, fraction: calls.append((stage, fraction)))
+    # "solving" follows only where the check's last pass changed labels (its solve is then not of them)
+    assert stages(calls)[:4] == ["reading", "labelling", "tracklets", "checking labels"]
+    assert plain.subject_changed == 0 and checked.subject_changed == (checked.labels != plain.labels).sum() > 20
+    acc = lambda labels: (labels == truth)[vis].mean()
+    assert acc(checked.labels) > acc(plain.labels) + 0.002  # 99.46 -> 99.86 % when written
+    np.testing.assert_array_equal(staged[0], checked.labels)  # the labelled C3D holds the checked labels
+    again = solve_capture(assemble(take.capture, checked.labels, layout.names).markers, layout, subject=sub)
+    np.testing.assert_allclose(checked.solved.local_rot, again.local_rot, atol=1e-9)

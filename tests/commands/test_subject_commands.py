@@ -55,6 +55,7 @@ def test_calibrate_then_solve_with_the_subject(session):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout.splitlines()[0])
     assert report["subject"].endswith("anna.json") and report["marker_residual_mm"] < 5
+    assert isinstance(report["subject_relabelled"], int)  # the labels were checked against the subject
 
 
 @needs_solver
