@@ -61,7 +61,8 @@ def add_arguments(p):
                    help="with --calibrate: sessions (subjects --seed...) (default 2; 0: only --calibrate-real)")
     p.add_argument("--rom-seconds", type=float, default=30.0, help="with --calibrate: ROM length (default 30 s)")
     p.add_argument("--labeller", action="store_true",
-                   help="with --calibrate: also through the project's labeller and tracklets (chain_* keys)")
+                   help="with --calibrate: also through the project's labeller and tracklets (chain_* keys; "
+                        "with --calibrate-real each take's body label F1 before / after the subject check)")
     p.add_argument("--calibrate-real", nargs="+", default=None, metavar="LABELLED.c3d",
                    help="with --calibrate: real labelled takes (--real-layout) calibrated from their first 30 s and "
                         "solved whole (real_subject rows)")
@@ -246,7 +247,8 @@ def calibration_run(args, layout, model, out, log) -> dict:
         missing = [p for p in args.calibrate_real if not os.path.isfile(p)]
         if missing:
             raise RomoError("file not found", missing[0])
-        out["real_subject"] = real_subject_metrics(args.calibrate_real, args.real_layout, args.models)
+        out["real_subject"] = real_subject_metrics(args.calibrate_real, args.real_layout, args.models,
+                                                   labeller=args.labeller)
     return out
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from ...body.skeleton import N_BODY
 from ...io.capture import Capture
+from ...labelling.labelled_take import DEFAULT_NULL_THRESHOLD
 from ...solving.calibration import calibrate
 from ...solving.solve import SUBJECT_REFINEMENT, SolverModel, calibrate_marker_offsets, solve_markers, subject_options
 from ...synth.rom import ROM_SECONDS, rom_take
@@ -159,9 +160,11 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
     return out
 
 
-def real_subject_metrics(paths, layout_name, model_dir=None) -> list:
+def real_subject_metrics(paths, layout_name, model_dir=None, labeller=False) -> list:
     """Per real labelled take: calibrated from its first REAL_CALIBRATION_S seconds, then solved
-    whole with that subject, beside today's per-take solve (marker residual, flip frames)."""
+    whole with that subject, beside today's per-take solve (marker residual, flip frames).
+    ``labeller``: also the whole take labelled blind (labels stripped, points shuffled, as
+    ``eval label --c3d``) and its body label F1 before / after the subject check."""
     from ...io.c3d_io import read_c3d
     from ...solving.solve import solve_capture
     from .solve import _real_summary
@@ -178,4 +181,27 @@ def real_subject_metrics(paths, layout_name, model_dir=None) -> list:
                      "marker_residual_cm": round(today["marker_residual_cm"], 3),
                      "subject_marker_residual_cm": round(subj["marker_residual_cm"], 3),
                      "flip_frames": today["flip_frames"], "subject_flip_frames": subj["flip_frames"]})
+        if labeller:
+            rows[-1].update(_real_check_row(path, layout_name, sub, model_dir))
     return rows
+
+
+def _real_check_row(path, layout_name, sub, model_dir) -> dict:
+    """Body label F1 of a real take labelled blind, before / after the subject check (strict;
+    duplicates as one where the file has them) and how many samples the check changed."""
+    from ...body.layouts import load_layout
+    from ...labelling.networks import label_capture
+    from ...pipeline import final_labels
+    from .label import c3d_case, score
+    layout = load_layout(layout_name)
+    case, _ = c3d_case(path, layout, 0)
+    result = label_capture(case.capture, layout, model_dir=model_dir)
+    plain, _, _, _ = final_labels(case.capture, result, layout, DEFAULT_NULL_THRESHOLD)
+    checked, _, _, changed = final_labels(case.capture, result, layout, DEFAULT_NULL_THRESHOLD, sub)
+    row = {"subject_relabelled": changed}
+    for key, labels in (("label", plain), ("subject_label", checked)):
+        sc = score([case], [labels], layout)
+        row[f"{key}_body_f1"] = round(sc["body_f1"], 3)
+        if "coincident_as_one" in sc:
+            row[f"{key}_body_f1_as_one"] = round(sc["coincident_as_one"]["body_f1"], 3)
+    return row
