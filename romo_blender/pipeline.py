@@ -21,9 +21,11 @@ from .solving.solve import SolveResult, recreated_markers, solve_capture
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams
 
-# subject check passes (each a solve of the take): the second mended a few more samples
-# on validation takes (tracking/subject_check.py)
-SUBJECT_CHECK_PASSES = 2
+# subject check passes (each a solve of the take; they stop once one changes nothing): on
+# validation takes with hand errors (sessions 8112-8124) four mended more than two, as
+# much or more on every take (hand label F1 98.11 -> 98.39 on the worst; 8100-8104: two
+# over one), see the README's subject calibration section
+SUBJECT_CHECK_PASSES = 4
 
 
 @dataclass
