@@ -17,7 +17,7 @@ from .io.capture import Capture
 from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assemble, drop_unsure
 from .labelling.networks import label_capture, through_tracklets, tracklet_defaults
 from .solving.params import SolveParams
-from .solving.solve import SolveResult, recreated_markers, solve_capture
+from .solving.solve import SolveResult, SolverModel, recreated_markers, resolve_frames, solve_capture
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams
 
@@ -94,7 +94,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     if on_labelled is not None:
         on_labelled(out)
     if solve and solved is not None:
-        out.solved = solved  # the check's last solve is of these labels
+        out.solved = solved  # the check's solve is of these labels
     elif solve:
         t = time.perf_counter()
         progress("solving", 0.0)
@@ -108,7 +108,7 @@ def final_labels(raw: Capture, result, layout: Layout, null_threshold: float, su
                  fixes=None, progress=None):
     """A labelling's result as the artist gets it: unsure labels dropped, then, with a
     ``subject``, checked against it (subject_check; ``fixes`` stay). Returns labels [T, P],
-    confidences, the subject solve of those labels (or None) and how many samples the check
+    confidences, the subject solve of those labels (None without a subject) and how many samples the check
     relabelled."""
     labels = drop_unsure(result.labels, result.confidence, null_threshold)
     if subject is None:
@@ -128,19 +128,29 @@ def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layo
                   params: Optional[SubjectCheckParams] = None, locked=None, progress=None):
     """Labels [T, P] checked against a calibrated subject (tracking.subject_check): the take
     solved with the subject, every sample held to the marker the solve re-creates, up to
-    ``passes`` times; ``locked`` [T, P] samples (the artist's fixes) stay. Returns the labels,
-    their confidences (the check's where it relabelled) and the subject solve of exactly those
-    labels (None where the last pass changed some: the caller solves them)."""
+    ``passes`` times, each later pass on a solve of only the frames around what the last one
+    changed (solve.resolve_frames), then, where labels changed, the whole take solved once
+    more (the stitched solve was as good for the next pass's places, not as a result:
+    validation take 8112:0 hand MPJRE 2.51 stitched, 1.99 whole); ``locked`` [T, P] samples
+    (the artist's fixes) stay. Returns the labels, their confidences (the check's where it
+    relabelled) and the subject solve of those labels."""
     progress = progress or (lambda done, total: None)
-    solved = None
+    model = SolverModel(layout)
+    solved = solve_capture(assemble(raw, labels, layout.names).markers, layout, solve_params, model=model,
+                           subject=subject, progress=lambda done, total: progress(done, (passes + 1) * total))
+    first = labels
     for k in range(passes):
-        take = assemble(raw, labels, layout.names)
-        solved = solve_capture(take.markers, layout, solve_params, subject=subject,
-                               progress=lambda done, total: progress(k * total + done, passes * total))
         pred = recreated_markers(solved, layout, subject.marker_offsets)
         new, changed, conf = subject_relabel(raw.positions, labels, pred, params, locked)
         if not changed.any():
             break
-        labels, solved = new.astype(labels.dtype), None
-        confidence = np.where(changed, conf, confidence)
+        labels, confidence = new.astype(labels.dtype), np.where(changed, conf, confidence)
+        if k + 1 < passes:  # the next pass's places
+            solved = resolve_frames(solved, assemble(raw, labels, layout.names).markers, layout, changed.any(1),
+                                    subject, solve_params, model,
+                                    progress=lambda done, total: progress((k + 1) * total + done, (passes + 1) * total))
+    if labels is not first:
+        solved = solve_capture(assemble(raw, labels, layout.names).markers, layout, solve_params, model=model,
+                               subject=subject, progress=lambda done, total: progress(passes * total + done,
+                                                                                      (passes + 1) * total))
     return labels, confidence, solved

@@ -30,8 +30,8 @@ def test_stages_are_reported_in_order(label_models):
 
 def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_model):
     """With a subject the labels are held to the performer's calibration before the labelled
-    C3D is written (stage ``checking labels``), and the take's solve is of exactly those
-    labels; without one the labels are the networks'."""
+    C3D is written (stage ``checking labels``), and the check's solve is the take's; without
+    one the labels are the networks'."""
     from romo_blender.body.layouts import load_layout
     from romo_blender.body.skeleton import JOINT_NAMES
     from romo_blender.io.subject_file import SubjectFile
@@ -49,8 +49,7 @@ def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_
     calls, staged = [], []
     checked = process_take(take.capture, layout, subject=sub, on_labelled=lambda r: staged.append(r.labels.copy()),
                            progress=lambda stage, fraction: calls.append((stage, fraction)))
-    # "solving" follows only where the check's last pass changed labels (its solve is then not of them)
-    assert stages(calls)[:4] == ["reading", "labelling", "tracklets", "checking labels"]
+    assert stages(calls) == ["reading", "labelling", "tracklets", "checking labels"]  # its solve is the take's
     assert plain.subject_changed == 0 and checked.subject_changed == (checked.labels != plain.labels).sum() > 20
     acc = lambda labels: (labels == truth)[vis].mean()
     assert acc(checked.labels) > acc(plain.labels) + 0.002  # 99.46 -> 99.86 % when written

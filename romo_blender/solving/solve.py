@@ -499,10 +499,38 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     return res
 
 
-def _splice(res: SolveResult, sub: SolveResult, a: int, b: int) -> None:
+def _splice(res: SolveResult, sub: SolveResult, a: int, b: int, names=None) -> None:
     """Frames a:b of ``res`` replaced by ``sub`` (a solve of just those frames)."""
-    for name in ("root_translation", "rotations", "joint_positions", "local_rot", "global_rot", "estimated_joints"):
+    for name in names or ("root_translation", "rotations", "joint_positions", "local_rot", "global_rot",
+                          "estimated_joints"):
         getattr(res, name)[a:b] = getattr(sub, name)
+
+
+def resolve_frames(res: SolveResult, capture: Capture, layout, frames: np.ndarray, subject,
+                   params: Optional[SolveParams] = None, model: Optional[SolverModel] = None,
+                   progress=None) -> SolveResult:
+    """``res``, a solve on ``subject`` of the take with other labels, with the frames around
+    ``frames`` [T] bool (OUTLIER_MARGIN_S each side, as the outlier passes re-solve) solved
+    again from ``capture``, stretch by stretch, each as a take of its own on the same subject
+    (solve_capture: fill, outlier passes), and spliced in; the rest is kept (the subject's
+    skeleton is every stretch's, so the pieces fit). A copy; ``res`` is not changed."""
+    import copy
+    layout = load_layout(layout) if not isinstance(layout, Layout) else layout
+    out = copy.deepcopy(res)
+    margin = max(1, int(round(OUTLIER_MARGIN_S * capture.frame_rate)))
+    around = np.convolve(np.asarray(frames, bool), np.ones(2 * margin + 1), mode="same") > 0
+    runs = runs_of_missing(around)
+    model = model or SolverModel(layout)
+    for k, (a, b) in enumerate(runs):
+        if progress is not None:
+            progress(k, len(runs))
+        part = Capture(positions=capture.positions[a:b], labels=list(capture.labels), frame_rate=capture.frame_rate)
+        sub = solve_capture(part, layout, params, model=model, subject=subject)
+        _splice(out, sub, a, b)
+        _splice(out, sub, a, b, ("markers", "filled", "measured", "outliers"))
+    out.rotations = continuous_quaternions(out.rotations)
+    out.metrics["resolved_frames"] = out.metrics.get("resolved_frames", 0) + int(around.sum())
+    return out
 
 
 # ---------------------------------------------------------------- quality without ground truth

@@ -180,3 +180,33 @@ def test_twists_no_marker_sees_settle_where_the_priors_want_them(posed_truth):
     # 1.5 deg from the truth on this take (its elbow bends a little sideways)
     assert abs(turned[s] - turned_ref[s] + 10.0) < 0.2 and abs(turned_ref[s]) < 2.0
     assert np.allclose(pb.L[:, c], ref.L[:, c], atol=0.005)
+
+
+def test_resolving_some_frames_on_a_subject_keeps_the_rest():
+    """solve.resolve_frames (the subject check's later passes): the stretches around the given
+    frames are solved again from the new capture, every other frame is the earlier solve's
+    bit for bit, and the earlier solve is left as it was."""
+    from romo_blender.io.subject_file import SubjectFile
+    from romo_blender.solving.hybrid_ik import truth_skeleton
+    from romo_blender.solving.solve import resolve_frames, solve_capture
+    from romo_blender.synth.takes import generate_take
+    take = generate_take(LAYOUT, 300, seed=2103)
+    cap = truth_capture(take)
+    truth = SubjectFile("truth", LAYOUT.name, truth_skeleton(take.truth), take.truth["marker_offsets"])
+    wrong = cap.positions.copy()
+    m = LAYOUT.names.index("LOWR")
+    wrong[100:110, m] += np.float32(0.04)  # a marker 4 cm off for ten frames: a mislabel
+    bad = solve_capture(Capture(wrong, cap.labels, cap.frame_rate), LAYOUT, subject=truth, outlier_passes=0)
+    before = bad.joint_positions.copy()
+    frames = np.zeros(300, bool)
+    frames[100:110] = True
+    fixed = resolve_frames(bad, cap, LAYOUT, frames, truth)
+    assert np.array_equal(bad.joint_positions, before)  # a copy
+    margin = int(round(0.25 * cap.frame_rate))
+    keep = np.ones(300, bool)
+    keep[100 - margin:110 + margin] = False
+    assert np.array_equal(fixed.joint_positions[keep], bad.joint_positions[keep])
+    full = solve_capture(cap, LAYOUT, subject=truth)
+    err = lambda r: np.linalg.norm(r.joint_positions[100:110] - full.joint_positions[100:110], axis=-1).max()
+    assert err(fixed) < 0.002 < err(bad)  # the stretch is solved from the mended markers
+    assert fixed.measured[100:110, m].all() and fixed.metrics["resolved_frames"] == 10 + 2 * margin
