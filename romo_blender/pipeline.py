@@ -19,7 +19,8 @@ from .labelling.networks import label_capture, through_tracklets, tracklet_defau
 from .solving.params import SolveParams
 from .solving.solve import SolveResult, SolverModel, recreated_markers, resolve_frames, solve_capture
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
-from .tracking.tracklets import TrackletParams
+from .tracking.tracklets import TrackletParams, fixes_array
+from .tracking.votes import FIX_NONE
 
 # subject check passes (each a solve of the take; they stop once one changes nothing): on
 # validation takes with hand errors (sessions 8112-8124) four mended more than two, as
@@ -113,11 +114,7 @@ def final_labels(raw: Capture, result, layout: Layout, null_threshold: float, su
     labels = drop_unsure(result.labels, result.confidence, null_threshold)
     if subject is None:
         return labels, result.confidence, None, 0
-    locked = None
-    if fixes is not None:
-        from .tracking.tracklets import fixes_array
-        from .tracking.votes import FIX_NONE
-        locked = fixes_array(fixes, labels.shape, layout.n_markers) != FIX_NONE
+    locked = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) != FIX_NONE
     checked, confidence, solved = subject_check(raw, labels, result.confidence, layout, subject, solve_params,
                                                 locked=locked, progress=progress)
     return checked, confidence, solved, int((checked != labels).sum())
@@ -138,18 +135,18 @@ def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layo
     model = SolverModel(layout)
     solved = solve_capture(assemble(raw, labels, layout.names).markers, layout, solve_params, model=model,
                            subject=subject, progress=lambda done, total: progress(done, (passes + 1) * total))
-    first = labels
+    relabelled = False
     for k in range(passes):
         pred = recreated_markers(solved, layout, subject.marker_offsets)
         new, changed, conf = subject_relabel(raw.positions, labels, pred, params, locked)
         if not changed.any():
             break
-        labels, confidence = new.astype(labels.dtype), np.where(changed, conf, confidence)
+        labels, confidence, relabelled = new.astype(labels.dtype), np.where(changed, conf, confidence), True
         if k + 1 < passes:  # the next pass's places
             solved = resolve_frames(solved, assemble(raw, labels, layout.names).markers, layout, changed.any(1),
                                     subject, solve_params, model,
                                     progress=lambda done, total: progress((k + 1) * total + done, (passes + 1) * total))
-    if labels is not first:
+    if relabelled:  # the stitched solve served the passes' places; the take's is whole
         solved = solve_capture(assemble(raw, labels, layout.names).markers, layout, solve_params, model=model,
                                subject=subject, progress=lambda done, total: progress(passes * total + done,
                                                                                       (passes + 1) * total))

@@ -120,6 +120,17 @@ class Capture:
             filled=None if self.filled is None else self.filled[:, cols],
         )
 
+    def select_frames(self, start: int, end: int) -> "Capture":
+        """A capture holding only frames start..end-1 (their C3D frame numbers kept)."""
+        return replace(
+            self,
+            positions=self.positions[start:end],
+            residuals=None if self.residuals is None else self.residuals[start:end],
+            filled=None if self.filled is None else self.filled[start:end],
+            first_frame=self.first_frame + start,
+            frames_declared=None,
+        )
+
 
 def duplicate_columns(capture: Capture, radius: float = 1e-4, share: float = 0.9,
                       sample: int = 500) -> List[tuple]:

@@ -15,6 +15,7 @@ wrist follows the body network's middle1 estimate.
 The normalisation functions here are the single definition used by training too.
 """
 
+import copy
 import json
 import os
 import time
@@ -499,10 +500,12 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     return res
 
 
-def _splice(res: SolveResult, sub: SolveResult, a: int, b: int, names=None) -> None:
+POSE_ARRAYS = ("root_translation", "rotations", "joint_positions", "local_rot", "global_rot", "estimated_joints")
+
+
+def _splice(res: SolveResult, sub: SolveResult, a: int, b: int, names=POSE_ARRAYS) -> None:
     """Frames a:b of ``res`` replaced by ``sub`` (a solve of just those frames)."""
-    for name in names or ("root_translation", "rotations", "joint_positions", "local_rot", "global_rot",
-                          "estimated_joints"):
+    for name in names:
         getattr(res, name)[a:b] = getattr(sub, name)
 
 
@@ -514,7 +517,6 @@ def resolve_frames(res: SolveResult, capture: Capture, layout, frames: np.ndarra
     again from ``capture``, stretch by stretch, each as a take of its own on the same subject
     (solve_capture: fill, outlier passes), and spliced in; the rest is kept (the subject's
     skeleton is every stretch's, so the pieces fit). A copy; ``res`` is not changed."""
-    import copy
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     out = copy.deepcopy(res)
     margin = max(1, int(round(OUTLIER_MARGIN_S * capture.frame_rate)))
@@ -524,10 +526,8 @@ def resolve_frames(res: SolveResult, capture: Capture, layout, frames: np.ndarra
     for k, (a, b) in enumerate(runs):
         if progress is not None:
             progress(k, len(runs))
-        part = Capture(positions=capture.positions[a:b], labels=list(capture.labels), frame_rate=capture.frame_rate)
-        sub = solve_capture(part, layout, params, model=model, subject=subject)
-        _splice(out, sub, a, b)
-        _splice(out, sub, a, b, ("markers", "filled", "measured", "outliers"))
+        sub = solve_capture(capture.select_frames(a, b), layout, params, model=model, subject=subject)
+        _splice(out, sub, a, b, POSE_ARRAYS + ("markers", "filled", "measured", "outliers"))
     out.rotations = continuous_quaternions(out.rotations)
     out.metrics["resolved_frames"] = out.metrics.get("resolved_frames", 0) + int(around.sum())
     return out

@@ -53,6 +53,17 @@ def test_select_points():
     assert cap.labels == ["", "A"] and cap.positions.shape == (4, 2, 3)
 
 
+def test_select_frames_keeps_every_per_frame_array_and_the_frame_numbers():
+    cap = small_capture()
+    cap.residuals = np.arange(cap.positions[..., 0].size, dtype=np.float32).reshape(cap.positions.shape[:2])
+    cap.filled = cap.residuals > 5
+    part = cap.select_frames(1, 3)
+    np.testing.assert_array_equal(part.positions, cap.positions[1:3])
+    np.testing.assert_array_equal(part.residuals, cap.residuals[1:3])
+    np.testing.assert_array_equal(part.filled, cap.filled[1:3])
+    assert part.first_frame == cap.first_frame + 1 and part.labels == cap.labels
+
+
 def test_cache_round_trip(tmp_path):
     cap = small_capture()
     back = load_capture(save_capture(cap, tmp_path / "c.npz"))
