@@ -57,6 +57,10 @@ def test_broken_or_foreign_subject_file_is_one_report(labelled_take, tmp_path, s
     scene.romo.subject_file = str(broken)
     with pytest.raises(RuntimeError, match="not a subject file"):
         bpy.ops.romo.solve()
+    labelled = {c.name: len(c.objects) for c in bpy.data.collections}
+    with pytest.raises(RuntimeError, match="not a subject file"):  # Label reads the subject too
+        bpy.ops.romo.label()
+    assert {c.name: len(c.objects) for c in bpy.data.collections} == labelled  # nothing relabelled
     foreign = tmp_path / "cmu.json"
     foreign.write_text(json.dumps({"format": "romo-subject", "version": 1, "layout": "cmu41"}))
     scene.romo.subject_file = str(foreign)
