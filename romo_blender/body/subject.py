@@ -44,9 +44,11 @@ def _turn(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
 
 
 def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
-    """Per marker: 'mid' (middle of a limb bone), 'joint' (a knee, ankle or elbow marker, or a
-    body marker on the hand; or named in placement.joint_markers), 'wrist' (the wrist bar: the forearm's far end), 'torso', 'foot',
-    'head' or ''; and each marker's bone length (1 where there is no child joint)."""
+    """Per marker: 'mid' (middle of a limb bone), 'joint' (a knee, ankle or elbow marker, or one
+    named in placement.joint_markers), 'wrist' (the wrist bar: the
+    forearm's far end), 'start' (the top of a limb bone: a kneecap or back-of-elbow marker),
+    'hand' (a body marker on the hand), 'torso', 'foot', 'head' or ''; and each marker's bone
+    length (1 where there is no child joint)."""
     axes = bone_axes(skel)
     kinds, lengths = [], []
     named_joint = set(layout.placement.get("joint_markers", ())) if layout.placement else set()
@@ -62,9 +64,9 @@ def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
         elif child and 0.15 < along < 0.85:
             kinds.append("mid")
         elif child:
-            kinds.append("wrist" if base == "elbow" and along >= 0.85 else "joint" if along >= 0.85 else "")
+            kinds.append("wrist" if base == "elbow" and along >= 0.85 else "joint" if along >= 0.85 else "start")
         elif base == "wrist" and layout.parts[i] == "body":
-            kinds.append("joint")
+            kinds.append("hand")
         elif base in ("pelvis", "spine1", "spine2", "spine3"):
             kinds.append("torso")
         elif base in ("ankle", "foot"):
@@ -86,6 +88,10 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
       higher than CMU); ``segment_around`` (degrees) turns it about the bone;
     - ``joint_around`` (degrees): knee, ankle and elbow markers and the hand's body markers
       turn about their bone (real takes put the shank and knee markers 30-40 degrees apart);
+      ``start_around`` (degrees) the markers at the top of a limb bone (a kneecap or
+      back-of-elbow marker: another lab puts them on the inside of the knee and elbow);
+      ``hand_around`` (degrees, default ``joint_around``) the hand's body markers (another lab
+      puts both on the back of the hand, 4 cm apart);
     - ``wrist_around`` (degrees), ``wrist_shift`` (share of the forearm, + towards the hand)
       and ``wrist_width`` (factor on the distance from the bone): the wrist bar's two markers
       move together, as one bar (HDM05's bar sits 15-25 % of the forearm higher and narrower);
@@ -108,6 +114,10 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
             out[i] = _turn(out[i], a, rng.uniform(*pl["segment_around"]))
         if kind == "joint" and "joint_around" in pl:
             out[i] = _turn(out[i], a, rng.uniform(*pl["joint_around"]))
+        if kind == "hand" and ("hand_around" in pl or "joint_around" in pl):
+            out[i] = _turn(out[i], a, rng.uniform(*pl.get("hand_around", pl.get("joint_around"))))
+        if kind == "start" and "start_around" in pl:
+            out[i] = _turn(out[i], a, rng.uniform(*pl["start_around"]))
         if kind in ("torso", "foot") and f"{kind}_shift" in pl:
             out[i] += rng.uniform(*pl[f"{kind}_shift"]) * a
     kind = np.asarray(kinds)
@@ -130,7 +140,9 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
                 out[i] += (top - along) * a
     if "pelvis_width" in pl:
         pelvis = joints == JOINT_NAMES.index("pelvis")
-        back = pelvis & (out[:, 1] > 0) if "pelvis_back_width" in pl else np.zeros_like(pelvis)
+        # back markers: behind more than beside the pelvis (a mid-waist marker on the side is not)
+        behind = out[:, 1] > 0.5 * np.abs(out[:, 0])
+        back = pelvis & behind if "pelvis_back_width" in pl else np.zeros_like(pelvis)
         out[pelvis & ~back, 0] *= rng.uniform(*pl["pelvis_width"])
         if back.any():
             out[back, 0] *= rng.uniform(*pl["pelvis_back_width"])

@@ -138,7 +138,7 @@ def test_lab_placement_moves_each_kind_of_marker_its_own_way():
     from romo_blender.body.skeleton import bone_axes, make_skeleton
     from romo_blender.body.subject import lab_placement
     cmu = load_layout("cmu41")
-    assert cmu.placement["probability"] == 0.5 and load_layout("production").placement == {}
+    assert cmu.placement["probability"] == 0.5
     skel = make_skeleton(1.75)
     placed = lab_placement(cmu, skel, cmu.offsets, np.random.default_rng(1))
     moved = np.linalg.norm(placed - cmu.offsets, axis=1)
@@ -166,6 +166,33 @@ def test_lab_placement_moves_each_kind_of_marker_its_own_way():
     rbac = cmu.names.index("RBAC")
     sides = {np.sign(lab_placement(cmu, skel, cmu.offsets, np.random.default_rng(s))[rbac, 0]) for s in range(12)}
     assert sides == {-1.0, 1.0}
+
+
+def test_production_placement_turns_the_top_of_limb_markers_and_keeps_mid_waist_markers_front():
+    # another lab (vicon53) puts production's kneecap and back-of-elbow markers on the inside of
+    # the knee and elbow: start_around turns them about their bone; the side waist markers
+    # (LMWT/RMWT, barely behind the hip line) spread with the front ones, not by the back factor
+    from romo_blender.body.skeleton import bone_axes, make_skeleton
+    from romo_blender.body.subject import lab_placement
+    prod = load_layout("production")
+    skel = make_skeleton(1.75)
+    kinds = dict(zip(prod.names, _marker_kinds(prod, skel, prod.offsets)[0]))
+    assert kinds["LKNU"] == kinds["RBEL"] == "start" and kinds["LKNE"] == "joint" and kinds["LTHI"] == "mid"
+    axes = bone_axes(skel)
+    k = prod.names.index("LKNU")
+    a = axes[prod.joints[k]]
+    turns = []
+    for seed in range(40):
+        placed = lab_placement(prod, skel, prod.offsets, np.random.default_rng(seed))
+        u, v = prod.offsets[k] - (prod.offsets[k] @ a) * a, placed[k] - (placed[k] @ a) * a
+        turns.append(np.degrees(np.arctan2(np.cross(u, v) @ a, u @ v)))
+        assert np.isclose(placed[k] @ a, prod.offsets[k] @ a)  # a turn: same place along the bone
+        mwt, fwt, bwt = (prod.names.index(n) for n in ("LMWT", "LFWT", "LBWT"))
+        front = placed[fwt, 0] / prod.offsets[fwt, 0]
+        assert np.isclose(placed[mwt, 0] / prod.offsets[mwt, 0], front)
+        assert 0.9 <= front <= 1.5 and placed[bwt, 0] / prod.offsets[bwt, 0] <= 2.1 + 1e-9
+    lo, hi = prod.placement["start_around"]
+    assert lo <= min(turns) < -50 and 50 < max(turns) <= hi
 
 
 def test_layout_summary_counts_markers_by_part():

@@ -21,7 +21,8 @@ _TOP_KEYS = {"name", "description", "reference_height", "marker_radius", "marker
              "wrist_bars"}
 # [placement] ranges and their bounds (body.subject.lab_placement says what each moves)
 _PLACEMENT_RANGES = {"segment_span": (0.0, 1.0), "segment_around": (-180.0, 180.0),
-                     "joint_around": (-180.0, 180.0), "wrist_around": (-180.0, 180.0),
+                     "joint_around": (-180.0, 180.0), "start_around": (-180.0, 180.0),
+                     "hand_around": (-180.0, 180.0), "wrist_around": (-180.0, 180.0),
                      "wrist_shift": (-0.5, 0.5), "wrist_width": (0.3, 2.0), "torso_shift": (-0.15, 0.15),
                      "foot_shift": (-0.1, 0.1), "pelvis_width": (0.5, 2.0), "pelvis_back_width": (0.5, 2.5),
                      "head_width": (0.5, 2.0)}

@@ -75,6 +75,10 @@ def add_arguments(p):
     p.add_argument("--shared-only", action="store_true",
                    help="score only the points of markers the file and the layout share (--c3d): a "
                         "marker the layout lacks is left out of the score instead of counted as a ghost")
+    p.add_argument("--file-swapped", metavar="A,B", action="append", default=[],
+                   help="the file names markers A and B the other way round from anatomy (and from its "
+                        "lab's other takes): score its truth with the two exchanged (--c3d; repeatable; "
+                        "report it beside the file's own naming)")
     p.add_argument("--truth-labels", action="store_true",
                    help="with --inject-swap: start from the true labels instead of the networks' "
                         "(the take check alone, in seconds)")
@@ -191,14 +195,35 @@ def load_cases(args):
     from ...body.label_match import read_alias_file
     aliases = read_alias_file(args.alias, layout) if getattr(args, "alias", None) else {}
     from ...io.c3d_io import c3d_paths
+    renamed = getattr(args, "file_swapped", [])
+    if "all" in renamed:
+        raise RomoError("--file-swapped takes marker pairs A,B, not 'all'")
+    renamed = parse_pairs(renamed, layout, "--file-swapped")
     for path in c3d_paths(args.c3d):
         case, source = c3d_case(path, layout, args.shuffle_seed, aliases, getattr(args, "shared_only", False),
                                 getattr(args, "up_axis", "auto"))
+        if renamed:
+            case, source = file_swapped(case, layout, renamed), {**source, "file_swapped": [list(p) for p in renamed]}
         cases.append(case)
         sources.append(source)
     if len(sources) == 1:
         return layout, cases, sources[0]
     return layout, cases, {"source": "c3d", "takes": len(cases), "files": [s["source"] for s in sources]}
+
+
+def file_swapped(case: Case, layout, pairs) -> Case:
+    """The case scored with each pair's two names exchanged in its truth (``--file-swapped``)."""
+    truth = case.truth.copy()
+    for a, b in pairs:
+        ia, ib = layout.names.index(a), layout.names.index(b)
+        truth[case.truth == ia], truth[case.truth == ib] = ib, ia
+    alias = case.alias
+    if alias is not None:
+        alias = alias.copy()
+        for a, b in pairs:
+            ia, ib = layout.names.index(a), layout.names.index(b)
+            alias[case.alias == ia], alias[case.alias == ib] = ib, ia
+    return replace(case, truth=truth, alias=alias)
 
 
 def dropped(case: Case, layout, spec: Optional[str], seed: int) -> Case:
@@ -343,7 +368,7 @@ def standard_pairs(layout) -> list:
     return pairs + [(n, "R" + n[1:]) for n in body if n.startswith("L") and "R" + n[1:] in names]
 
 
-def parse_pairs(items, layout) -> list:
+def parse_pairs(items, layout, option="--inject-swap") -> list:
     pairs = []
     for item in items:
         if item == "all":
@@ -351,10 +376,10 @@ def parse_pairs(items, layout) -> list:
             continue
         names = [n.strip() for n in item.split(",")]
         if len(names) != 2 or names[0] == names[1]:
-            raise RomoError(f"--inject-swap takes two different marker names A,B, got {item!r}")
+            raise RomoError(f"{option} takes two different marker names A,B, got {item!r}")
         for n in names:
             if n not in layout.names:
-                raise RomoError(f"--inject-swap: {n!r} is not a marker of layout {layout.name!r}")
+                raise RomoError(f"{option}: {n!r} is not a marker of layout {layout.name!r}")
         pairs.append(tuple(names))
     return pairs
 
