@@ -116,3 +116,30 @@ def test_fingerless_takes_are_listed():
         assert proc.returncode == 0, proc.stderr
         out[drop] = json.loads(proc.stdout)["fingerless_takes"]
     assert out[fingers] == ["seed2000"] and out["0"] == []
+
+
+def test_a_file_naming_two_markers_the_other_way_round_is_scored_with_file_swapped(tmp_path, cmu41_models):
+    # vicon53's squat take names MT1 / MT5 the other way round from anatomy (and from the lab's
+    # other take): --file-swapped exchanges the two in the truth, so the labels are scored as
+    # the geometry has them; the labeller runs on the same points either way
+    from romo_blender.io.c3d_io import read_c3d, write_c3d
+    plain = labelled_c3d(tmp_path / "plain.c3d", 8)
+    cap = read_c3d(plain)
+    cap.labels = [{"LTHI": "LKNE", "LKNE": "LTHI"}.get(l, l) for l in cap.labels]
+    write_c3d(cap, tmp_path / "reversed.c3d")
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--json", *map(str, extra)],
+                              capture_output=True, text=True, cwd=ROOT)
+
+    def f1(*extra):
+        proc = run(*extra)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)["body_f1"]
+
+    base = f1("--c3d", plain)
+    assert f1("--c3d", tmp_path / "reversed.c3d") < base - 2  # two markers wrong in every frame
+    assert f1("--c3d", tmp_path / "reversed.c3d", "--file-swapped", "LTHI,LKNE") == base
+    bad = run("--c3d", plain, "--file-swapped", "LTHI,NOPE")
+    assert bad.returncode == 2 and "--file-swapped: 'NOPE' is not a marker of layout 'cmu41'" in bad.stderr
+    assert "Traceback" not in bad.stderr

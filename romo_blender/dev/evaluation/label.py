@@ -213,17 +213,15 @@ def load_cases(args):
 
 def file_swapped(case: Case, layout, pairs) -> Case:
     """The case scored with each pair's two names exchanged in its truth (``--file-swapped``)."""
-    truth = case.truth.copy()
-    for a, b in pairs:
-        ia, ib = layout.names.index(a), layout.names.index(b)
-        truth[case.truth == ia], truth[case.truth == ib] = ib, ia
-    alias = case.alias
-    if alias is not None:
-        alias = alias.copy()
+    def exchanged(marks):
+        if marks is None:
+            return None
+        out = marks.copy()
         for a, b in pairs:
             ia, ib = layout.names.index(a), layout.names.index(b)
-            alias[case.alias == ia], alias[case.alias == ib] = ib, ia
-    return replace(case, truth=truth, alias=alias)
+            out[marks == ia], out[marks == ib] = ib, ia
+        return out
+    return replace(case, truth=exchanged(case.truth), alias=exchanged(case.alias))
 
 
 def dropped(case: Case, layout, spec: Optional[str], seed: int) -> Case:
