@@ -14,6 +14,13 @@ from romo_blender.constants import REPO_ROOT as ROOT, SHARED_DATA
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="romo_test_user_"))
 
 
+def studio_placed(layout):
+    """The layout with its subjects all placed the layout's own way ([placement] off): for tests
+    of the solver's mechanics, whose networks were trained on that placement."""
+    from dataclasses import replace
+    return replace(layout, placement={})
+
+
 @pytest.fixture
 def shared_data():
     if not os.path.isdir(SHARED_DATA):
@@ -88,12 +95,14 @@ def addon_module(name):
 
 
 def import_synthetic_take(tmp_path, name, frames, seed, take=None):
-    """A generated production take (or ``take``, a synth Take) written as C3D and imported;
+    """A generated production take (placed the studio's way; or ``take``, a synth Take) written as C3D and imported;
     returns (take collection, true labels [T, P]: marker index, -1 for ghosts and empty slots)."""
     import bpy
+    from romo_blender.body.layouts import load_layout
     from romo_blender.io.c3d_io import write_c3d
     from romo_blender.synth.takes import generate_take
-    take = take or generate_take("production", n_frames=frames, seed=seed, noise="production")
+    take = take or generate_take(studio_placed(load_layout("production")), n_frames=frames, seed=seed,
+                                 noise="production")
     path = tmp_path / f"{name}.c3d"
     write_c3d(take.capture, path)
     assert bpy.ops.romo.import_c3d(filepath=str(path)) == {"FINISHED"}

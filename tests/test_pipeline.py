@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from conftest import studio_placed
 from romo_blender.labelling.networks import label_capture
 from romo_blender.pipeline import process_take
 
@@ -40,7 +41,7 @@ def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_
     from romo_blender.solving.solve import solve_capture
     from romo_blender.synth.takes import generate_take
     layout = load_layout("production")
-    take = generate_take("production", 240, seed=34, noise="production")
+    take = generate_take(studio_placed(layout), 240, seed=34, noise="production")
     sub = SubjectFile("true", "production", truth_skeleton(take.truth), take.truth["marker_offsets"],
                       list(layout.names), [JOINT_NAMES[j] for j in layout.joints])
     truth = np.where(take.truth["point_marker"] >= 0, take.truth["point_marker"], -1)
@@ -52,7 +53,7 @@ def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_
     assert stages(calls) == ["reading", "labelling", "tracklets", "checking labels"]  # its solve is the take's
     assert plain.subject_changed == 0 and checked.subject_changed == (checked.labels != plain.labels).sum() > 20
     acc = lambda labels: (labels == truth)[vis].mean()
-    assert acc(checked.labels) > acc(plain.labels) + 0.002  # 99.46 -> 99.86 % when written
+    assert acc(checked.labels) > acc(plain.labels) + 0.001  # 99.74 -> 99.91 % when written (99.46 -> 99.86 before the 2026-12-24 hand networks)
     np.testing.assert_array_equal(staged[0], checked.labels)  # the labelled C3D holds the checked labels
     again = solve_capture(assemble(take.capture, checked.labels, layout.names).markers, layout, subject=sub)
     np.testing.assert_allclose(checked.solved.local_rot, again.local_rot, atol=1e-9)

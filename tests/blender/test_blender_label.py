@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conftest import addon_module, import_synthetic_take
+from conftest import addon_module, import_synthetic_take, studio_placed
 
 pytestmark = pytest.mark.blender
 
@@ -86,7 +86,7 @@ def test_a_body_only_take_is_labelled_by_the_body_network(label_models, scene, t
     from romo_blender.body.layouts import load_layout
     from romo_blender.synth.takes import generate_take
     layout = load_layout("production")
-    take = generate_take("production", n_frames=120, seed=1011, noise="production")
+    take = generate_take(studio_placed(layout), n_frames=120, seed=1011, noise="production")
     fingers = [i for i, part in enumerate(layout.parts) if part != "body"]
     on_finger = np.isin(take.truth["point_marker"], fingers)
     take.capture = replace(take.capture, positions=np.where(on_finger[..., None], np.nan, take.capture.positions))

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import import_synthetic_take, truth_label
+from conftest import import_synthetic_take, studio_placed, truth_label
 
 pytestmark = pytest.mark.blender
 
@@ -113,7 +113,7 @@ def test_label_with_a_subject_checks_the_labels_against_it(scene, tmp_path, labe
     from romo_blender.synth.takes import generate_take
     layout = load_layout("production")
     scene.romo.layout = "production"
-    take = generate_take("production", 240, seed=34, noise="production")
+    take = generate_take(studio_placed(layout), 240, seed=34, noise="production")
     coll, truth = import_synthetic_take(tmp_path, "t", 0, 0, take=take)
     activate(bpy, coll)
     LabelState = addon_module("label_state").LabelState
@@ -130,4 +130,4 @@ def test_label_with_a_subject_checks_the_labels_against_it(scene, tmp_path, labe
     scene.romo.subject_file = good
     assert bpy.ops.romo.label() == {"FINISHED"}
     checked = accuracy()
-    assert checked > plain + 0.002  # 99.46 -> 99.86 % of the samples when written
+    assert checked > plain + 0.001  # 99.74 -> 99.91 % of the samples (99.46 -> 99.86 before the 2026-12-24 hand networks)

@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 
+from conftest import studio_placed
 from romo_blender.body.layouts import load_layout
 from romo_blender.dev.evaluation.label import Case
 from romo_blender.errors import RomoError
@@ -21,7 +22,7 @@ needs_models = pytest.mark.skipif(
 
 
 def _take(seed, fingers=True, frames=120):
-    take = generate_take(PROD, n_frames=frames, seed=seed, noise="production")
+    take = generate_take(studio_placed(PROD), n_frames=frames, seed=seed, noise="production")
     case = Case(take.capture, take.truth["point_marker"].astype(np.int64))
     if not fingers:
         names = [n for n, part in zip(PROD.names, PROD.parts) if part != "body"]

@@ -5,7 +5,7 @@ a joint that never bends, too short), and solving with the subject."""
 import numpy as np
 import pytest
 
-from conftest import needs_solver
+from conftest import needs_solver, studio_placed
 from romo_blender.body.layouts import load_layout
 from romo_blender.body.rotations import rotvec_to_matrix
 from romo_blender.body.skeleton import JOINT_DOF, JOINT_INDEX, N_BODY, make_skeleton
@@ -190,7 +190,7 @@ def test_resolving_some_frames_on_a_subject_keeps_the_rest():
     from romo_blender.solving.hybrid_ik import truth_skeleton
     from romo_blender.solving.solve import resolve_frames, solve_capture
     from romo_blender.synth.takes import generate_take
-    take = generate_take(LAYOUT, 300, seed=2103)
+    take = generate_take(studio_placed(LAYOUT), 300, seed=2103)
     cap = truth_capture(take)
     truth = SubjectFile("truth", LAYOUT.name, truth_skeleton(take.truth), take.truth["marker_offsets"])
     wrong = cap.positions.copy()

@@ -6,6 +6,7 @@ import os
 import numpy as np
 import pytest
 
+from conftest import studio_placed
 from romo_blender.body.layouts import load_layout
 from romo_blender.body.rotations import Y_UP_TO_Z_UP
 from romo_blender.body.rotations import quaternion_to_matrix, rotation_error_deg
@@ -183,7 +184,7 @@ def test_baseline_fits_markers_on_the_true_skeleton():
 @needs_model
 def test_frames_without_markers_hold_the_nearest_pose():
     L = load_layout("production")
-    tr = generate_take("production", n_frames=60, seed=8, noise="clean").truth
+    tr = generate_take(studio_placed(L), n_frames=60, seed=8, noise="clean").truth
     X = tr["markers"].astype(np.float64)
     vis = np.ones(X.shape[:2], bool)
     vis[:10] = False
