@@ -53,7 +53,7 @@ def test_a_subject_checks_the_labels_and_its_solve_is_kept(label_models, solver_
     assert stages(calls) == ["reading", "labelling", "tracklets", "checking labels"]  # its solve is the take's
     assert plain.subject_changed == 0 and checked.subject_changed == (checked.labels != plain.labels).sum() > 20
     acc = lambda labels: (labels == truth)[vis].mean()
-    assert acc(checked.labels) > acc(plain.labels) + 0.001  # 99.74 -> 99.91 % when written (99.46 -> 99.86 before the 2026-12-24 hand networks)
+    assert acc(checked.labels) > acc(plain.labels) + 0.002  # 99.46 -> 99.86 % when written
     np.testing.assert_array_equal(staged[0], checked.labels)  # the labelled C3D holds the checked labels
     again = solve_capture(assemble(take.capture, checked.labels, layout.names).markers, layout, subject=sub)
     np.testing.assert_allclose(checked.solved.local_rot, again.local_rot, atol=1e-9)

@@ -130,4 +130,4 @@ def test_label_with_a_subject_checks_the_labels_against_it(scene, tmp_path, labe
     scene.romo.subject_file = good
     assert bpy.ops.romo.label() == {"FINISHED"}
     checked = accuracy()
-    assert checked > plain + 0.001  # 99.74 -> 99.91 % of the samples (99.46 -> 99.86 before the 2026-12-24 hand networks)
+    assert checked > plain + 0.002  # 99.46 -> 99.86 % of the samples when written
