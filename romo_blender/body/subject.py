@@ -106,18 +106,17 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
     out = out.copy()
     kinds, lengths, axes = _marker_kinds(layout, skel, out)
     joints = np.asarray(layout.joints)
+    # degrees each kind of marker turns about its bone (hand markers: as joint ones unless said)
+    turns = {"joint": pl.get("joint_around"), "start": pl.get("start_around"),
+             "hand": pl.get("hand_around", pl.get("joint_around"))}
     for i, (kind, j) in enumerate(zip(kinds, joints)):
         a = axes[j]
         if kind == "mid" and "segment_span" in pl:
             out[i] += (rng.uniform(*pl["segment_span"]) - float(out[i] @ a) / lengths[i]) * lengths[i] * a
         if kind == "mid" and "segment_around" in pl:
             out[i] = _turn(out[i], a, rng.uniform(*pl["segment_around"]))
-        if kind == "joint" and "joint_around" in pl:
-            out[i] = _turn(out[i], a, rng.uniform(*pl["joint_around"]))
-        if kind == "hand" and ("hand_around" in pl or "joint_around" in pl):
-            out[i] = _turn(out[i], a, rng.uniform(*pl.get("hand_around", pl.get("joint_around"))))
-        if kind == "start" and "start_around" in pl:
-            out[i] = _turn(out[i], a, rng.uniform(*pl["start_around"]))
+        if turns.get(kind):
+            out[i] = _turn(out[i], a, rng.uniform(*turns[kind]))
         if kind in ("torso", "foot") and f"{kind}_shift" in pl:
             out[i] += rng.uniform(*pl[f"{kind}_shift"]) * a
     kind = np.asarray(kinds)
