@@ -16,6 +16,7 @@ import numpy as np
 from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.networks import FINGERLESS_NOTE, label_capture
+from ..romo_blender.labelling.placement_variants import variant_note
 from ..romo_blender.pipeline import final_labels
 from .jobs import JobOperator, threaded
 from .label_state import LabelState
@@ -78,6 +79,10 @@ class LabelJob(JobOperator):
         self._take["romo_hands"] = int(result.hands)  # 0: no finger markers, the report says so
         if not result.hands:
             self.report({"WARNING"}, f"{self._take.name}: {FINGERLESS_NOTE}")
+        # another lab's placement: which networks labelled the take goes in the report too
+        self._take["romo_placement"] = variant_note(result.placement)
+        if self._take["romo_placement"]:
+            self.report({"INFO"}, f"{self._take.name}: {self._take['romo_placement']}")
         for swap in result.take_swaps:
             check = "Absent Check" if swap.kind == "absent" else "Take Check"
             self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "

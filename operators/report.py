@@ -47,7 +47,7 @@ def report_summary(state, labelled, solve_numbers) -> dict:
     return {"take": take.name, "input": source, "frames": state.raw.n_frames, "frame_rate": state.raw.frame_rate,
             "layout": state.layout.name, **labelling_summary(labelled), "take_swaps": swaps,
             "warnings": take_warnings(source, state.raw, [TakeSwap(**s) for s in swaps], state.layout,
-                                      bool(take.get("romo_hands", 1))),
+                                      bool(take.get("romo_hands", 1)), str(take.get("romo_placement", ""))),
             **solve_numbers}
 
 

@@ -35,7 +35,6 @@ def temp_cache_dir() -> str:
     return os.path.join(tempfile.gettempdir(), "romo_cache")
 
 
-_PENDING = {}  # cache path -> the thread still writing it
 TEMP_CACHE_DAYS = 7  # unsaved sessions' caches older than this are removed at start-up
 
 
@@ -70,13 +69,6 @@ def _write_cache(capture, path):
         save_capture(capture, path)
     except OSError:
         pass  # the cache is an optimisation; the source file is the fallback
-
-
-def wait_for_cache(path):
-    """Block until a background cache write of ``path`` (if any) is done."""
-    thread = _PENDING.pop(path, None)
-    if thread is not None:
-        thread.join()
 
 
 def new_cache_path(take_name: str, key: str, ext: str) -> str:
@@ -124,12 +116,12 @@ def remove_point_cache(cloud):
 
 
 def store_capture(collection, capture, source_path, up_axis):
-    """Cache the parsed take; written in a worker thread so the import returns sooner."""
-    import threading
+    """Cache the parsed take. Written before the import returns, not in a thread: Blender does
+    not support Python threads that outlive an operator (background Blender crashed in the undo
+    step pushed right after an import while a thread still wrote the .npz; the write takes 0.2-0.3 s
+    for a 10-minute take, uncompressed)."""
     path = new_cache_path(collection.name, "", ".npz")
-    thread = threading.Thread(target=_write_cache, args=(capture, path), daemon=False)
-    _PENDING[path] = thread
-    thread.start()
+    _write_cache(capture, path)
     collection["romo_cache"] = path
     collection["romo_source"] = os.path.abspath(source_path)
     collection["romo_up_axis"] = up_axis
@@ -165,7 +157,6 @@ def capture_for_collection(collection):
     if "romo_source" not in collection:
         raise RomoError(f"collection '{collection.name}' is not a RoMo take (import a C3D first)")
     cache = collection.get("romo_cache", "")
-    wait_for_cache(cache)
     if cache and os.path.isfile(cache):
         return load_capture(cache)
     return read_c3d(collection["romo_source"], up_axis=collection.get("romo_up_axis", "auto"),
@@ -244,7 +235,6 @@ def move_caches_beside_blend(*args):
     for coll in bpy.data.collections:
         # Every cached array the take points at (the capture .npz, stage results .npy).
         for key in [k for k in coll.keys() if isinstance(coll[k], str) and coll[k].endswith((".npz", ".npy"))]:
-            wait_for_cache(coll[key])
             coll[key] = _copy_into(coll[key], target)  # the source C3D stays the fallback
     for _, mod in point_clouds():
         # Relative to the file as it is now: the save rebases relative paths to where it goes.

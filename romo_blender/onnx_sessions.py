@@ -27,8 +27,8 @@ class RunConfig:
     spinning: bool = True  # onnxruntime's threads spin while they wait for work
     batch: int = 0  # rows per run call (0: the whole batch in one call)
     workers: int = 1  # Python threads running a batch's calls side by side
-    # a folder whose networks replace the shipped ones of the same file name where it has one
-    # (the bench's baseline: graphs exported before a change of the same weights)
+    # a folder whose networks replace the shipped ones (models/, not its variants) of the same
+    # file name where it has one (the bench's baseline: graphs exported before a change of the same weights)
     model_dir: Optional[str] = None
 
 
@@ -73,10 +73,17 @@ def session_options(config: RunConfig):
     return opts
 
 
+def _shipped(path: str) -> bool:
+    """Whether ``path`` is a shipped network (not a placement variant's of the same file name)."""
+    from .constants import MODEL_DIR
+    return os.path.dirname(os.path.abspath(path)) == os.path.abspath(MODEL_DIR)
+
+
 def session(path: str, config: Optional[RunConfig] = None):
     """The onnxruntime session of ``path`` for ``config`` (default: current()); cached."""
     config = config or current()
-    if config.model_dir is not None and os.path.isfile(os.path.join(config.model_dir, os.path.basename(path))):
+    if config.model_dir is not None and _shipped(path) and \
+            os.path.isfile(os.path.join(config.model_dir, os.path.basename(path))):
         path = os.path.join(config.model_dir, os.path.basename(path))
     key = (os.path.abspath(path), config.threads, config.spinning)
     with _LOCK:

@@ -41,6 +41,7 @@ class TakeResult:
     timings: Dict[str, float] = field(default_factory=dict)  # read_s, label_s, solve_s
     take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap the labelling made
     hands: bool = True  # False: no finger markers were found, the body network labelled every point
+    placement: Optional[object] = None  # placement_variants.Choice: which networks labelled the take
     subject_changed: int = 0  # samples the subject check relabelled (0 without a subject)
 
     @property
@@ -58,7 +59,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
                  on_labelled: Optional[Callable[[TakeResult], None]] = None,
                  allow_truncated: bool = False,
                  progress: Optional[Callable[[str, Optional[float]], None]] = None, subject=None,
-                 hands="auto") -> TakeResult:
+                 hands="auto", placement: str = "auto") -> TakeResult:
     """``source``: a C3D path or a Capture. ``on_labelled(result)`` runs before the solve (the
     process command stages the labelled C3D there). ``allow_truncated``: read a file holding
     fewer frames than its header declares (``raw.frames_declared`` keeps the header's count).
@@ -66,7 +67,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     (fraction of frames, per network chunk), ``tracklets``, ``solving`` (fraction of its
     steps); fraction None where a stage has no measure. ``subject``: a calibrated performer
     (io.subject_file.SubjectFile): the labels are checked against it (subject_check, stage
-    ``checking labels``) and the solve uses it. ``hands``: as ``label_capture``'s."""
+    ``checking labels``) and the solve uses it. ``hands``, ``placement``: as ``label_capture``'s."""
     progress = progress or (lambda stage, fraction: None)
     timings = {}
     t = time.perf_counter()
@@ -76,7 +77,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     t = time.perf_counter()
     progress("labelling", 0.0)
-    result = label_capture(raw, layout, per_frame=True, hands=hands,
+    result = label_capture(raw, layout, per_frame=True, hands=hands, placement=placement,
                            progress=lambda done, total: progress("labelling", done / total))
     if not per_frame:  # label_capture's own tracklet step, called here to report it as a stage
         progress("tracklets", None)
@@ -90,7 +91,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
         timings["subject_check_s"] = time.perf_counter() - t
     take = assemble(raw, labels, layout.names, confidence)
     out = TakeResult(raw, layout, labels, confidence, result.tracklet_ids, take, timings=timings,
-                     take_swaps=result.take_swaps, hands=result.hands,
+                     take_swaps=result.take_swaps, hands=result.hands, placement=result.placement,
                      subject_changed=changed)
     if on_labelled is not None:
         on_labelled(out)

@@ -133,6 +133,9 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
                     box.label(text=f"{swap['b']} -> {swap['a']}  (absent label, fit {swap['agreement']:+.2f})")
                 else:
                     box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
+        take = take_collection(context)
+        if take is not None and take.get("romo_placement"):  # another lab's placement: its networks labelled it
+            layout.label(text="Placement variant networks labelled this take (see the report)", icon="INFO")
         layout.template_list("ROMO_UL_labels", "", settings, "label_items", settings, "label_index", rows=6)
         layout.operator("romo.next_problem", icon="FORWARD")
         col = layout.column(align=True)

@@ -36,6 +36,9 @@ def add_arguments(p):
     p.add_argument("--hands", choices=["auto", "on", "off"], default="auto",
                    help="the layout's hand networks: auto (used where the take has finger markers), on, or "
                         "off (a body-only capture: every point labelled by the body network)")
+    p.add_argument("--placement", default="auto", metavar="NAME",
+                   help="the networks' marker placement: auto (a layout's placement variant, models/variants/, "
+                        "labels a take whose points fit it clearly better), shipped, or a variant's name")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
@@ -93,6 +96,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
     from ..io.timeline_png import write_timeline_png
     from ..labelling.labelled_take import with_unlabelled
     from ..pipeline import process_take
+    from ..labelling.placement_variants import placement_summary, variant_note
     from ..solving.take_summary import labelling_summary, solve_summary, take_warnings
 
     name = take_name(path)
@@ -109,7 +113,8 @@ def write_outputs(path, outdir, options, outputs, progress=None):
                           per_frame=options["per_frame"], null_threshold=options["null_threshold"],
                           solve=not options["no_solve"], on_labelled=labelled,
                           allow_truncated=options.get("allow_truncated", False), progress=progress,
-                          subject=options.get("subject"), hands=options.get("hands", "auto"))
+                          subject=options.get("subject"), hands=options.get("hands", "auto"),
+                          placement=options.get("placement", "auto"))
     if progress is not None:
         progress("writing", None)
     raw, layout, take, res = result.raw, result.layout, result.take, result.solved
@@ -121,7 +126,9 @@ def write_outputs(path, outdir, options, outputs, progress=None):
         "labelled_c3d": out_c3d, "per_frame": options["per_frame"],
         **labelling_summary(take),
         "take_swaps": [vars(s) for s in result.take_swaps],  # the take check's whole-take swaps
-        "warnings": take_warnings(path, raw, result.take_swaps, layout, result.hands),
+        "warnings": take_warnings(path, raw, result.take_swaps, layout, result.hands,
+                                  variant_note(result.placement)),
+        "placement": placement_summary(result.placement),
     }
     if res is not None:
         from ..io.bvh_write import write_bvh
@@ -242,13 +249,17 @@ def run(args) -> int:
     from ..io.subject_file import load_subject
     subject = load_subject(args.subject, layout) if args.subject else None  # so is a bad subject file
     params = tracklet_params_from_args(args, tracklet_defaults(layout))
+    if args.placement != "auto":  # an unknown variant is one error up front too
+        from ..labelling.placement_variants import variant_named
+        variant_named(args.placement, layout.name)
     solve = SolveParams(max_fill_gap=args.max_fill_gap, repair_flips=not args.no_flip_repair,
                         finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance)
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "solve": solve,
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,
                "names": studio_names(layout, read_alias_file(args.alias, layout)) if args.alias else None,
-               "subject": subject, "hands": {"auto": "auto", "on": True, "off": False}[args.hands]}
+               "subject": subject, "hands": {"auto": "auto", "on": True, "off": False}[args.hands],
+               "placement": args.placement}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

@@ -167,8 +167,15 @@ def stage_labels(layout: Layout, stage: str):
 
 # ---------------------------------------------------------------- models
 
-def model_paths(layout_name: str, stage: str, model_dir: Optional[str] = None):
-    base = os.path.join(model_dir or MODEL_DIR, f"{layout_name}_{stage}")
+def model_paths(layout_name: str, stage: str, model_dir=None):
+    """(ONNX path, card path) of a stage's network. ``model_dir``: a folder (None: the shipped
+    models) or a list of folders searched in order (a placement variant's, then the shipped
+    ones): the first holding the stage's card, else the last."""
+    dirs = [model_dir or MODEL_DIR] if model_dir is None or isinstance(model_dir, str) else list(model_dir)
+    for d in dirs:
+        base = os.path.join(d, f"{layout_name}_{stage}")
+        if os.path.isfile(base + ".json"):
+            break
     return base + ".onnx", base + ".json"
 
 
@@ -231,6 +238,7 @@ class LabelResult:
     tracklet_ids: Optional[np.ndarray] = None  # int32 [T, P] when labelled through tracklets
     take_swaps: list = field(default_factory=list)  # tracking.take_check.TakeSwap made
     hands: bool = True  # False: the take had no finger markers, its points were all labelled as body
+    placement: Optional[object] = None  # placement_variants.Choice where the layout has variants
 
 
 def one_to_one(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -449,22 +457,62 @@ def compact_frames(pos: np.ndarray, vis: np.ndarray, frames: np.ndarray):
     return order, cm, np.where(cm[..., None], pos[frames][rows, order], 0)
 
 
-def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = None,
-                          frames: int = FINGER_PROBE_FRAMES) -> np.ndarray:
-    """[probe frames, 2]: points the segmentation gives the left and right hand in up to
-    ``frames`` frames spread over the take (pos [T, P, 3], NaN absent)."""
-    vis = np.isfinite(pos).all(2)
+def probe_clouds(pos: np.ndarray, vis: np.ndarray, layout, model_dir, frames: int):
+    """Up to ``frames`` frames spread over the take (pos [T, P, 3], vis [T, P]) as the networks
+    see them: (points centred [B, K, 3], mask [B, K], the alignment's rotations [B, 3, 3]);
+    None where no frame has a point."""
     have = np.flatnonzero(vis.any(1))
     if len(have) == 0:
-        return np.zeros((0, 2), int)
+        return None
     at = have[np.unique(np.linspace(0, len(have) - 1, min(frames, len(have))).astype(int))]
     _, cm, cp = compact_frames(pos, vis, at)
     cp, cm = _pad_to_min_points(cp.astype(np.float32), cm)
     pts, _ = centre(cp, cm)
     net, _ = load_model(layout, "align", model_dir)
-    parts = _segment(layout, rotate_into(pts, cm, project_so3(_run(net, pts, cm)[0])), cm, model_dir)[0]
-    parts = np.where(cm, parts, -1)
+    return pts, cm, project_so3(_run(net, pts, cm)[0])
+
+
+def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = None,
+                          frames: int = FINGER_PROBE_FRAMES) -> np.ndarray:
+    """[probe frames, 2]: points the segmentation gives the left and right hand in up to
+    ``frames`` frames spread over the take (pos [T, P, 3], NaN absent)."""
+    probe = probe_clouds(pos, np.isfinite(pos).all(2), layout, model_dir, frames)
+    if probe is None:
+        return np.zeros((0, 2), int)
+    pts, cm, R = probe
+    parts = np.where(cm, _segment(layout, rotate_into(pts, cm, R), cm, model_dir)[0], -1)
     return np.stack([(parts == 1).sum(1), (parts == 2).sum(1)], 1)
+
+
+def probe_fit(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, probes=None) -> float:
+    """Mean body fit (``body_fit``) of a set of networks on the take's probe frames: how well
+    the take's points fit the networks of ``model_dir`` (see placement_variants). ``probes``:
+    a dict of the probe clouds per alignment network, filled and reused (a variant without
+    an alignment network of its own shares the shipped one's)."""
+    from .placement_variants import PROBE_FRAMES
+    probes = {} if probes is None else probes
+    align = model_paths(layout.name, "align", model_dir)[0]
+    if align not in probes:
+        probes[align] = probe_clouds(pos, vis, layout, model_dir, PROBE_FRAMES)
+    pts, cm, R = probes[align]
+    return float(_body_pass(layout, stages(layout), pts, cm, R, model_dir, hands)["fit"].mean())
+
+
+def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, placement: str = "auto"):
+    """(model folders to label the take with, placement_variants.Choice or None): ``placement``
+    "auto" chooses a layout's placement variant by the probe fits (none: the folders as given),
+    "shipped" or a variant's name forces it."""
+    from .placement_variants import Choice, choose, variant_named, variants_for, with_variant
+    if placement != "auto":
+        chosen = variant_named(placement, layout.name, model_dir)
+        return with_variant(model_dir, chosen), Choice(chosen.name if chosen else None, {})
+    found = variants_for(layout.name, model_dir)
+    if not found or not vis.any():
+        return model_dir, None
+    probes = {}
+    choice = choose(found, lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v), hands, probes))
+    chosen = next((v for v in found if v.name == choice.variant), None)
+    return with_variant(model_dir, chosen), choice
 
 
 FINGERLESS_NOTE = ("no finger markers found in the take: every point was labelled by the body network "
@@ -485,7 +533,7 @@ def finger_markers_present(pos: np.ndarray, layout, model_dir: Optional[str] = N
 def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
                   headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
-                  pipeline: str = "romo", hands="auto") -> LabelResult:
+                  pipeline: str = "romo", hands="auto", placement: str = "auto") -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -496,6 +544,9 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     ``hands``: "auto" (the take's finger markers looked for, ``finger_markers_present``),
     True (the layout's hand networks label the hands) or False (every point is the body
     network's: a body-only capture); ``result.hands`` says which ran.
+    ``placement``: "auto" (a placement variant of the layout's networks where the take's points
+    fit it clearly better, ``placement_networks``), "shipped" or a variant's name;
+    ``result.placement`` says which labelled the take.
     """
     if pipeline not in PIPELINES:
         raise RomoError(f"unknown labelling pipeline {pipeline!r} (use {' or '.join(PIPELINES)})")
@@ -516,6 +567,9 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     feats = None
     if hands == "auto":
         hands = pipeline == SINGLE or finger_markers_present(pos, layout, model_dir)
+    choice = None
+    if pipeline != SINGLE:
+        model_dir, choice = placement_networks(pos, vis, layout, model_dir, bool(hands), placement)
 
     def run(frames, rotations=None):
         """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
@@ -557,7 +611,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     if feats is None:
         feats = np.zeros((T, P, 1), np.float16)
     conf = _confidence(scores, labels, vis)
-    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True, hands=bool(hands))
+    result = LabelResult(labels, conf, scores, feats, parts, heading, per_frame=True, hands=bool(hands),
+                         placement=choice)
     if per_frame:
         return result
     return through_tracklets(capture, result, tracklet_params or tracklet_defaults(layout, model_dir), fixes,

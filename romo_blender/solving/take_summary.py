@@ -36,15 +36,20 @@ def solve_summary(res: SolveResult, layout) -> dict:
     }
 
 
-def take_warnings(source: str, capture, take_swaps, layout=None, hands: bool = True) -> List[str]:
+def take_warnings(source: str, capture, take_swaps, layout=None, hands: bool = True,
+                  placement_note: str = "") -> List[str]:
     """The report's warning lines: each whole-take move the take-level checks made
     (take_check.TakeSwap), a take of a layout with hands labelled without its hand networks
-    (``hands`` False: no finger markers found), a file holding fewer frames than its header
-    declares, and, with ``layout``, a file whose own labels are another shipped layout's."""
+    (``hands`` False: no finger markers found), a take labelled by a placement variant's
+    networks (``placement_note``, placement_variants.Choice.note), a file holding fewer frames
+    than its header declares, and, with ``layout``, a file whose own labels are another
+    shipped layout's."""
     from ..labelling.networks import FINGERLESS_NOTE
     lines = [f"{source}: {s.message()}" for s in take_swaps]
     if not hands:
         lines.append(f"{source}: {FINGERLESS_NOTE}")
+    if placement_note:
+        lines.append(f"{source}: {placement_note}")
     if capture.truncated:
         lines.append(f"{source}: {capture.truncation_note()}; processed what is there")
     hint = layout_hint(capture.labels, layout) if layout is not None else None

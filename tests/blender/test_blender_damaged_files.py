@@ -67,7 +67,6 @@ def test_truncated_file_imports_with_the_option_and_a_warning(scene, tmp_path):
     from conftest import addon_module
     store = addon_module("take_store")
     import os
-    store.wait_for_cache(take["romo_cache"])  # written in a background thread
     os.remove(take["romo_cache"])  # the source is read again, still allowed
     assert store.capture_for_collection(take).n_frames == scene.frame_end - scene.frame_start + 1
 

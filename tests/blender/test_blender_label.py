@@ -1,5 +1,7 @@
 """Label, swap fix and re-label through the operators, with the shipped networks."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,24 @@ def test_a_body_only_take_is_labelled_by_the_body_network(label_models, scene, t
     state = addon_module("label_state").LabelState.load(coll)
     assert not np.isin(state.labels, fingers).any()
     assert accuracy(state.labels, truth, state.raw.visible) > 0.98
+
+
+def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, tmp_path):
+    """A production take placed as another lab places the set: Label chooses the installed
+    extension's placement variant, says so, and keeps the note for the report."""
+    import bpy
+    from dataclasses import replace
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    variants = os.path.join(os.path.dirname(addon_module("label_state").__file__), "..", "models", "variants")
+    if not os.path.isdir(variants):
+        pytest.skip("models/variants/ is not shipped")
+    lab = replace(layout, placement={**layout.placement, "probability": 1.0})
+    coll, truth = import_synthetic_take(tmp_path, "otherlab", 0, 0,
+                                        take=generate_take(lab, n_frames=90, seed=71, noise="production"))
+    scene.romo.layout = "production"
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert "'wide' placement networks" in coll["romo_placement"]
+    state = addon_module("label_state").LabelState.load(coll)
+    assert accuracy(state.labels, truth, state.raw.visible) > 0.9

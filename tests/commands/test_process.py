@@ -158,3 +158,28 @@ def test_hands_off_labels_a_body_only_take_and_says_so(tmp_path, models):
     assert any("no finger markers" in w for w in report["warnings"])
     proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out", "--hands", "maybe")
     assert proc.returncode == 2 and "--hands" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_another_labs_placement_is_labelled_by_its_variant_and_the_report_says_so(tmp_path, models):
+    from dataclasses import replace
+
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.labelling.placement_variants import variants_for
+    from romo_blender.synth.takes import generate_take
+    if not variants_for("production"):
+        pytest.skip("models/variants/ has no production variant")
+    prod = load_layout("production")
+    lab = replace(prod, placement={**prod.placement, "probability": 1.0})
+    write_c3d(generate_take(lab, n_frames=60, seed=71).capture, tmp_path / "t.c3d")
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out", "--no-solve")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "out" / "t.report.json").read_text())
+    assert report["placement"]["networks"] == "wide" and set(report["placement"]["fits"]) == {"shipped", "wide"}
+    assert any("placed as another lab places them" in w for w in report["warnings"])
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out2", "--no-solve", "--placement", "shipped")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "out2" / "t.report.json").read_text())["placement"]["networks"] == "shipped"
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out3", "--placement", "narrow")
+    assert proc.returncode == 2 and "no placement variant 'narrow'" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out3").exists() or not os.listdir(tmp_path / "out3")

@@ -87,6 +87,9 @@ def add_arguments(p):
                         "models, 1 for root-frame ones; 1 = alignment only)")
     p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
                    help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
+    p.add_argument("--placement", default="auto", metavar="NAME",
+                   help="auto (a layout's placement variant labels a take whose points fit it clearly "
+                        "better), shipped, or a variant's name (models/variants/NAME) for every take")
     p.add_argument("--pipeline", choices=PIPELINES, default="romo",
                    help="romo (alignment, segmentation, part networks) or single (the one-network "
                         "baseline in the style of SOMA; train label --stages single)")
@@ -434,7 +437,8 @@ def run(args) -> dict:
                 "injected_swaps": injected_swaps(cases, cleans, params, layout, pairs),
                 "seconds": round(time.time() - t0, 1)}
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
-                                   retry_margin=args.retry_margin, pipeline=args.pipeline)
+                                   retry_margin=args.retry_margin, pipeline=args.pipeline,
+                                   placement=args.placement)
     frames = sum(c.capture.n_frames for c in cases)
     headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
         default_headings(load_model(layout, "align", args.models)[1])
@@ -462,11 +466,16 @@ def run(args) -> dict:
                               for s in r.take_swaps]}
     # the takes labelled without the hand networks (no finger markers found)
     out["fingerless_takes"] = [_name(c, i) for i, (c, r) in enumerate(zip(cases, results)) if not r.hands]
+    # the takes a placement variant labelled (placement_variants), with its name
+    variant = [r.placement.variant if r.placement is not None else None for r in results]
+    out["placement_variant_takes"] = {_name(c, i): v for i, (c, v) in enumerate(zip(cases, variant)) if v}
     if len(cases) > 1:  # the per-take table
         out["per_take"] = []
         for i, (c, lab) in enumerate(zip(cases, labels)):
             one = score([c], [lab], layout)
             row = {"take": _name(c, i), "frames": c.capture.n_frames, "body_f1": round(one["body_f1"], 3)}
+            if variant[i]:
+                row["placement"] = variant[i]
             if one.get("hand_f1") is not None:
                 row["hand_f1"] = round(one["hand_f1"], 3)
             if "coincident_as_one" in one:
