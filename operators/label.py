@@ -25,11 +25,11 @@ from .take_store import capture_for_collection, take_collection
 
 
 def label_and_check(raw, layout, per_frame, tracklet_params, fixes, null_threshold, subject, solve_params,
-                    progress=None):
+                    placement="auto", progress=None):
     """The networks and tracklets, then (pipeline.final_labels) unsure labels dropped and, with
     a subject, the check against it: (LabelResult, labels, confidence, relabelled samples)."""
     result = label_capture(raw, layout, per_frame=per_frame, tracklet_params=tracklet_params, fixes=fixes,
-                           progress=progress)
+                           progress=progress, placement=placement)
     labels, confidence, _, changed = final_labels(raw, result, layout, null_threshold, subject, solve_params,
                                                   fixes=fixes, progress=progress)
     return result, labels, confidence, changed
@@ -59,12 +59,14 @@ class LabelJob(JobOperator):
             raise RomoError(f"take '{self._take.name}' has no points to label")
         self._fixes = self.fixes()
         self._null_threshold = settings.null_threshold
+        # '' where the stored choice is a variant the layout chosen since lacks: Auto then
+        self._placement = settings.placement or "auto"
         self._subject = scene_subject(context, self._layout)  # a bad subject file: one report line
         self._solve_params = settings.solve_params()
 
     def job(self, context):
         return threaded(label_and_check, self._raw, self._layout, self.per_frame, self._params, self._fixes,
-                        self._null_threshold, self._subject, self._solve_params)
+                        self._null_threshold, self._subject, self._solve_params, self._placement)
 
     def apply(self, context, job_result):
         result, labels, confidence, changed = job_result

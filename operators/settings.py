@@ -5,7 +5,7 @@ import bpy
 from bl_operators.presets import AddPresetBase
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..romo_blender.body.layouts import available_layouts, layout_summary
+from ..romo_blender.body.layouts import available_layouts, layout_summary, load_layout
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.labelled_take import DEFAULT_NULL_THRESHOLD
 from ..romo_blender.solving.params import SolveParams
@@ -26,6 +26,30 @@ def _layout_items(_self, _context):
             _LAYOUT_ITEMS.append((name, f"{name} ({count} markers)", description))
         _LAYOUT_ITEMS.append(("CUSTOM", "Custom file", "A layout TOML file of your own (see the README)"))
     return _LAYOUT_ITEMS
+
+
+_PLACEMENT_ITEMS = {}  # layout name -> its enum items (kept alive, as the layouts')
+
+
+def _placement_items(self, _context):
+    """Auto, Shipped and the layout's placement variants (models/variants/)."""
+    from ..romo_blender.labelling.placement_variants import variants_for
+    try:
+        name = self.layout_name()
+    except RomoError:
+        name = ""
+    if name not in _PLACEMENT_ITEMS:  # drawn often: the layout file is read once
+        try:
+            found = variants_for(load_layout(name).name) if name else []
+        except RomoError:
+            found = []
+        _PLACEMENT_ITEMS[name] = [
+            ("auto", "Auto", "A placement variant of the layout's networks labels the take where its points fit "
+                             "it clearly better (the report says which labelled it); else the shipped networks"),
+            ("shipped", "Shipped", "The layout's shipped networks label every take")] + [
+            (v.name, v.name.capitalize(), v.about or f"The '{v.name}' placement variant labels every take")
+            for v in found]
+    return _PLACEMENT_ITEMS[name]
 
 
 class RomoLabelItem(bpy.types.PropertyGroup):
@@ -147,6 +171,10 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
         name="Subject", subtype="FILE_PATH",
         description="A calibrated performer (subject file, .json, from Calibrate from this take): Solve uses its "
                     "bone lengths and marker offsets and fits the poses to them; empty: each take is measured on its own")
+    placement: EnumProperty(
+        name="Placement", items=_placement_items,
+        description="Which networks label the take: Auto chooses a placement variant (networks trained for "
+                    "another lab's placement of the layout's markers) where the take fits it clearly better")
     label_items: bpy.props.CollectionProperty(type=RomoLabelItem)
     label_index: IntProperty(name="Label", default=0, min=0)
     quick_label_index: IntProperty(

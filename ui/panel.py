@@ -100,6 +100,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         sub = col.column(align=True)
         sub.active = settings.take_check
         sub.prop(settings, "take_check_threshold")
+        self.layout.prop(settings, "placement")
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
 

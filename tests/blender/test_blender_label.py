@@ -117,7 +117,15 @@ def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, 
     coll, truth = import_synthetic_take(tmp_path, "otherlab", 0, 0,
                                         take=generate_take(lab, n_frames=90, seed=71, noise="production"))
     scene.romo.layout = "production"
+    items = addon_module("settings")._placement_items(scene.romo, bpy.context)
+    assert [i[0] for i in items] == ["auto", "shipped", "wide"]
+    scene.romo.placement = "shipped"  # the artist's choice: the shipped networks on every take
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert coll["romo_placement"] == ""
+    before = addon_module("label_state").LabelState.load(coll)
+    shipped = accuracy(before.labels, truth, before.raw.visible)
+    scene.romo.placement = "auto"
     assert bpy.ops.romo.label() == {"FINISHED"}
     assert "'wide' placement networks" in coll["romo_placement"]
     state = addon_module("label_state").LabelState.load(coll)
-    assert accuracy(state.labels, truth, state.raw.visible) > 0.9
+    assert accuracy(state.labels, truth, state.raw.visible) > max(0.9, shipped + 0.01)
