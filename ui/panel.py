@@ -14,13 +14,21 @@ def takes():
 def take_swaps(context) -> list:
     """The active take's take-check swaps (the Label step stores them), [] when none."""
     import json
+    take = active_take(context)
+    try:
+        return json.loads(take.get("romo_take_swaps", "[]")) if take is not None else []
+    except (ValueError, TypeError):
+        return []
 
+
+def active_take(context):
+    """The take the user means (take_store.take_collection), None when the file has none."""
     from ..operators.take_store import take_collection
     from ..romo_blender.errors import RomoError
     try:
-        return json.loads(take_collection(context).get("romo_take_swaps", "[]"))
-    except (RomoError, ValueError, TypeError):
-        return []
+        return take_collection(context)
+    except RomoError:
+        return None
 
 
 def step_button(layout, idname, text, icon="NONE"):
@@ -134,7 +142,7 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
                     box.label(text=f"{swap['b']} -> {swap['a']}  (absent label, fit {swap['agreement']:+.2f})")
                 else:
                     box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
-        take = take_collection(context)
+        take = active_take(context)
         if take is not None and take.get("romo_placement"):  # another lab's placement: its networks labelled it
             layout.label(text="Placement variant networks labelled this take (see the report)", icon="INFO")
         layout.template_list("ROMO_UL_labels", "", settings, "label_items", settings, "label_index", rows=6)

@@ -15,6 +15,30 @@ def synthetic_take(scene, tmp_path):
     return import_synthetic_take(tmp_path, "synthetic", 360, 1003)
 
 
+class RecordingLayout:
+    """Stands in for the UILayout background Blender never draws: every call is accepted and
+    the texts it was given are recorded, so the panels' own code runs to the end."""
+
+    def __init__(self, texts):
+        self.texts = texts
+
+    def __getattr__(self, name):
+        def call(*args, **kw):
+            if "text" in kw:
+                self.texts.append(kw["text"])
+            return RecordingLayout(self.texts)
+        return call
+
+
+def drawn_texts(bpy):
+    """The texts every RoMo sidebar panel draws in the current context."""
+    from types import SimpleNamespace
+    texts = []
+    for name in [n for n in dir(bpy.types) if n.startswith("ROMO_PT_")]:
+        getattr(bpy.types, name).draw(SimpleNamespace(layout=RecordingLayout(texts)), bpy.context)
+    return texts
+
+
 def accuracy(labels, truth, visible):
     real = visible & (truth >= 0)
     return float((labels[real] == truth[real]).mean())
@@ -110,6 +134,7 @@ def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, 
     from romo_blender.body.layouts import load_layout
     from romo_blender.synth.takes import generate_take
     layout = load_layout("production")
+    assert not any("Placement variant" in t for t in drawn_texts(bpy))  # no take yet: the panels still draw
     variants = os.path.join(os.path.dirname(addon_module("label_state").__file__), "..", "models", "variants")
     if not os.path.isdir(variants):
         pytest.skip("models/variants/ is not shipped")
@@ -127,5 +152,6 @@ def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, 
     scene.romo.placement = "auto"
     assert bpy.ops.romo.label() == {"FINISHED"}
     assert "'wide' placement networks" in coll["romo_placement"]
+    assert "Placement variant networks labelled this take (see the report)" in drawn_texts(bpy)
     state = addon_module("label_state").LabelState.load(coll)
     assert accuracy(state.labels, truth, state.raw.visible) > max(0.9, shipped + 0.01)

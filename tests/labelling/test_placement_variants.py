@@ -75,7 +75,7 @@ def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
 
 
 @needs_variant
-def test_the_bench_baseline_never_replaces_a_variant_network(tmp_path):
+def test_the_bench_baseline_never_replaces_a_variant_network():
     from romo_blender import onnx_sessions as O
     variant = V.variants_for("production")[0]
     path = os.path.join(variant.folder, "production_body.onnx")
