@@ -5,6 +5,7 @@ subjects, ``sample_subject``) and the solver (the reference subject its networks
 normalisation and the baseline's marker offsets start from).
 """
 
+import zlib
 from dataclasses import dataclass, field
 from typing import Dict, Optional
 
@@ -77,6 +78,49 @@ def _marker_kinds(layout: Layout, skel: Skeleton, out: np.ndarray):
 
 
 BAR_GAP = 0.1  # share of the forearm a mid-forearm marker keeps above the wrist bar
+# Closest two body markers' centres may sit (metres) when another lab places them, before the
+# per-subject tangential noise: the three layouts as designed keep their closest body pair 4.9
+# (production), 5.8 (cmu41) and 6.1 cm (pig) apart, vicon53's inner elbow marker sits 6-9 cm
+# from its elbow marker. The symmetric turns alone put two body markers within 2 cm (19 mm
+# markers touch, a camera merges them) in 47 % of other-lab production subjects: a shoulder
+# marker on the top-of-shoulder one, the back-of-elbow marker on the elbow marker, two labels
+# no network can tell apart.
+MARKER_GAP = 0.04
+GAP_TRIES = 20
+
+
+def _crowded(offsets: np.ndarray, rest: np.ndarray, body: np.ndarray, i: int) -> bool:
+    """Whether body marker i sits closer than MARKER_GAP to another body marker (rest pose)."""
+    world = rest + offsets
+    d = np.linalg.norm(world[body] - world[i], axis=-1)
+    return bool(np.sum(d < MARKER_GAP) > 1)  # itself at 0
+
+
+def _spaced(offsets, rest, body, i, redraw, unmoved):
+    """Marker i's offset drawn again (``redraw(generator)``) until it keeps MARKER_GAP from the
+    other body markers, from a generator of its own seeded by the subject so far: subjects
+    spaced at the first draw, and every take's later draws, stay as they were. ``unmoved``
+    where no draw fits."""
+    draw = np.random.default_rng(zlib.crc32(offsets.tobytes()))
+    trial = offsets.copy()
+    for _ in range(GAP_TRIES):
+        trial[i] = redraw(draw)
+        if not _crowded(trial, rest, body, i):
+            return trial[i]
+    return unmoved
+
+
+def _slid_and_turned(v, axis, length, kind, pl, turns, draw):
+    """One marker's offset slid along and turned about its bone as lab_placement draws it."""
+    if kind == "mid" and "segment_span" in pl:
+        v = v + (draw.uniform(*pl["segment_span"]) - float(v @ axis) / length) * length * axis
+    if kind == "mid" and "segment_around" in pl:
+        v = _turn(v, axis, draw.uniform(*pl["segment_around"]))
+    if turns.get(kind):
+        v = _turn(v, axis, draw.uniform(*turns[kind]))
+    if kind in ("torso", "foot") and f"{kind}_shift" in pl:
+        v = v + draw.uniform(*pl[f"{kind}_shift"]) * axis
+    return v
 
 
 def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -109,16 +153,15 @@ def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.rando
     # degrees each kind of marker turns about its bone (hand markers: as joint ones unless said)
     turns = {"joint": pl.get("joint_around"), "start": pl.get("start_around"),
              "hand": pl.get("hand_around", pl.get("joint_around"))}
+    rest = skel.rest_positions()[joints]
+    body = np.array([p == "body" for p in layout.parts])
     for i, (kind, j) in enumerate(zip(kinds, joints)):
-        a = axes[j]
-        if kind == "mid" and "segment_span" in pl:
-            out[i] += (rng.uniform(*pl["segment_span"]) - float(out[i] @ a) / lengths[i]) * lengths[i] * a
-        if kind == "mid" and "segment_around" in pl:
-            out[i] = _turn(out[i], a, rng.uniform(*pl["segment_around"]))
-        if turns.get(kind):
-            out[i] = _turn(out[i], a, rng.uniform(*turns[kind]))
-        if kind in ("torso", "foot") and f"{kind}_shift" in pl:
-            out[i] += rng.uniform(*pl[f"{kind}_shift"]) * a
+        start = out[i].copy()
+        out[i] = _slid_and_turned(start, axes[j], lengths[i], kind, pl, turns, rng)
+        if body[i] and _crowded(out, rest, body, i):
+            redraw = lambda draw, i=i, j=j, kind=kind, start=start: _slid_and_turned(  # noqa: E731
+                start, axes[j], lengths[i], kind, pl, turns, draw)
+            out[i] = _spaced(out, rest, body, i, redraw, start)
     kind = np.asarray(kinds)
     for j in np.unique(joints[kind == "wrist"]):  # one draw per bar
         bar = np.flatnonzero((joints == j) & (kind == "wrist"))
