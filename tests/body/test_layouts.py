@@ -195,6 +195,35 @@ def test_production_placement_turns_the_top_of_limb_markers_and_keeps_mid_waist_
     assert lo <= min(turns) < -50 and 50 < max(turns) <= hi
 
 
+def _close_body_pairs(layout, skel, offsets, gap, skip=()):
+    """Pairs of body markers (names) closer than ``gap`` in the rest pose, ``skip`` names left out."""
+    keep = [i for i, p in enumerate(layout.parts) if p == "body" and layout.names[i] not in skip]
+    world = skel.rest_positions()[np.asarray(layout.joints)[keep]] + offsets[keep]
+    d = np.linalg.norm(world[:, None] - world[None], axis=-1)
+    return {(layout.names[keep[i]], layout.names[keep[j]]) for i, j in zip(*np.nonzero(np.triu(d < gap, 1)))}
+
+
+def test_other_lab_placement_keeps_turned_markers_apart_and_spaced_subjects_as_drawn(monkeypatch):
+    # the symmetric turns once put the back-of-elbow marker on the elbow marker, a shoulder
+    # marker on the top-of-shoulder one (within 2 cm in 47 % of such subjects): two labels no
+    # network can tell apart, a placement no lab uses
+    import romo_blender.body.subject as subject
+    prod = load_layout("production")
+    skel = make_skeleton(1.75)
+    base = place_markers(prod, skel)
+    bar = ("LFRM", "RFRM", "LIWR", "LOWR", "RIWR", "ROWR")  # the bar moves after, FRM keeps BAR_GAP along it
+    spaced = [subject.lab_placement(prod, skel, base, np.random.default_rng(s)) for s in range(30)]
+    for placed in spaced:
+        assert not _close_body_pairs(prod, skel, placed, subject.MARKER_GAP - 1e-6, skip=bar)
+    monkeypatch.setattr(subject, "MARKER_GAP", 0.0)
+    free = [subject.lab_placement(prod, skel, base, np.random.default_rng(s)) for s in range(30)]
+    crowded = [bool(_close_body_pairs(prod, skel, f, 0.04, skip=bar)) for f in free]
+    assert sum(crowded) >= 5 and any(_close_body_pairs(prod, skel, f, 0.02, skip=bar) for f in free)
+    for placed, f, was_crowded in zip(spaced, free, crowded):
+        if not was_crowded:
+            np.testing.assert_array_equal(placed, f)
+
+
 def test_layout_summary_counts_markers_by_part():
     from romo_blender.body.layouts import layout_summary
     count, text = layout_summary("production")
