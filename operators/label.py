@@ -86,7 +86,7 @@ class LabelJob(JobOperator):
         if self._take["romo_placement"]:
             self.report({"INFO"}, f"{self._take.name}: {self._take['romo_placement']}")
         for swap in result.take_swaps:
-            check = "Absent Check" if swap.kind == "absent" else "Take Check"
+            check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(swap.kind, "Take Check")
             self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "
                                      f"turn off {check} to keep the labels)")
         return message

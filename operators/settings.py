@@ -126,6 +126,11 @@ class StepSettings:
         description="After labelling, give a label no point carries in the whole take (a reduced marker "
                     "set) the points of a neighbouring label that fit its place better (a knee marker "
                     "taken for the missing shank marker); the report names every move (Ctrl+Z undoes it)")
+    empty_fill: BoolProperty(
+        name="Fill Empty Labels", default=_DEFAULTS.empty_fill,
+        description="After labelling, give a body label no point carries the unlabelled trajectory that keeps "
+                    "its distances to the label's segment partners and that the networks back (another lab's "
+                    "hand marker left unlabelled among the fingers); the report names every fill (Ctrl+Z undoes it)")
     take_check_threshold: FloatProperty(
         name="Swap Above", default=_DEFAULTS.take_check_threshold, min=0.05, max=1.0, subtype="FACTOR",
         description="Take check: how clearly (0-1) the take's marker distances must contradict the "
@@ -161,7 +166,7 @@ class StepSettings:
 # Names copied from the preferences into a scene by "Reset to Defaults".
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold",
-                     "absent_check")
+                     "absent_check", "empty_fill")
 SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 

@@ -104,6 +104,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         sub.prop(settings, "rigid_accept")
         col = self.layout.column(align=True)
         col.prop(settings, "absent_check")
+        col.prop(settings, "empty_fill")
         col.prop(settings, "take_check")
         sub = col.column(align=True)
         sub.active = settings.take_check
@@ -140,6 +141,8 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
             for swap in swaps:
                 if swap.get("kind") == "absent":  # b's points given to a, which no point carried
                     box.label(text=f"{swap['b']} -> {swap['a']}  (absent label, fit {swap['agreement']:+.2f})")
+                elif swap.get("kind") == "filled":  # unlabelled points given to a, which none carried
+                    box.label(text=f"unlabelled -> {swap['a']}  ({swap.get('frames', 0)} frames filled)")
                 else:
                     box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
         take = active_take(context)

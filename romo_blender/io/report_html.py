@@ -72,6 +72,15 @@ def shown(value, unit="", missing="not solved") -> str:
     return f"{value:g}{unit}" if isinstance(value, float) else f"{value}{unit}"
 
 
+def _swap_line(s: dict) -> str:
+    """One take-level check's change (a TakeSwap as a dict), in words."""
+    if s.get("kind") == "filled":
+        return f"{s['a']}: {s.get('frames', 0)} unlabelled samples given the label no point carried ({s['votes']} partners)"
+    if s.get("kind") == "absent":
+        return f"{s['b']}'s points given to {s['a']}, which no point carried (fit gained {s['agreement']:.2f})"
+    return f"{s['a']} and {s['b']} swapped (agreement {s['agreement']:.2f}, {s['votes']} votes)"
+
+
 def summary_section(q: TakeQuality, summary: dict) -> str:
     seconds = q.n_frames / q.frame_rate if q.frame_rate > 0 else 0.0
     items = [
@@ -89,9 +98,8 @@ def summary_section(q: TakeQuality, summary: dict) -> str:
     lists = ""
     swaps = summary.get("take_swaps") or []
     if swaps:
-        lists += "<h3>Take swaps (labels exchanged for the whole take, already swapped back)</h3><ul>" + "".join(
-            f"<li>{escape(s['a'])} and {escape(s['b'])} (agreement {s['agreement']:.2f}, {s['votes']} votes)</li>"
-            for s in swaps) + "</ul>"
+        lists += "<h3>Take-level checks (labels swapped back, moved or filled; already applied)</h3><ul>" + "".join(
+            f"<li>{escape(_swap_line(s))}</li>" for s in swaps) + "</ul>"
     warnings = summary.get("warnings") or []
     if warnings:
         lists += "<h3>Warnings</h3><ul>" + "".join(f"<li>{escape(w)}</li>" for w in warnings) + "</ul>"

@@ -639,6 +639,9 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     if layout is not None and params.absent_check:
         lab, moves = absent_checked(positions, lab, layout, fixes)
         swaps += moves
+    if layout is not None and params.empty_fill:
+        lab, fills = empty_filled(positions, lab, ids, result.scores, capture.frame_rate, layout, fixes)
+        swaps += fills
     if layout is not None and params.take_check:
         lab, more = take_checked(positions, lab, layout, params.take_check_threshold, fixes)
         swaps += more
@@ -677,6 +680,18 @@ def absent_checked(positions, labels, layout, fixes=None):
     perm, moves = find_absent_moves(positions, labels, template_for(layout, generated=False),
                                     lambda: ranges_for(layout), locked=locked)
     return (apply_permutation(labels, perm) if moves else labels), moves
+
+
+def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None):
+    """(labels, fills) after giving empty body labels the unlabelled tracklets that keep their
+    distances (tracking.empty_labels); labels the artist fixed, and samples made null, stay."""
+    from ..tracking.absent_labels import ranges_for
+    from ..tracking.empty_labels import find_empty_fills
+    from ..tracking.tracklets import fixes_array
+    locked = _locked_labels(fixes, labels, layout.n_markers)
+    keep_null = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) == -1
+    return find_empty_fills(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout.names,
+                            locked, keep_null)
 
 
 def _confidence(scores, labels, vis):

@@ -91,10 +91,15 @@ class TakeSwap:
     agreement: float  # of the take with the template before the swap, -1..1
     votes: int
     # "swap"; "absent": b's points given to a, which no point carried (absent_labels.py),
-    # agreement then the fit gained
+    # agreement then the fit gained; "filled": unlabelled points given to a, which no point
+    # carried while they moved (empty_labels.py), b empty, agreement minus the worst misfit (m)
     kind: str = "swap"
+    frames: int = 0  # "filled": the samples labelled
 
     def message(self) -> str:
+        if self.kind == "filled":
+            return (f"no point carried {self.a} in {self.frames} frames where an unlabelled trajectory keeps its "
+                    f"distance to {self.a}'s segment partners: labelled {self.a} there")
         if self.kind == "absent":
             return f"{self.b}'s points fit {self.a}, which no point carried: relabelled {self.a}"
         return f"{self.a} and {self.b} look swapped for the whole take: swapped"

@@ -90,6 +90,9 @@ class TrackletParams:
     absent_check: before that, a label no point carries for the whole take takes the
         points of a neighbouring label that fit its place on the body clearly better
         (``absent_labels``; a reduced set's knee marker labelled as its absent shank marker).
+    empty_fill: then an unlabelled tracklet that keeps an empty body label's distances to
+        its segment partners takes that label where no point carries it (``empty_labels``;
+        another lab's hand marker left null among the finger markers).
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -113,6 +116,7 @@ class TrackletParams:
     # On by default: it acts only where a label is empty for the whole take (a reduced set),
     # never on a full-set take.
     absent_check: bool = True
+    empty_fill: bool = True
 
     def check(self):
         if self.th_pos <= 0:
@@ -171,6 +175,9 @@ def add_tracklet_arguments(parser) -> None:
     parser.add_argument("--absent-check", action=argparse.BooleanOptionalAction, default=None,
                         help="give a label no point carries for the whole take to the neighbouring "
                              "label's points that fit it better (default: the layout's, else on)")
+    parser.add_argument("--empty-fill", action=argparse.BooleanOptionalAction, default=None,
+                        help="give an unlabelled trajectory that keeps an empty body label's distances "
+                             "to its segment partners that label (default: the layout's, else on)")
 
 
 def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> TrackletParams:
@@ -178,7 +185,7 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    for flag in ("motion", "rigid", "take_check", "absent_check"):
+    for flag in ("motion", "rigid", "take_check", "absent_check", "empty_fill"):
         if getattr(args, flag) is not None:
             given[flag] = bool(getattr(args, flag))
     params = replace(base, **given)

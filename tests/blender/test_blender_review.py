@@ -134,7 +134,9 @@ def test_next_problem_shows_the_take_checks_swaps_first(labelled_take):
     coll, _, _ = labelled_take
     coll["romo_take_swaps"] = json.dumps([{"a": "LTHI", "b": "LKNE", "agreement": -0.9, "votes": 30},
                                           {"a": "RKNE", "b": "RTHI", "agreement": 0.08, "votes": 1,
-                                           "kind": "absent"}])  # the absent-label check's move
+                                           "kind": "absent"},  # the absent-label check's move
+                                          {"a": "RIHAND", "b": "", "agreement": -0.004, "votes": 1,
+                                           "kind": "filled", "frames": 240}])  # an empty label filled
     coll["romo_take_swaps_shown"] = 0
     settings = bpy.context.scene.romo
     settings.label_index = 0
@@ -144,6 +146,9 @@ def test_next_problem_shows_the_take_checks_swaps_first(labelled_take):
     assert bpy.ops.romo.next_problem() == {"FINISHED"}
     assert settings.label_items[settings.label_index].name == "RKNE"
     assert coll["romo_take_swaps_shown"] == 2
+    assert bpy.ops.romo.next_problem() == {"FINISHED"}
+    assert settings.label_items[settings.label_index].name == "RIHAND"
+    assert coll["romo_take_swaps_shown"] == 3
     # shown once: the next press is the chosen label's own next problem, as before
     assert bpy.ops.romo.next_problem() in ({"FINISHED"}, {"CANCELLED"})
-    assert coll["romo_take_swaps_shown"] == 2
+    assert coll["romo_take_swaps_shown"] == 3

@@ -1,0 +1,105 @@
+"""Empty labels filled: an unlabelled trajectory that keeps an empty body label's distances to its
+segment partners, and that the networks back, takes the label; without that backing, where the
+label is carried, fixed by the artist, or the samples were made null, nothing changes."""
+
+import numpy as np
+import pytest
+
+from romo_blender.body.layouts import load_layout
+from romo_blender.synth.takes import generate_take
+from romo_blender.tracking import empty_labels
+from romo_blender.tracking.absent_labels import ranges_for
+from romo_blender.tracking.empty_labels import find_empty_fills
+
+
+@pytest.fixture(scope="module")
+def take():
+    layout = load_layout("production")
+    t = generate_take(layout, n_frames=240, seed=2006, noise="production")
+    truth = t.truth["point_marker"].astype(np.int64)
+    labels = np.where(truth >= 0, truth, -1)
+    # one tracklet per marker, one per ghost column (as a clean clustering would give)
+    cols = np.broadcast_to(np.arange(truth.shape[1]), truth.shape)
+    ids = np.where(truth >= 0, truth, 1000 + cols)
+    ids = np.where(np.isfinite(t.capture.positions).all(2), ids, -1)
+    return layout, t.capture, labels, ids
+
+
+def scores_for(layout, labels, backed: dict):
+    """Per-frame scores [T, P, M+1]: 0.9 for each sample's own label (null for -1), and
+    ``backed`` {point label: (other label, probability)} beside it."""
+    T, P = labels.shape
+    s = np.zeros((T, P, layout.n_markers + 1), np.float32)
+    r, c = np.nonzero(np.ones((T, P), bool))
+    s[r, c, np.where(labels >= 0, labels, layout.n_markers).ravel()] = 0.9
+    for j, (a, p) in backed.items():
+        s[labels == j, a] = p
+    return s
+
+
+def run(layout, capture, labels, ids, scores, **kw):
+    return find_empty_fills(capture.positions, labels, ids, scores, ranges_for(layout), capture.frame_rate,
+                            layout.names, **kw)
+
+
+def test_a_hand_marker_left_null_all_take_gets_its_label_back(take):
+    layout, capture, truth, ids = take
+    j = layout.index("RIHAND")
+    nulled = np.where(truth == j, -1, truth)
+    scores = scores_for(layout, truth, {j: (j, 0.2)})  # the networks back RIHAND weakly, null wins
+    out, fills = run(layout, capture, nulled, ids, scores)
+    present = truth == j
+    assert present.any(1).mean() > 0.5
+    np.testing.assert_array_equal(out, truth)  # every RIHAND sample back, nothing else touched
+    assert [(f.a, f.kind, f.frames) for f in fills] == [("RIHAND", "filled", int(present.sum()))]
+    assert "RIHAND" in fills[0].message() and f"{fills[0].frames} frames" in fills[0].message()
+
+
+def test_without_the_networks_backing_or_where_carried_nothing_moves(take):
+    layout, capture, truth, ids = take
+    j = layout.index("RIHAND")
+    nulled = np.where(truth == j, -1, truth)
+    weak = scores_for(layout, truth, {j: (j, empty_labels.MIN_SUPPORT / 2)})
+    out, fills = run(layout, capture, nulled, ids, weak)
+    assert fills == [] and np.array_equal(out, nulled)
+    # the label carried by another point in most frames: not empty, not filled
+    k = layout.index("RTHM3")
+    stolen = np.where(truth == k, j, nulled)
+    out, fills = run(layout, capture, stolen, ids, scores_for(layout, truth, {j: (j, 0.3)}))
+    assert fills == [] and np.array_equal(out, stolen)
+    # a full take: nothing to do
+    out, fills = run(layout, capture, truth, ids, scores_for(layout, truth, {}))
+    assert fills == [] and out is truth
+
+
+def test_what_the_artist_fixed_stays(take):
+    layout, capture, truth, ids = take
+    j = layout.index("RIHAND")
+    nulled = np.where(truth == j, -1, truth)
+    scores = scores_for(layout, truth, {j: (j, 0.3)})
+    locked = np.zeros(layout.n_markers, bool)
+    locked[j] = True
+    assert run(layout, capture, nulled, ids, scores, locked=locked)[1] == []
+    out, fills = run(layout, capture, nulled, ids, scores, keep_null=truth == j)
+    assert fills == [] and np.array_equal(out, nulled)
+
+
+def test_a_point_beside_a_wrong_partner_label_is_not_filled(take):
+    # a ghost riding 7 cm from the right hand marker keeps RIHAND's distance to ROHAND,
+    # but no network calls it RIHAND: it stays a ghost
+    layout, capture, truth, ids = take
+    j, o = layout.index("RIHAND"), layout.index("ROHAND")
+    pos = np.asarray(capture.positions).copy()
+    oh = np.nanmean(np.where((truth == o)[..., None], pos, np.nan), axis=1)  # [T, 3] ROHAND per frame
+    ghost = oh + np.array([0.07, 0.0, 0.0], np.float32)
+    pos = np.concatenate([np.where((truth == j)[..., None], np.nan, pos), ghost[:, None]], 1)
+    labels = np.concatenate([np.where(truth == j, -1, truth), np.full((len(pos), 1), -1)], 1)
+    ids2 = np.concatenate([np.where(truth == j, -1, ids), np.full((len(pos), 1), 5000)], 1)
+    ids2[~np.isfinite(pos).all(2)] = -1
+    scores = scores_for(layout, labels, {})
+    out, fills = find_empty_fills(pos, labels, ids2, scores, ranges_for(layout), capture.frame_rate, layout.names)
+    assert fills == [] and np.array_equal(out, labels)
+    # the same ghost backed by the networks would be taken: the backing is what decides
+    scores[:, -1, j] = 0.3
+    out, fills = find_empty_fills(pos, labels, ids2, scores, ranges_for(layout), capture.frame_rate, layout.names)
+    assert [f.a for f in fills] == ["RIHAND"] and (out[:, -1] == j).mean() > 0.5
