@@ -48,12 +48,27 @@ class PairRanges:
     """The layout's same-segment marker pairs and the distances its generated subjects show."""
 
     def __init__(self, layout):
+        self._layout = layout
         joints = np.asarray(layout.joints)
-        D = subject_distances(layout).astype(np.float64)
-        self.lo, self.hi = np.percentile(D, RANGE_PCT, axis=0)
         body = np.array([p == "body" for p in layout.parts])
         same = joints[:, None] == joints[None]
         self.rigid = same & body[:, None] & body[None] & ~np.eye(len(joints), dtype=bool)
+        self._range = None
+
+    def _ranges(self):
+        # the generated subjects (0.3-0.5 s) only for a take that asks: most never do
+        if self._range is None:
+            D = subject_distances(self._layout).astype(np.float64)
+            self._range = np.percentile(D, RANGE_PCT, axis=0)
+        return self._range
+
+    @property
+    def lo(self) -> np.ndarray:
+        return self._ranges()[0]
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self._ranges()[1]
 
     def misfit(self, d: np.ndarray, as_label: int) -> tuple:
         """(mean metres outside the ranges of ``as_label``'s segment partners, partners):
