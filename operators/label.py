@@ -18,6 +18,7 @@ from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.networks import FINGERLESS_NOTE, label_capture
 from ..romo_blender.labelling.placement_variants import variant_note
 from ..romo_blender.pipeline import final_labels
+from ..romo_blender.tracking.take_check import check_messages
 from .jobs import JobOperator, threaded
 from .label_state import LabelState
 from .subject import scene_subject
@@ -85,9 +86,9 @@ class LabelJob(JobOperator):
         self._take["romo_placement"] = variant_note(result.placement)
         if self._take["romo_placement"]:
             self.report({"INFO"}, f"{self._take.name}: {self._take['romo_placement']}")
-        for swap in result.take_swaps:
-            check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(swap.kind, "Take Check")
-            self.report({"WARNING"}, f"{self._take.name}: {swap.message()} (Ctrl+Z undoes; "
+        for kind, text in check_messages(result.take_swaps):
+            check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(kind, "Take Check")
+            self.report({"WARNING"}, f"{self._take.name}: {text} (Ctrl+Z undoes; "
                                      f"turn off {check} to keep the labels)")
         return message
 

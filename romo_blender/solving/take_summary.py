@@ -45,7 +45,8 @@ def take_warnings(source: str, capture, take_swaps, layout=None, hands: bool = T
     than its header declares, and, with ``layout``, a file whose own labels are another
     shipped layout's."""
     from ..labelling.networks import FINGERLESS_NOTE
-    lines = [f"{source}: {s.message()}" for s in take_swaps]
+    from ..tracking.take_check import check_messages
+    lines = [f"{source}: {text}" for _, text in check_messages(take_swaps)]
     if not hands:
         lines.append(f"{source}: {FINGERLESS_NOTE}")
     if placement_note:

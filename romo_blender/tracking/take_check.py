@@ -105,6 +105,21 @@ class TakeSwap:
         return f"{self.a} and {self.b} look swapped for the whole take: swapped"
 
 
+def check_messages(swaps) -> List[tuple]:
+    """(kind, message) per swap or move the take-level checks made, the fills as one line: a
+    sparse take (a file of another marker set) may fill dozens of labels a few frames each."""
+    fills = [s for s in swaps if s.kind == "filled"]
+    out = [(s.kind, s.message()) for s in swaps if s.kind != "filled"]
+    if len(fills) == 1:
+        out.append(("filled", fills[0].message()))
+    elif fills:
+        each = ", ".join(f"{s.a} {s.frames}" for s in fills)
+        out.append(("filled", f"no point carried {len(fills)} labels in some frames where unlabelled trajectories "
+                              f"keep their distances to the labels' segment partners: labelled there "
+                              f"(label and frames: {each})"))
+    return out
+
+
 @dataclass
 class TakeTemplate:
     names: List[str]

@@ -103,3 +103,13 @@ def test_a_point_beside_a_wrong_partner_label_is_not_filled(take):
     scores[:, -1, j] = 0.3
     out, fills = find_empty_fills(pos, labels, ids2, scores, ranges_for(layout), capture.frame_rate, layout.names)
     assert [f.a for f in fills] == ["RIHAND"] and (out[:, -1] == j).mean() > 0.5
+
+
+def test_many_fills_make_one_report_line():
+    from romo_blender.tracking.take_check import TakeSwap, check_messages
+    fills = [TakeSwap(n, "", -0.001, 1, "filled", f) for n, f in (("C7", 63), ("CLAV", 170), ("LKNE", 11))]
+    swap = TakeSwap("LTHI", "LKNE", -0.9, 30)
+    lines = check_messages([swap] + fills)
+    assert [k for k, _ in lines] == ["swap", "filled"]
+    assert "3 labels" in lines[1][1] and "C7 63, CLAV 170, LKNE 11" in lines[1][1]
+    assert check_messages(fills[:1]) == [("filled", fills[0].message())]
