@@ -38,3 +38,26 @@ def test_a_marker_the_networks_leave_null_all_take_is_filled_by_default(label_mo
     assert (off.labels[moved] == -1).all()
     assert np.isin(on.labels[moved], [layout.index(a) for a in fills]).all()
     assert (truth[moved] == on.labels[moved]).mean() > 0.95
+
+
+def test_the_artists_fixes_bound_the_fill(label_models):
+    layout = load_layout("production")
+    take = generate_take(layout, n_frames=240, seed=2006, noise="production")
+    truth = take.truth["point_marker"]
+    result = label_capture(take.capture, layout, per_frame=True)
+    j = layout.index("RIHAND")
+    scores = result.scores.astype(np.float32)
+    scores[..., j] = 0
+    mine = truth == j
+    scores[mine] = 0
+    scores[mine, j], scores[mine, -1] = 0.2, 0.8
+    result = replace(result, scores=scores.astype(result.scores.dtype))
+    params = tracklet_defaults(layout)
+    t, p = (int(x[0]) for x in np.nonzero(mine))
+    # a RIHAND sample the artist made null stays null; the rest of its trajectory is filled
+    on = through_tracklets(take.capture, result, params, fixes={(t, p): -1}, layout=layout)
+    assert on.labels[t, p] == -1 and (on.labels == j).sum() >= 0.9 * mine.sum() - 1
+    # a label the artist gave somewhere is theirs: never filled
+    t2, p2 = (int(x[-1]) for x in np.nonzero(mine))
+    on = through_tracklets(take.capture, result, params, fixes={(t2, p2): j}, layout=layout)
+    assert not [s for s in on.take_swaps if s.kind == "filled" and s.a == "RIHAND"]
