@@ -116,6 +116,8 @@ class TrackletParams:
     # On by default: it acts only where a label is empty for the whole take (a reduced set),
     # never on a full-set take.
     absent_check: bool = True
+    # On by default by a rule fixed before its results (README, "Empty labels filled"): validation
+    # production body F1 +0.15, studio-placed, grab and reduced-set takes and the real ones not lower.
     empty_fill: bool = True
 
     def check(self):
