@@ -62,6 +62,14 @@ def add_arguments(p):
                         "(validation stays synthetic)")
     t.add_argument("--real-share", type=float, default=0.3, metavar="SHARE",
                    help="share of the batches made of --real frames (default 0.3)")
+    t.add_argument("--real-alias", metavar="FILE",
+                   help="TOML [aliases] table mapping the --real files' label names to the layout's "
+                        "(as eval label --alias)")
+    t.add_argument("--real-up-axis", choices=("auto", "Z", "Y"), default="auto",
+                   help="the --real files' up axis (as eval label --up-axis)")
+    t.add_argument("--real-swapped", action="append", default=[], metavar="A,B",
+                   help="the --real files name markers A and B the other way round from anatomy: train on "
+                        "them exchanged (repeatable; as eval label --file-swapped)")
     t.set_defaults(_train=run_label)
     s = sub.add_parser("layout", help="a new layout's whole model set (labelling stages + solver) in one budget")
     s.add_argument("--layout", required=True, help="layout name or .toml")
@@ -148,6 +156,20 @@ def run_reexport(args) -> int:
     return 0
 
 
+def _real_naming(args, layout) -> dict:
+    """read_takes' naming options from --real-alias / --real-up-axis / --real-swapped."""
+    from ..body.label_match import read_alias_file
+    from ..dev.evaluation.label import parse_pairs
+    naming = {"up_axis": args.real_up_axis}
+    if args.real_alias:
+        naming["aliases"] = read_alias_file(args.real_alias, layout)
+    if args.real_swapped:
+        if "all" in args.real_swapped:
+            raise RomoError("--real-swapped takes marker pairs A,B, not 'all'")
+        naming["swapped"] = parse_pairs(args.real_swapped, layout, "--real-swapped")
+    return naming
+
+
 def run_label(args) -> int:
     from ..training import import_torch
     import_torch(args.threads)
@@ -171,6 +193,7 @@ def run_label(args) -> int:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
     from ..io.c3d_io import c3d_paths
     real = c3d_paths(args.real) if args.real else []
+    naming = _real_naming(args, layout) if real else None
     from ..training.layout_set import source_recipe
     align = args.align or source_recipe(args.init_from)[0]
     for s in wanted:
@@ -179,5 +202,6 @@ def run_label(args) -> int:
                     eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
                     init_from=args.init_from, absent=absent, real_takes=real, real_share=args.real_share if real else 0.0,
+                    real_naming=naming,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

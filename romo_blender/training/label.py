@@ -283,7 +283,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
-                real_takes=(), real_share=0.0, absent=(0.0, 0)):
+                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
@@ -324,7 +324,9 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     rng = np.random.default_rng([seed, state["step"]])
     # the default shared pool has no acrobatics; a run that wants them draws from its own
     pool = MotionPool(np.random.default_rng([seed, 1, state["step"]]), weights=weights) if weights else None
-    real = real_frames.read_takes(real_takes, layout) if real_takes and real_share > 0 else None
+    # real_naming: read_takes' up_axis / aliases / swapped for takes of another lab's naming
+    naming = real_naming or {}
+    real = real_frames.read_takes(real_takes, layout, **naming) if real_takes and real_share > 0 else None
     if real is not None:
         log(f"real frames: {real.n_frames} from {len(real_takes)} takes, {100 * real_share:g} % of the batches")
     budget = minutes * 60.0
@@ -407,6 +409,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "started_from": state.get("started_from"),
                      "real_takes": [os.path.basename(p) for p in real_takes] if real is not None else [],
                      "real_share": real_share if real is not None else 0.0,
+                     "real_naming": {k: (v if k != "swapped" else [list(x) for x in v]) for k, v in naming.items()}
+                     if real is not None and naming else None,
                      "absent_markers": {"share": absent[0], "most": absent[1]} if absent[0] > 0 else None},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},

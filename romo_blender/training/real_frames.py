@@ -31,9 +31,21 @@ class RealFrames:
         return self.markers.shape[0]
 
 
-def read_takes(paths, layout, step: int = 2, up_axis: str = "auto") -> RealFrames:
-    """Every ``step``-th frame of the labelled takes ``paths`` (layout's names; others are
-    ghosts), with the root rotation of a solve on their own labels."""
+def file_names(labels, layout, aliases=None, swapped=()) -> List[str]:
+    """A file's labels in the layout's names: through ``aliases`` (another lab's naming), then each
+    (a, b) of ``swapped`` exchanged (a file that names two markers against anatomy, as
+    ``eval label --file-swapped`` scores it); unknown labels stay as they are."""
+    from ..body.label_match import marker_name
+    names = [marker_name(n, layout, aliases) or n for n in labels]
+    for a, b in swapped:
+        names = [b if n == a else a if n == b else n for n in names]
+    return names
+
+
+def read_takes(paths, layout, step: int = 2, up_axis: str = "auto", aliases=None, swapped=()) -> RealFrames:
+    """Every ``step``-th frame of the labelled takes ``paths`` (layout's names, or ``aliases`` /
+    ``swapped`` as ``file_names``; others are ghosts), with the root rotation of a solve on their
+    own labels."""
     from ..io.c3d_io import read_c3d
     from ..io.capture import Capture
     from ..solving.params import SolveParams
@@ -43,6 +55,7 @@ def read_takes(paths, layout, step: int = 2, up_axis: str = "auto") -> RealFrame
     markers, extras, roots, names = [], [], [], []
     for path in paths:
         cap = read_c3d(path, up_axis=up_axis)
+        cap.labels = file_names(cap.labels, layout, aliases, swapped)
         try:
             X, _ = capture_markers(cap, layout)  # layout order, NaN where missing
         except RomoError as exc:
