@@ -164,9 +164,7 @@ def _real_naming(args, layout) -> dict:
     if args.real_alias:
         naming["aliases"] = read_alias_file(args.real_alias, layout)
     if args.real_swapped:
-        if "all" in args.real_swapped:
-            raise RomoError("--real-swapped takes marker pairs A,B, not 'all'")
-        naming["swapped"] = parse_pairs(args.real_swapped, layout, "--real-swapped")
+        naming["swapped"] = parse_pairs(args.real_swapped, layout, "--real-swapped", standard=False)
     return naming
 
 

@@ -409,8 +409,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "started_from": state.get("started_from"),
                      "real_takes": [os.path.basename(p) for p in real_takes] if real is not None else [],
                      "real_share": real_share if real is not None else 0.0,
-                     "real_naming": {k: (v if k != "swapped" else [list(x) for x in v]) for k, v in naming.items()}
-                     if real is not None and naming else None,
+                     "real_naming": naming if real is not None and naming else None,
                      "absent_markers": {"share": absent[0], "most": absent[1]} if absent[0] > 0 else None},
         "metrics": {"validation": {k: v for k, v in metrics.items() if k != "score"},
                     "validation_frames": val_frames, "note": "per-frame, ground-truth inputs from earlier stages"},

@@ -10,20 +10,26 @@ from romo_blender.labelling.networks import label_capture, through_tracklets, tr
 from romo_blender.synth.takes import generate_take
 
 
-def test_a_marker_the_networks_leave_null_all_take_is_filled_by_default(label_models):
+def rihand_held_null():
+    """(layout, take, truth, RIHAND's index, a per-frame result): production seed 2006 with the other
+    lab's failure made certain - RIHAND's points held null by the networks (its label backed at
+    0.2 beside a 0.8 null) and no other point given that label."""
     layout = load_layout("production")
     take = generate_take(layout, n_frames=240, seed=2006, noise="production")
     truth = take.truth["point_marker"]
     result = label_capture(take.capture, layout, per_frame=True)
-    # the other lab's failure, made certain: RIHAND's points held null by the networks (its
-    # label backed at 0.2 beside a 0.8 null) and no other point given that label
     j = layout.index("RIHAND")
     scores = result.scores.astype(np.float32)
     scores[..., j] = 0
     mine = truth == j
     scores[mine] = 0
     scores[mine, j], scores[mine, -1] = 0.2, 0.8
-    result = replace(result, scores=scores.astype(result.scores.dtype))
+    return layout, take, truth, j, replace(result, scores=scores.astype(result.scores.dtype))
+
+
+def test_a_marker_the_networks_leave_null_all_take_is_filled_by_default(label_models):
+    layout, take, truth, j, result = rihand_held_null()
+    mine = truth == j
     params = tracklet_defaults(layout)
     off = through_tracklets(take.capture, result, replace(params, empty_fill=False), layout=layout)
     assert not (off.labels == j).any() and not [s for s in off.take_swaps if s.kind == "filled"]
@@ -41,17 +47,8 @@ def test_a_marker_the_networks_leave_null_all_take_is_filled_by_default(label_mo
 
 
 def test_the_artists_fixes_bound_the_fill(label_models):
-    layout = load_layout("production")
-    take = generate_take(layout, n_frames=240, seed=2006, noise="production")
-    truth = take.truth["point_marker"]
-    result = label_capture(take.capture, layout, per_frame=True)
-    j = layout.index("RIHAND")
-    scores = result.scores.astype(np.float32)
-    scores[..., j] = 0
+    layout, take, truth, j, result = rihand_held_null()
     mine = truth == j
-    scores[mine] = 0
-    scores[mine, j], scores[mine, -1] = 0.2, 0.8
-    result = replace(result, scores=scores.astype(result.scores.dtype))
     params = tracklet_defaults(layout)
     t, p = (int(x[0]) for x in np.nonzero(mine))
     # a RIHAND sample the artist made null stays null; the rest of its trajectory is filled

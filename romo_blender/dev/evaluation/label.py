@@ -198,10 +198,7 @@ def load_cases(args):
     from ...body.label_match import read_alias_file
     aliases = read_alias_file(args.alias, layout) if getattr(args, "alias", None) else {}
     from ...io.c3d_io import c3d_paths
-    renamed = getattr(args, "file_swapped", [])
-    if "all" in renamed:
-        raise RomoError("--file-swapped takes marker pairs A,B, not 'all'")
-    renamed = parse_pairs(renamed, layout, "--file-swapped")
+    renamed = parse_pairs(getattr(args, "file_swapped", []), layout, "--file-swapped", standard=False)
     for path in c3d_paths(args.c3d):
         case, source = c3d_case(path, layout, args.shuffle_seed, aliases, getattr(args, "shared_only", False),
                                 getattr(args, "up_axis", "auto"))
@@ -369,10 +366,14 @@ def standard_pairs(layout) -> list:
     return pairs + [(n, "R" + n[1:]) for n in body if n.startswith("L") and "R" + n[1:] in names]
 
 
-def parse_pairs(items, layout, option="--inject-swap") -> list:
+def parse_pairs(items, layout, option="--inject-swap", standard: bool = True) -> list:
+    """Marker pairs from "A,B" items, checked against the layout; "all" the standard swaps
+    where ``standard`` (an injection), refused where not (a file's own naming)."""
     pairs = []
     for item in items:
         if item == "all":
+            if not standard:
+                raise RomoError(f"{option} takes marker pairs A,B, not 'all'")
             pairs += standard_pairs(layout)
             continue
         names = [n.strip() for n in item.split(",")]
