@@ -678,7 +678,7 @@ def absent_checked(positions, labels, layout, fixes=None):
     from ..tracking.take_check import apply_permutation, template_for
     locked = _locked_labels(fixes, labels, layout.n_markers)
     perm, moves = find_absent_moves(positions, labels, template_for(layout, generated=False),
-                                    lambda: ranges_for(layout), locked=locked)
+                                    ranges_for(layout), locked=locked)
     return (apply_permutation(labels, perm) if moves else labels), moves
 
 

@@ -97,7 +97,7 @@ def find_absent_moves(positions, labels, template: TakeTemplate, ranges,
     """(permutation [M]: label a's points are those labelled perm[a], moves made).
 
     positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none; ``ranges`` PairRanges
-    or a function making them; ``locked`` bool [M] labels the artist fixed, never moved. Candidates: an empty body label a and a present one
+    (its distances are drawn only when first read); ``locked`` bool [M] labels the artist fixed, never moved. Candidates: an empty body label a and a present one
     b near it in the template (``template.pairs``, counterparts included). The best move is
     made, then the candidates are scored again (b is empty now and may take another label's
     points)."""
@@ -109,8 +109,6 @@ def find_absent_moves(positions, labels, template: TakeTemplate, ranges,
     moves: List[TakeSwap] = []
     if not (template.voters & (carried < EMPTY_SHARE)).any():  # a full set: nothing to do
         return perm, moves
-    if callable(ranges):  # built only for a take that needs them (0.3 s)
-        ranges = ranges()
     median = _median_distances(np.asarray(positions, np.float32), labels, M)
     pairs = [(a, b) for a, b in template.pairs] + [(b, a) for a, b in template.pairs]
     for _ in range(MAX_MOVES):
