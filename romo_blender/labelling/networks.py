@@ -54,14 +54,17 @@ NORMALISATION = ("points in metres, Z up; centred on the per-frame median of the
 # ---------------------------------------------------------------- numpy pre-processing (shared with training)
 
 def masked_median(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Per-frame median [B, 3] of the real points (0 for an empty frame)."""
-    x = np.where(mask[..., None], points, np.nan)
-    with np.errstate(all="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            m = np.nanmedian(x, axis=1)
-    return np.nan_to_num(m).astype(np.float32)
+    """Per-frame median [B, 3] of the real points (0 for an empty frame): np.nanmedian's
+    values bit for bit (tests/labelling/test_masked_median.py), by one sort with the other
+    points after every real one; nanmedian's masked-array path was ~4x slower."""
+    if points.shape[1] == 0:
+        return np.zeros((len(points), 3), np.float32)
+    real = mask[..., None] & ~np.isnan(points)
+    s = np.sort(np.where(real, points, np.inf), axis=1)
+    count = real.sum(1)  # [B, 3]
+    lo = np.take_along_axis(s, (np.maximum(count - 1, 0) // 2)[:, None], 1)[:, 0]
+    hi = np.take_along_axis(s, np.minimum(np.maximum(count, 1) // 2, points.shape[1] - 1)[:, None], 1)[:, 0]
+    return np.where(count > 0, (lo + hi) / 2, 0).astype(np.float32)
 
 
 def centre(points, mask):

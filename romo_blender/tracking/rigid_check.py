@@ -117,7 +117,12 @@ def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndar
     S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
     a, b = np.triu_indices(N, 1)
     d = pair_distances(S, a, b)  # [frames, pairs], NaN where one is missing
-    enough = np.isfinite(d).sum(0) >= min(params.min_frames, len(S))
+    count = np.isfinite(d).sum(0)
+    # A median within max_distance has its lower middle value within it too, so the pair has
+    # more than (count - 1) // 2 values there: the others cannot be kept and skip the medians
+    # (most pairs of a body are farther apart; the same pairs and values, ~3x faster)
+    near = (d <= params.max_distance).sum(0) > (count - 1) // 2
+    enough = (count >= min(params.min_frames, len(S))) & near
     a, b, d = a[enough], b[enough], d[:, enough]
     med = _column_medians(d)
     spread = _column_medians(np.abs(d - med))

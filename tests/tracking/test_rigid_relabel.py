@@ -38,6 +38,40 @@ def test_rigid_pairs_are_the_bodies_own():
     np.testing.assert_allclose(d, want, atol=0.002)
 
 
+def _pairs_by_nanmedian(X, params):
+    """rigid_pairs without its distance prefilter: every pair's medians by np.nanmedian."""
+    from romo_blender.tracking.rigid_check import _STAT_FRAMES, pair_distances
+    T, N = X.shape[:2]
+    S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
+    a, b = np.triu_indices(N, 1)
+    d = pair_distances(S, a, b)
+    enough = np.isfinite(d).sum(0) >= min(params.min_frames, len(S))
+    a, b, d = a[enough], b[enough], d[:, enough]
+    med = np.nanmedian(d, axis=0)
+    spread = np.nanmedian(np.abs(d - med), axis=0)
+    keep = (spread <= params.max_spread) & (med <= params.max_distance)
+    return a[keep], b[keep], med[keep].astype(np.float32), spread[keep].astype(np.float32)
+
+
+def test_distance_prefilter_keeps_every_pair_and_value():
+    """The pairs whose lower half of distances lies beyond max_distance are dropped before the
+    medians: the result is the plain medians' (pairs straddling the limit, gaps, a pair with
+    exactly half its frames near)."""
+    rng = np.random.default_rng(3)
+    T, N = 300, 14
+    X = rng.normal(0, 0.1, (1, N, 3)).astype(np.float32) + rng.normal(0, 0.001, (T, N, 3)).astype(np.float32)
+    X[150:, 3] += 0.5  # label 3 moves off its partners for half the take
+    X[rng.random((T, N)) < 0.15] = np.nan
+    kept = []
+    for max_distance in (0.1, 0.2, 0.35, 1.0):
+        params = RigidParams(max_distance=max_distance, max_spread=0.3)
+        got, want = rigid_pairs(X, params), _pairs_by_nanmedian(X, params)
+        kept.append(len(want[0]))
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+    assert kept[0] < kept[-1] and kept[0] > 0  # the limit dropped some pairs, not all
+
+
 def test_swap_into_a_missing_label_and_a_null_point_are_mended():
     pos, truth = take()
     labels = truth.copy()
