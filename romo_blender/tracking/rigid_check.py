@@ -111,6 +111,14 @@ def pair_distances(X: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(d2)
 
 
+def _may_be_near(d: np.ndarray, count: np.ndarray, max_distance: float) -> np.ndarray:
+    """[pairs] bool: columns whose median can lie within ``max_distance``. Such a median's
+    lower middle value lies within it too, so more than (count - 1) // 2 of the column's
+    values do: the other pairs cannot be kept and skip the medians (most pairs of a body are
+    farther apart: the same pairs and values, the pair statistics ~3x faster)."""
+    return (d <= max_distance).sum(0) > (count - 1) // 2
+
+
 def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, distance, spread) of the rigid label pairs, a < b."""
     T, N = X.shape[:2]
@@ -118,11 +126,7 @@ def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndar
     a, b = np.triu_indices(N, 1)
     d = pair_distances(S, a, b)  # [frames, pairs], NaN where one is missing
     count = np.isfinite(d).sum(0)
-    # A median within max_distance has its lower middle value within it too, so the pair has
-    # more than (count - 1) // 2 values there: the others cannot be kept and skip the medians
-    # (most pairs of a body are farther apart; the same pairs and values, ~3x faster)
-    near = (d <= params.max_distance).sum(0) > (count - 1) // 2
-    enough = (count >= min(params.min_frames, len(S))) & near
+    enough = (count >= min(params.min_frames, len(S))) & _may_be_near(d, count, params.max_distance)
     a, b, d = a[enough], b[enough], d[:, enough]
     med = _column_medians(d)
     spread = _column_medians(np.abs(d - med))

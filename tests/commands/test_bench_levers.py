@@ -33,3 +33,24 @@ def test_versus_today_rows():
     versus_today(report, "x", 100, 1, cfg, lambda k: seen.append((k, O.current())), 7, levers={"one": LEVERS["onnx_1thread"]})
     assert set(report) == {"x_fps", "x_today_fps", "x_speedup", "x_one_fps"}
     assert {c for _, c in seen} == {cfg, O.TODAY, LEVERS["onnx_1thread"]} and all(k == 7 for k, _ in seen)
+
+
+def test_code_levers_put_back_code_of_the_same_labels():
+    """Each of the bench's code baselines (the code before a lever of issue 21) labels a
+    generated take exactly as today's code does, per frame and through tracklets: the rows
+    beside today's differ in time only."""
+    import numpy as np
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.dev.benchmarks.label_baselines import CODE_LEVERS
+    from romo_blender.labelling.networks import label_capture
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    raw = generate_take("production", n_frames=120, seed=5, noise="production").capture
+
+    def labels():
+        return [label_capture(raw, layout, per_frame=pf).labels for pf in (True, False)]
+    want = labels()
+    for name, patch in CODE_LEVERS.items():
+        with patch():
+            got = labels()
+        assert all(np.array_equal(g, w) for g, w in zip(got, want)), name

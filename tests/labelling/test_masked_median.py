@@ -2,18 +2,10 @@
 np.nanmedian's values bit for bit: frames of every count of real points (none, one, odd,
 even), ties, NaN coordinates inside the mask, float32 and float64."""
 
-import warnings
-
 import numpy as np
 
+from romo_blender.dev.benchmarks.label_baselines import nanmedian_centre as _nanmedian
 from romo_blender.labelling.networks import masked_median
-
-
-def _nanmedian(points, mask):
-    x = np.where(mask[..., None], points, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nan_to_num(np.nanmedian(x, axis=1)).astype(np.float32)
 
 
 def test_masked_median_is_nanmedians_bits():

@@ -1,8 +1,11 @@
-"""The labelling stage's code as it was before this session's levers (issue 21), for the
-bench's rows beside them: the stored probabilities converted by numpy's astype (its slow
-path for float16 subnormals) and the rigid check's pair medians by a full sort. Both give
-the same values as today's code (tests/labelling/test_half.py, tests/tracking/
-test_tracklet_stage.py); only the time differs."""
+"""The labelling stage's code as it was before the levers of issue 21, for the bench's rows
+beside them: the stored probabilities converted by numpy's astype (its slow path for
+float16 subnormals), the rigid check's pair medians by a full sort and of every pair (no
+distance prefilter), the per-frame centres by np.nanmedian. Each gives the same values as
+today's code (tests/labelling/test_half.py, test_masked_median.py, tests/tracking/
+test_tracklet_stage.py, test_rigid_relabel.py); only the time differs."""
+
+import warnings
 
 import numpy as np
 
@@ -23,6 +26,18 @@ def _sorted_medians(d):
     return np.where(count > 0, 0.5 * (lo + np.where(count > 1, hi, lo)), np.nan)
 
 
+def nanmedian_centre(points, mask):
+    """labelling.networks.masked_median as it was: np.nanmedian of the real points."""
+    x = np.where(mask[..., None], points, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nan_to_num(np.nanmedian(x, axis=1)).astype(np.float32)
+
+
+def _every_pair(d, count, max_distance):
+    return np.ones(d.shape[1], bool)
+
+
 def astype_store():
     """labelling.networks stores probabilities with numpy's astype (before labelling.half)."""
     return swapped(networks, "to_float16", _astype_float16)
@@ -33,4 +48,15 @@ def sorted_medians():
     return swapped(rigid_check, "_medians", _sorted_medians)
 
 
-CODE_LEVERS = {"astype_store": astype_store, "sorted_medians": sorted_medians}
+def nanmedian_centres():
+    """The per-frame centres by np.nanmedian (before masked_median's sort)."""
+    return swapped(networks, "masked_median", nanmedian_centre)
+
+
+def every_pair_medians():
+    """The rigid check's medians of every pair (before its distance prefilter)."""
+    return swapped(rigid_check, "_may_be_near", _every_pair)
+
+
+CODE_LEVERS = {"astype_store": astype_store, "sorted_medians": sorted_medians,
+               "nanmedian_centres": nanmedian_centres, "every_pair_medians": every_pair_medians}

@@ -14,8 +14,8 @@ alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
 ``*_speedup`` row is the default's rate over today's. Today's path and the
 ``logsumexp_graphs`` lever run the labelling networks as exported before their
 Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git); the
-``astype_store`` and ``sorted_medians`` rows put back the code before two levers of
-the labelling stage (label_baselines), each alone.
+``astype_store``, ``sorted_medians``, ``nanmedian_centres`` and ``every_pair_medians`` rows
+put back the code before a lever of the labelling stage (label_baselines), each alone.
 """
 
 import time
@@ -26,7 +26,7 @@ import numpy as np
 
 from ...onnx_sessions import TODAY, RunConfig, current, session, using
 from .graph_baseline import BEFORE, previous_graphs
-from .label_baselines import CODE_LEVERS, astype_store
+from .label_baselines import CODE_LEVERS, astype_store, nanmedian_centres
 
 # each lever alone, as its own row beside today's path (issue 21)
 LEVERS = {
@@ -146,7 +146,7 @@ def run(report: dict, args) -> None:
         levers["logsumexp_graphs"] = replace(default, model_dir=before)
     warm([today, default, *levers.values()], layout)
     versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
-                 levers=levers, today=today, code_levers={"astype_store": astype_store})
+                 levers=levers, today=today, code_levers={"astype_store": astype_store, "nanmedian_centres": nanmedian_centres})
     versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today,
                  code_levers=CODE_LEVERS)
     result = label_capture(raw, layout, per_frame=False)
