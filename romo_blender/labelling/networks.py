@@ -280,10 +280,13 @@ def label_part(net, pts, mask, sel, mirror, cols, N, scores, feats, context=None
     own = qm & np.take_along_axis(sel, at, 1)
     claimed = np.zeros(sel.shape, bool)
     if claim is not None:
-        held = scores[..., :N].max(2)  # the best label probability the point has so far
-        c_ok = qm & ~own & np.take_along_axis(claim, at, 1)
-        c_ok &= prob[..., :-1].max(2) > np.maximum(prob[..., -1], np.take_along_axis(held, at, 1))
-        r, c = np.nonzero(c_ok)
+        r, c = np.nonzero(qm & ~own & np.take_along_axis(claim, at, 1))
+        # the candidates only (a few points of the batch): their best label probability so far
+        held = scores[r, idx[r, c], :N].max(1, initial=0)
+        win = prob[r, c, :-1].max(1, initial=0) > np.maximum(prob[r, c, -1], held)
+        r, c = r[win], c[win]
+        c_ok = np.zeros(qm.shape, bool)
+        c_ok[r, c] = True
         scores[r, idx[r, c]] = 0
         claimed[r, idx[r, c]] = True
         own |= c_ok
