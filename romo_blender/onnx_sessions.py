@@ -3,7 +3,9 @@
 How a network is run is one value, ``RunConfig``: onnxruntime's intra-op threads per
 session, whether those threads spin while they wait, the rows (frames) per ``run`` call
 and how many Python threads run those calls side by side (each on its own slice of the
-batch; onnxruntime releases the GIL). A call's rows are independent, so splitting a
+batch; onnxruntime releases the GIL), and how many chunks of a take the labelling runs side
+by side (``side_by_side``: each chunk on one worker, so one chunk's numpy work runs beside
+the other's networks). A call's rows are independent, so splitting a
 batch gives the same outputs bit for bit (tests/test_onnx_sessions.py checks it on the
 shipped models). ``current()`` is the configuration in force: ``DEFAULT`` with the
 environment's ``ROMO_THREADS`` (onnxruntime threads, 0 = its own choice) applied; the
@@ -27,6 +29,7 @@ class RunConfig:
     spinning: bool = True  # onnxruntime's threads spin while they wait for work
     batch: int = 0  # rows per run call (0: the whole batch in one call)
     workers: int = 1  # Python threads running a batch's calls side by side
+    chunks: int = 1  # chunks of a take labelled side by side (side_by_side), each on one worker
     # a folder whose networks replace the shipped ones (models/, not its variants) of the same
     # file name where it has one (the bench's baseline: graphs exported before a change of the same weights)
     model_dir: Optional[str] = None
@@ -35,15 +38,22 @@ class RunConfig:
 # What the code did before issue 21: onnxruntime's own thread count (2 on the 2-core
 # machine), spinning, one call per 256-frame chunk. The bench times it beside DEFAULT.
 TODAY = RunConfig(threads=0, spinning=True, batch=0, workers=1)
-DEFAULT = RunConfig(threads=1, spinning=False, batch=64, workers=2)
+# Two labelling chunks side by side (one's numpy work beside the other's networks) made the
+# bench's per-frame labelling 1.13x faster than two workers on one chunk's calls, bit for bit
+DEFAULT = RunConfig(threads=1, spinning=False, batch=64, workers=2, chunks=2)
 
 _override: Optional[RunConfig] = None
+_THREAD = threading.local()  # a side_by_side thread's own configuration
 _SESSIONS: Dict[tuple, object] = {}
 _LOCK = threading.Lock()
 
 
 def current() -> RunConfig:
-    """The configuration in force: the one ``using`` set, else DEFAULT with ROMO_THREADS."""
+    """The configuration in force: a side_by_side thread's, else the one ``using`` set, else
+    DEFAULT with ROMO_THREADS."""
+    own = getattr(_THREAD, "config", None)
+    if own is not None:
+        return own
     if _override is not None:
         return _override
     env = os.environ.get("ROMO_THREADS")
@@ -118,3 +128,38 @@ def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None)
     else:
         parts = [call(a) for a in starts]
     return [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
+
+
+def side_by_side(fn, items):
+    """fn(item) for each of ``items``, yielded in order, ``current().chunks`` of them running
+    at a time on threads of their own, each running its networks on one worker (so one chunk's
+    numpy work overlaps the other's onnxruntime calls). At most that many run ahead of the
+    consumer: a consumer that stops (an Esc raised in its progress) leaves no thread running
+    past the chunks already started."""
+    config = current()
+    if config.chunks < 2:
+        for item in items:
+            yield fn(item)
+        return
+    inner = replace(config, workers=1, chunks=1)
+
+    def job(item):
+        _THREAD.config = inner
+        try:
+            return fn(item)
+        finally:
+            _THREAD.config = None
+
+    from collections import deque
+    with ThreadPoolExecutor(config.chunks, thread_name_prefix="romo_chunk") as pool:
+        pending = deque()
+        try:
+            for item in items:
+                pending.append(pool.submit(job, item))
+                if len(pending) >= config.chunks:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            for f in pending:
+                f.cancel()

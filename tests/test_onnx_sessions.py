@@ -89,3 +89,52 @@ def test_model_dir_replaces_only_the_files_it_holds(tmp_path):
         O.session(HAND, O.TODAY).run(None, feeds)[0].shape[-1]
     seg = L.model_paths("production", "seg")[0]
     assert all(np.array_equal(a, b) for a, b in zip(O.run(seg, feeds, swapped), O.session(seg, O.TODAY).run(None, feeds)))
+
+
+def test_side_by_side_in_order_on_one_worker_each():
+    import threading
+    seen = []
+
+    def job(k):
+        seen.append((k, O.current(), threading.current_thread().name))
+        return k * k
+
+    config = O.RunConfig(threads=1, batch=8, workers=2, chunks=2)
+    with O.using(config):
+        assert list(O.side_by_side(job, range(7))) == [k * k for k in range(7)]
+        assert O.current() == config  # the threads' own configuration stays theirs
+    assert {c for _, c, _ in seen} == {O.RunConfig(threads=1, batch=8, workers=1, chunks=1)}
+    assert all(name.startswith("romo_chunk") for _, _, name in seen)
+    with O.using(O.RunConfig(chunks=1)):  # one at a time: in the caller's thread
+        assert list(O.side_by_side(job, range(3))) == [0, 1, 4]
+    assert seen[-1][2] == threading.current_thread().name
+
+
+def test_side_by_side_stops_with_its_consumer():
+    """A consumer that raises (an Esc in its progress) leaves no chunk started past the ones
+    already running: at most ``chunks`` ahead of it."""
+    started = []
+
+    def job(k):
+        started.append(k)
+        return k
+
+    with O.using(O.RunConfig(chunks=2)):
+        with pytest.raises(KeyboardInterrupt):
+            for k in O.side_by_side(job, range(100)):
+                if k == 3:
+                    raise KeyboardInterrupt
+    assert max(started) <= 3 + 2 and len(started) < 10
+
+
+@needs_models
+def test_label_capture_same_with_chunks_side_by_side():
+    from romo_blender.synth.takes import generate_take
+    raw = generate_take("production", n_frames=300, seed=2, noise="production").capture
+    got = []
+    for config in (O.RunConfig(threads=1, batch=64, workers=2, chunks=1),
+                   O.RunConfig(threads=1, batch=64, workers=2, chunks=2)):
+        with O.using(config):
+            got.append(L.label_capture(raw, PROD, per_frame=True, chunk=64))
+    for k in ("labels", "confidence", "scores", "features", "parts", "heading"):
+        assert np.array_equal(getattr(got[0], k), getattr(got[1], k), equal_nan=True), k

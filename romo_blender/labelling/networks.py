@@ -31,7 +31,7 @@ import numpy as np
 from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
-from ..onnx_sessions import run as run_network, session as open_session
+from ..onnx_sessions import run as run_network, session as open_session, side_by_side
 from .half import to_float16
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 
@@ -595,10 +595,15 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
         feats[t, dst], labels[t, dst], parts[t, dst] = f[r, c], lab[r, c], pt[r, c]
         heading[frames] = R
 
-    for a in range(0, T, chunk):
+    def labelled(a):
         frames = np.arange(a, min(T, a + chunk))
-        if vis[frames].any():
-            store(frames, *run(frames))
+        return frames, (run(frames) if vis[frames].any() else None)
+
+    # chunks run side by side as the configuration says (each chunk's frames are the same
+    # either way, so its labels are too); they are stored here, in order
+    for frames, out in side_by_side(labelled, range(0, T, chunk)):
+        if out is not None:
+            store(frames, *out)
         if progress is not None:
             progress(frames[-1] + 1, T)
     if pipeline != SINGLE and feats is not None:
