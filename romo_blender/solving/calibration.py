@@ -49,10 +49,6 @@ from .params import MAX_FILL_GAP, SolveParams
 from .solve import MIN_BODY_MARKERS, SolverModel, calibrate_marker_offsets, marker_residuals, solve_capture
 
 MAX_FRAMES = 400  # frames of the ROM fitted: 30 s at 120 Hz is every 9th (13 Hz)
-# share of those frames placed by motion (equal steps of the markers' travel about their
-# centroid) rather than evenly in time: a ROM's short fast phases (a forearm's pronation, the
-# fingers' flexion, about a second each) decide each segment's turn about its bone
-MOTION_SHARE = 0.0
 MIN_SECONDS = 2.0
 MIN_FRAMES = 60
 MARKER_SD = 0.001  # m: a measured marker's weight (0.4 mm noise, skin, shifts)
@@ -140,7 +136,7 @@ def rom_ranges(L: np.ndarray) -> np.ndarray:
     return (np.percentile(rv, 99.5, axis=0) - np.percentile(rv, 0.5, axis=0)).max(-1)
 
 
-def _frames(measured, layout, rate, X0=None):
+def _frames(measured, layout, rate):
     T = len(measured)
     if T < MIN_SECONDS * rate:
         raise RomoError(f"the ROM take lasts {T / rate:.1f} s; a calibration needs at least {MIN_SECONDS:g} s "
@@ -150,27 +146,7 @@ def _frames(measured, layout, rate, X0=None):
     if len(ok) < MIN_FRAMES:
         raise RomoError(f"only {len(ok)} frames of the ROM show {MIN_BODY_MARKERS} or more body markers "
                         f"(a calibration needs {MIN_FRAMES}): is it labelled with layout {layout.name!r}?")
-    n = min(MAX_FRAMES, len(ok))
-    if MOTION_SHARE <= 0 or X0 is None or n == len(ok):
-        return ok[np.unique(np.linspace(0, len(ok) - 1, n).round().astype(int))]
-    return ok[_by_motion(X0[ok], measured[ok], n, MOTION_SHARE)]
-
-
-def _by_motion(X, meas, n, share):
-    """``n`` frame indices of X [T, M, 3] at equal steps of a weight that is ``share`` the
-    markers' travel about their centroid (median over the markers seen in both frames, capped
-    at 5x its median: a glitch is no phase) and the rest time."""
-    R = np.where(meas[..., None], X, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        R = R - np.nanmean(R, 1, keepdims=True)
-        step = np.nanmedian(np.linalg.norm(np.diff(R, axis=0), axis=-1), 1)
-    step = np.nan_to_num(np.r_[0.0, step])
-    step = np.minimum(step, 5 * max(float(np.median(step)), 1e-9))
-    w = (1 - share) / len(step) + share * step / max(step.sum(), 1e-12)
-    cum = np.cumsum(w)
-    at = np.searchsorted(cum, (np.arange(n) + 0.5) / n * cum[-1])
-    return np.unique(np.minimum(at, len(step) - 1))
+    return ok[np.unique(np.linspace(0, len(ok) - 1, min(MAX_FRAMES, len(ok))).round().astype(int))]
 
 
 def _placement_prior(layout, height):
@@ -223,7 +199,7 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     X0, F0 = capture_markers(capture, layout)
     measured = np.isfinite(X0).all(-1) & ~F0
     rate = capture.frame_rate
-    idx = _frames(measured, layout, rate, X0)
+    idx = _frames(measured, layout, rate)
     progress(1, 5)
     # the chosen frames solved as a take of their own (gaps filled, mislabels further than the
     # outlier distance from the solve left out, as the solve does)

@@ -210,25 +210,3 @@ def test_resolving_some_frames_on_a_subject_keeps_the_rest():
     err = lambda r: np.linalg.norm(r.joint_positions[100:110] - full.joint_positions[100:110], axis=-1).max()
     assert err(fixed) < 0.002 < err(bad)  # the stretch is solved from the mended markers
     assert fixed.measured[100:110, m].all() and fixed.metrics["resolved_frames"] == 10 + 2 * margin
-
-
-def test_calibration_frames_follow_the_motion():
-    """calibration._by_motion: with no motion share the frames are evenly spread; with one, a
-    fast phase of the take gets more of them, a glitch (one frame's jump) no more than a few,
-    and the indices stay sorted, unique and inside the take."""
-    from romo_blender.solving.calibration import _by_motion
-    T, M = 1200, 6
-    rng = np.random.default_rng(0)
-    base = rng.normal(0, 0.2, (1, M, 3))
-    speed = np.full(T, 0.0005)
-    speed[600:700] = 0.01  # a fast phase: a twentieth of the take, half its travel
-    X = base + np.cumsum(speed)[:, None, None] * np.linspace(-1, 1, M)[None, :, None]
-    X[300, 0] += 5.0  # a glitch
-    meas = np.ones((T, M), bool)
-    even = _by_motion(X, meas, 100, 0.0)
-    assert np.abs(np.diff(even) - 12).max() <= 1
-    idx = _by_motion(X, meas, 100, 0.5)
-    assert np.all(np.diff(idx) > 0) and idx[0] >= 0 and idx[-1] < T
-    fast = ((idx >= 600) & (idx < 700)).sum()
-    assert fast > 2 * ((even >= 600) & (even < 700)).sum()
-    assert ((idx >= 295) & (idx <= 305)).sum() <= 3
