@@ -133,33 +133,36 @@ def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None)
 def side_by_side(fn, items):
     """fn(item) for each of ``items``, yielded in order, ``current().chunks`` of them running
     at a time on threads of their own, each running its networks on one worker (so one chunk's
-    numpy work overlaps the other's onnxruntime calls). At most that many run ahead of the
-    consumer: a consumer that stops (an Esc raised in its progress) leaves no thread running
-    past the chunks already started."""
+    numpy work overlaps the other's onnxruntime calls). Items left over once the rest are
+    shared out evenly (the last of an odd count) run one at a time on every worker. At most
+    ``chunks`` run ahead of the consumer: a consumer that stops (an Esc raised in its progress)
+    leaves no thread running past the chunks already started."""
     config = current()
-    if config.chunks < 2:
-        for item in items:
-            yield fn(item)
-        return
-    inner = replace(config, workers=1, chunks=1)
+    items = list(items)
+    alone = len(items) % config.chunks if config.chunks > 1 else len(items)
+    shared, rest = items[:len(items) - alone], items[len(items) - alone:]
+    if shared:
+        inner = replace(config, workers=1, chunks=1)
 
-    def job(item):
-        _THREAD.config = inner
-        try:
-            return fn(item)
-        finally:
-            _THREAD.config = None
+        def job(item):
+            _THREAD.config = inner
+            try:
+                return fn(item)
+            finally:
+                _THREAD.config = None
 
-    from collections import deque
-    with ThreadPoolExecutor(config.chunks, thread_name_prefix="romo_chunk") as pool:
-        pending = deque()
-        try:
-            for item in items:
-                pending.append(pool.submit(job, item))
-                if len(pending) >= config.chunks:
+        from collections import deque
+        with ThreadPoolExecutor(config.chunks, thread_name_prefix="romo_chunk") as pool:
+            pending = deque()
+            try:
+                for item in shared:
+                    pending.append(pool.submit(job, item))
+                    if len(pending) >= config.chunks:
+                        yield pending.popleft().result()
+                while pending:
                     yield pending.popleft().result()
-            while pending:
-                yield pending.popleft().result()
-        finally:
-            for f in pending:
-                f.cancel()
+            finally:
+                for f in pending:
+                    f.cancel()
+    for item in rest:
+        yield fn(item)

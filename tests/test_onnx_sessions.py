@@ -103,8 +103,10 @@ def test_side_by_side_in_order_on_one_worker_each():
     with O.using(config):
         assert list(O.side_by_side(job, range(7))) == [k * k for k in range(7)]
         assert O.current() == config  # the threads' own configuration stays theirs
-    assert {c for _, c, _ in seen} == {O.RunConfig(threads=1, batch=8, workers=1, chunks=1)}
-    assert all(name.startswith("romo_chunk") for _, _, name in seen)
+    # six shared out on one worker each, the seventh (left over) alone on both workers
+    assert {c for k, c, _ in seen if k < 6} == {O.RunConfig(threads=1, batch=8, workers=1, chunks=1)}
+    assert all(name.startswith("romo_chunk") for k, _, name in seen if k < 6)
+    assert seen[6][1] == config and seen[6][2] == threading.current_thread().name
     with O.using(O.RunConfig(chunks=1)):  # one at a time: in the caller's thread
         assert list(O.side_by_side(job, range(3))) == [0, 1, 4]
     assert seen[-1][2] == threading.current_thread().name
