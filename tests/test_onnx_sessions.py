@@ -138,5 +138,6 @@ def test_label_capture_same_with_chunks_side_by_side():
                    O.RunConfig(threads=1, batch=64, workers=2, chunks=2)):
         with O.using(config):
             got.append(L.label_capture(raw, PROD, per_frame=True, chunk=64))
-    for k in ("labels", "confidence", "scores", "features", "parts", "heading"):
+    for k in ("labels", "confidence", "features", "parts", "heading"):
         assert np.array_equal(getattr(got[0], k), getattr(got[1], k), equal_nan=True), k
+    assert np.array_equal(got[0].scores.array(), got[1].scores.array())

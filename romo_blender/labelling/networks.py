@@ -32,8 +32,8 @@ from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
 from ..onnx_sessions import run as run_network, session as open_session, side_by_side
-from .half import to_float16
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
+from .top_scores import TopScores, probabilities
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames labelled together (the flip guard's batch); onnx_sessions splits its calls
@@ -233,7 +233,7 @@ def _run(model, pts, mask):
 class LabelResult:
     labels: np.ndarray  # int32 [T, P]: layout index, -1 null or absent
     confidence: np.ndarray  # float32 [T, P]: probability of the chosen label (null's if null), NaN absent
-    scores: np.ndarray  # float16 [T, P, N + 1]: Sinkhorn probabilities, last column null; 0 absent
+    scores: "TopScores"  # [T, P, N + 1]: Sinkhorn probabilities (each point's TOP_K labels and null); 0 absent
     features: np.ndarray  # float16 [T, P, F]: per-point network features (0 absent)
     parts: np.ndarray  # int8 [T, P]: segmentation (0 body, 1 left, 2 right), -1 absent
     heading: np.ndarray  # float32 [T, 3, 3]: the alignment rotation per frame
@@ -565,9 +565,10 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     vis = np.isfinite(pos).all(2)
     labels = np.full((T, P), -1, np.int32)
     conf = np.full((T, P), np.nan, np.float32)
-    # a take's scores and features are stored float16 (a 10-minute take's would take 3.7 GB
-    # in float32); the tracklet stage computes with them in float32, batch by batch
-    scores = np.zeros((T, P, N + 1), np.float16)
+    # a take's features are stored float16 and its scores as each point's most probable labels
+    # (TopScores: a 10-minute take's full float32 scores would take 3.7 GB); the tracklet stage
+    # computes with them in float32, batch by batch
+    scores = TopScores.empty(T, P, N)
     parts = np.full((T, P), -1, np.int8)
     heading = np.tile(np.eye(3, dtype=np.float32), (T, 1, 1))
     feats = None
@@ -591,7 +592,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
         lab = one_to_one(s, cm)
         r, c = np.nonzero(cm)
         t, dst = frames[r], order[r, c]  # every visible point of the frames: a relabel overwrites all
-        scores[t, dst] = to_float16(s[r, c])  # astype's bits, without its slow path for tiny probabilities
+        scores.put(t, dst, s[r, c])
         feats[t, dst], labels[t, dst], parts[t, dst] = f[r, c], lab[r, c], pt[r, c]
         heading[frames] = R
 
@@ -615,7 +616,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
             frames = todo[a:a + chunk]
             order, cm, s, f, pt, R = run(frames, median[frames])
             rows = np.arange(len(frames))[:, None]
-            old_fit = body_fit(scores[frames][rows, order], parts[frames][rows, order], cm)
+            old_fit = body_fit(scores.dense(frames)[rows, order], parts[frames][rows, order], cm)
             better = body_fit(s, pt, cm) > old_fit - ALIGN_FIT_MARGIN
             if better.any():
                 store(frames[better], order[better], cm[better], s[better], f[better], pt[better], R[better])
@@ -705,11 +706,18 @@ def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None)
                             locked, keep_null)
 
 
-def _confidence(scores, labels, vis):
+def _confidence(scores, labels, vis, frames: int = 4096):
+    """float32 [T, P]: each sample's probability of its label (null's where null), NaN absent;
+    ``frames`` at a time (TopScores looks each up among its kept labels)."""
     N = scores.shape[2] - 1
-    col = np.where(labels >= 0, labels, N)
-    c = np.take_along_axis(scores, col[..., None], 2)[..., 0].astype(np.float32)
-    return np.where(vis, c, np.nan).astype(np.float32)
+    T, P = labels.shape
+    out = np.full((T, P), np.nan, np.float32)
+    cols = np.arange(P)[None]
+    for a in range(0, T, frames):
+        t = np.arange(a, min(T, a + frames))[:, None]
+        c = probabilities(scores, t, cols, np.where(labels[t, cols] >= 0, labels[t, cols], N))
+        out[t, cols] = np.where(vis[t, cols], c, np.nan)
+    return out
 
 
 def label(capture, layout, **kw) -> LabelResult:

@@ -9,8 +9,11 @@ Inputs are plain arrays so any per-frame labeller plugs in:
 - frame_rate  Hz
 
 Features and confidences may be float16 to halve their memory (a 10-minute
-120 Hz take with 90 points and 90 labels holds 2.4 GB of float32 confidences);
-they are read in cache-sized blocks and computed in float32, never copied.
+120 Hz take with 90 points and 90 labels holds 2.4 GB of float32 confidences),
+and the confidences anything whose ``take(rows, axis=0)`` reads rows of the
+flattened [T * P, N+1] array (the labelling keeps each point's most probable
+labels: labelling.top_scores.TopScores, 0.17 GB for that take); they are read in
+cache-sized blocks and computed in float32, never copied.
 Values at absent slots are never read.
 
 Pipeline: ``build_tracklets`` (graph + greedy K-partite clustering, see
@@ -324,7 +327,8 @@ def label_tracklets(positions: np.ndarray, features: Optional[np.ndarray],
     params = params or TrackletParams()
     params.check()
     positions = np.asarray(positions, dtype=np.float32)
-    confidences = np.asarray(confidences)
+    # an array, or rows kept sparsely (labelling.top_scores.TopScores: read through its take)
+    confidences = confidences if hasattr(confidences, "take") else np.asarray(confidences)
     _check_inputs(positions, features, confidences)
     T, P = positions.shape[:2]
     L = confidences.shape[2]

@@ -19,9 +19,10 @@ ARGMAX_THREADS = 2  # node_argmax's blocks side by side: a 10-minute take's 1.2 
 
 def _row_blocks(conf_rows: np.ndarray, flat: np.ndarray):
     """(start, float32 rows) blocks of confidence rows for nodes in frame
-    order, which read the [T*P, N+1] array (float16 allowed) nearly sequentially."""
+    order, which read the [T*P, N+1] array (float16 allowed, or anything whose ``take``
+    gives such rows: labelling.top_scores.TopScores) nearly sequentially."""
     for s in range(0, len(flat), _ROWS):
-        yield s, np.take(conf_rows, flat[s:s + _ROWS], axis=0).astype(np.float32, copy=False)
+        yield s, conf_rows.take(flat[s:s + _ROWS], axis=0).astype(np.float32, copy=False)
 
 
 def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:

@@ -19,12 +19,12 @@ def rihand_held_null():
     truth = take.truth["point_marker"]
     result = label_capture(take.capture, layout, per_frame=True)
     j = layout.index("RIHAND")
-    scores = result.scores.astype(np.float32)
+    scores = result.scores.array()
     scores[..., j] = 0
     mine = truth == j
     scores[mine] = 0
     scores[mine, j], scores[mine, -1] = 0.2, 0.8
-    return layout, take, truth, j, replace(result, scores=scores.astype(result.scores.dtype))
+    return layout, take, truth, j, replace(result, scores=scores.astype(np.float16))
 
 
 def test_a_marker_the_networks_leave_null_all_take_is_filled_by_default(label_models):

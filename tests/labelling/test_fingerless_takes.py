@@ -67,7 +67,7 @@ def test_a_take_with_finger_markers_is_labelled_as_before():
     forced = L.label_capture(case.capture, PROD, per_frame=True, hands=True)
     assert auto.hands is True
     np.testing.assert_array_equal(auto.labels, forced.labels)
-    np.testing.assert_array_equal(auto.scores, forced.scores)
+    np.testing.assert_array_equal(auto.scores.array(), forced.scores.array())
 
 
 def test_layouts_without_hand_networks_are_never_fingerless():

@@ -207,7 +207,7 @@ def test_label_capture_deterministic_and_shapes():
     assert a.labels.shape == (T, P) and a.scores.shape == (T, P, PROD.n_markers + 1)
     assert a.features.shape[:2] == (T, P) and a.confidence.shape == (T, P)
     np.testing.assert_array_equal(a.labels, b.labels)
-    np.testing.assert_allclose(a.scores, b.scores, atol=1e-5)
+    np.testing.assert_allclose(a.scores.array(), b.scores.array(), atol=1e-5)
     for t in range(T):  # one point per label
         lab = a.labels[t][a.labels[t] >= 0]
         assert len(lab) == len(set(lab.tolist()))

@@ -106,7 +106,7 @@ def test_a_studio_placed_take_keeps_the_shipped_networks_labels():
     shipped, _ = _labelled(studio_placed(PROD), 72, "shipped")
     assert auto.placement.variant is None and set(auto.placement.fits) == {"shipped", "wide"}
     np.testing.assert_array_equal(auto.labels, shipped.labels)
-    np.testing.assert_array_equal(auto.scores, shipped.scores)
+    np.testing.assert_array_equal(auto.scores.array(), shipped.scores.array())
 
 
 def test_a_layout_without_variants_says_nothing():

@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 
-from ...labelling import networks
+from ...labelling import networks, top_scores
 from ...tracking import rigid_check
 from .swapped import swapped
 
@@ -39,8 +39,8 @@ def _every_pair(d, count, max_distance):
 
 
 def astype_store():
-    """labelling.networks stores probabilities with numpy's astype (before labelling.half)."""
-    return swapped(networks, "to_float16", _astype_float16)
+    """The stored probabilities converted by numpy's astype (before labelling.half)."""
+    return swapped(top_scores, "to_float16", _astype_float16)
 
 
 def sorted_medians():

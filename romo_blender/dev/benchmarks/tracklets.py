@@ -220,9 +220,15 @@ def clustering(take, conf, params):
     return seconds, peak, trk
 
 
+def _stored(conf: np.ndarray, store: str):
+    """The confidences as the pipeline keeps them ("top": TopScores) or as they are ("dense")."""
+    from ...labelling.top_scores import TopScores
+    return TopScores.from_dense(conf) if store == "top" else conf
+
+
 def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
                     with_labels: bool = True, feature_dim: int = 64, params=None,
-                    conf_dtype=np.float16) -> dict:
+                    conf_dtype=np.float16, conf_store: str = "top") -> dict:
     """Seconds and memory to cluster (and label) a synthetic take of
     ``frames`` x ``points`` (default: 10 minutes at 120 Hz, 90 markers plus ghosts).
 
@@ -230,7 +236,8 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     (graph + greedy K-partite); label_s: the labelling after it (splits, L-q
     scores, conflicts) on generated confidences, stored as ``conf_dtype``:
     float16 by default, since float32 confidences of a 10-minute take are 2.4 GB
-    on their own. They exist before the clustering, as in the pipeline: with
+    on their own, and kept as label_capture keeps them (``conf_store`` "top": each point's
+    most probable labels, labelling.top_scores; "dense": every label's). They exist before the clustering, as in the pipeline: with
     ``params.motion`` their argmax labels give the velocities (in tracklet_s). *_cpu_s: the
     same in process CPU time (both threads counted). stage_peak_mb: the process's peak
     resident memory during the clustering, its inputs included; stage_extra_mb: what the
@@ -247,7 +254,8 @@ def bench_tracklets(frames: int = 72000, points: int = 90, seed: int = 0,
     inputs = take.positions.nbytes + take.features.nbytes
     conf = None
     if with_labels:  # the confidences exist before clustering, as in the pipeline
-        conf = label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype)
+        conf = _stored(label_confidences(take.truth, points, 0.15, np.random.default_rng(seed), conf_dtype),
+                       conf_store)
         inputs += conf.nbytes
     c0 = time.process_time()
     seconds, peak, trk = clustering(take, conf if params.motion else None, params)
@@ -282,7 +290,7 @@ def run(report: dict, args) -> None:
         if key in out:
             report[key if key.startswith("tracklet") else f"tracklet_{key}"] = out[key]
     take = marker_take(frames, 90, seed=0, feature_dim=64, with_confidences=False, feature_dtype=np.float16)
-    conf = label_confidences(take.truth, 90, 0.15, np.random.default_rng(0), np.float16)
+    conf = _stored(label_confidences(take.truth, 90, 0.15, np.random.default_rng(0), np.float16), "top")
     params = TrackletParams()
     best = {"today": (out["tracklet_s"], out["stage_peak_mb"], out["stage_extra_mb"])}
     for r in range(max(1, int(getattr(args, "repeats", 2)))):
