@@ -54,6 +54,10 @@ def add_arguments(p):
     t.add_argument("--no-local", action="store_true",
                    help="ablation: attention layers only, no local aggregation (use with --out and --checkpoints "
                         "folders of its own)")
+    t.add_argument("--size", default=None, metavar="WIDTH,LAYERS",
+                   help="network width (feature channels, a multiple of 4) and layers of the stages trained "
+                        "(default: each stage's own, training.label.CONFIGS); a smaller network labels faster "
+                        "(use with --out and --checkpoints folders of its own)")
     t.add_argument("--absent", default="0,0", metavar="SHARE,MOST",
                    help="share of the training frames that lack 1 to MOST body markers altogether (reduced "
                         "marker sets, a marker that fell off; default 0,0 = off)")
@@ -113,6 +117,18 @@ def _shares(text, n, flag, form):
     if len(vals) != n or min(vals) < 0 or vals[-1] > 1:
         raise RomoError(f"{flag}: expected {form}, got {text!r}")
     return vals
+
+
+def _size(text: str):
+    """(width, layers) of --size WIDTH,LAYERS."""
+    try:
+        width, layers = (int(v) for v in text.split(","))
+    except ValueError:
+        raise RomoError(f"--size takes WIDTH,LAYERS (two whole numbers), got {text!r}") from None
+    if width < 8 or width % 4 or not 1 <= layers <= 12:
+        raise RomoError(f"--size: the width must be a multiple of 4 from 8 (the attention's 4 heads) and the "
+                        f"layers 1 to 12, got {text!r}")
+    return width, layers
 
 
 def _absent(text):
@@ -186,6 +202,9 @@ def run_label(args) -> int:
     yaw = _shares(args.yaw_noise, 3, "--yaw-noise", "SD,SD_WIDE,SHARE (degrees, degrees, 0-1)")
     body_ctx = _shares(args.body_context, 2, "--body-context", "M,SHARE (metres, 0-1)")
     absent = _absent(args.absent)
+    size = _size(args.size) if args.size else None
+    if size and args.init_from:
+        raise RomoError("--size trains a network of another size: it cannot start from --init-from's weights")
     opt_in_weights(args.acro, args.hard_poses)  # a bad share is refused before any stage trains
     if not 0.0 <= args.real_share <= 1.0:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
@@ -200,6 +219,6 @@ def run_label(args) -> int:
                     eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
                     init_from=args.init_from, absent=absent, real_takes=real, real_share=args.real_share if real else 0.0,
-                    real_naming=naming,
+                    real_naming=naming, size=size,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

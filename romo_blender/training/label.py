@@ -42,8 +42,11 @@ HAND_CONTEXT_M = 0.15  # body points this close to a hand's median join its clou
 BODY_CONTEXT = (0.08, 0.3)
 
 
-def build(stage, layout, local=True):
+def build(stage, layout, local=True, size=None):
+    """(network, its config) of a stage; ``size`` (width, layers) replaces the stage's own."""
     cfg = dict(CONFIGS[stage])
+    if size is not None:
+        cfg["c"], cfg["layers"] = int(size[0]), int(size[1])
     if not local:  # the ablation of Table 2: attention layers only
         cfg["local"] = False
     if stage == "align":
@@ -283,7 +286,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
-                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None):
+                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
@@ -292,7 +295,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
         body_context = None
     torch.manual_seed(seed)
-    model, cfg = build(stage, layout, local)
+    model, cfg = build(stage, layout, local, size)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=5e-5)
     os.makedirs(ckpt_dir, exist_ok=True)
     ckpt = os.path.join(ckpt_dir, f"{layout.name}_{stage}.pt")

@@ -147,8 +147,13 @@ def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     np.testing.assert_array_equal(a["target"], b["target"])
     assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
     for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3"),
-                      ("--acro", "1.5")):
+                      ("--acro", "1.5"), ("--size", "30,2"), ("--size", "32"), ("--size", "32,0")):
         assert main(["train", "label", "--stages", "body", flag, bad, "--minutes", "0"]) == 2
+    assert main(["train", "label", "--stages", "align", "--size", "32,2", "--init-from", "production",
+                 "--minutes", "0"]) == 2  # another size cannot start from the shipped weights
+    from romo_blender.training.label import build
+    net, cfg = build("align", PROD, size=(32, 2))
+    assert (cfg["c"], cfg["layers"]) == (32, 2) and len(net.backbone.blocks) == 2
     # body clouds gain hand points at their edge, to be left unlabelled (null targets)
     kw = dict(pool=MotionPool(np.random.default_rng(5), size=256))
     plain = make_batch(PROD, "body", np.random.default_rng(4), 16, "production", **kw)
