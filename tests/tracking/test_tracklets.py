@@ -346,6 +346,7 @@ def test_bench_tracklet_rows_against_the_path_before():
     assert report["tracklet_s"] > 0 and report["tracklet_before_s"] > 0 and report["tracklet_speedup"] > 0
     if report["tracklet_stage_peak_mb"] is not None:  # Linux: the stage's own peak
         assert report["tracklet_stage_peak_mb"] >= report["tracklet_stage_extra_mb"] >= 0
+    assert report["tracklet_alone_s"] > 0  # the same take's stage in a process of its own
 
 
 def test_cli_arguments_round_trip():

@@ -8,6 +8,7 @@ features that are noisy per-label embeddings and confidences whose per-frame
 argmax is wrong at a given rate.
 """
 
+import os
 import resource
 import time
 from dataclasses import dataclass
@@ -305,6 +306,24 @@ def run(report: dict, args) -> None:
     for path, name in (("today", "tracklet"), ("before", "tracklet_before")):
         report[f"{name}_s"], report[f"{name}_stage_peak_mb"], report[f"{name}_stage_extra_mb"] = best[path]
     report["tracklet_speedup"] = round(best["before"][0] / max(best["today"][0], 1e-9), 2)
+    alone = _in_own_process(frames)
+    if alone is not None:  # the stage's peak with its inputs, nothing else in the process
+        report["tracklet_alone_s"], report["tracklet_alone_stage_peak_mb"] = alone["tracklet_s"], alone["stage_peak_mb"]
+
+
+def _in_own_process(frames: int):
+    """bench_tracklets of a take of ``frames`` x 90 in a fresh Python (this module's main):
+    what the bench's process held before does not count in its peak. None if it fails."""
+    import json
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    run = subprocess.run([sys.executable, "-m", "romo_blender.dev.benchmarks.tracklets", str(frames), "90"],
+                         cwd=root, capture_output=True, text=True)
+    try:
+        return json.loads(run.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return None
 
 
 if __name__ == "__main__":
