@@ -39,7 +39,8 @@ class RunConfig:
 # machine), spinning, one call per 256-frame chunk. The bench times it beside DEFAULT.
 TODAY = RunConfig(threads=0, spinning=True, batch=0, workers=1)
 # Two labelling chunks side by side (one's numpy work beside the other's networks) made the
-# bench's per-frame labelling 1.13x faster than two workers on one chunk's calls, bit for bit
+# bench take's per-frame labelling 1.07-1.11x faster than two workers on one chunk's calls
+# (alternated in one process), bit for bit
 DEFAULT = RunConfig(threads=1, spinning=False, batch=64, workers=2, chunks=2)
 
 _override: Optional[RunConfig] = None

@@ -32,8 +32,9 @@ from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
 from ..onnx_sessions import run as run_network, session as open_session, side_by_side
+from ..tracking.votes import probabilities
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
-from .top_scores import TopScores, probabilities
+from .top_scores import TopScores
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
 CHUNK = 256  # frames labelled together (the flip guard's batch); onnx_sessions splits its calls

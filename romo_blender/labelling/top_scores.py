@@ -115,10 +115,3 @@ class _Rows:
 
     def take(self, flat, axis: int = 0) -> np.ndarray:
         return self.scores.take(flat, axis)
-
-
-def probabilities(scores, t, p, column) -> np.ndarray:
-    """float32 scores[t, p, column] of a dense array or TopScores."""
-    if isinstance(scores, TopScores):
-        return scores.at(t, p, column)
-    return np.asarray(scores[t, p, column], np.float32)

@@ -25,6 +25,7 @@ import numpy as np
 
 from .rigid_check import label_positions, taken_labels
 from .take_check import TakeSwap
+from .votes import probabilities
 
 # Fixed before any result was read (README, "Empty labels filled"); not tuned.
 MIN_SECONDS = 0.25  # shorter unlabelled tracklets are flicker, not a marker
@@ -76,8 +77,7 @@ def find_empty_fills(positions, labels, ids, scores, ranges, frame_rate: float, 
     they fit while no point carries them (a copy; the input unchanged when nothing fits).
 
     positions [T, P, 3] NaN absent; labels [T, P] (-1 null); ids [T, P] tracklet ids (-1
-    absent); scores [T, P, M+1] the per-frame network probabilities (an array, or TopScores:
-    its ``at``); ``ranges`` PairRanges;
+    absent); scores [T, P, M+1] the per-frame network probabilities (an array or TopScores); ``ranges`` PairRanges;
     ``names`` the layout's marker names; ``locked`` bool [M] labels the artist fixed (never
     filled), ``keep_null`` bool [T, P] samples the artist made null (never labelled). One
     TakeSwap (kind "filled", ``frames`` labelled) per label filled."""
@@ -106,7 +106,7 @@ def find_empty_fills(positions, labels, ids, scores, ranges, frame_rate: float, 
             fit = _fit(pos, X, rows, partners, ranges.lo[a, partners], ranges.hi[a, partners])
             if fit is None or fit[0] > MISFIT_M or fit[1] < IN_RANGE_SHARE:
                 continue
-            support = float(np.mean(scores.at(rows, cols, a) if hasattr(scores, "at") else scores[rows, cols, a]))
+            support = float(np.mean(probabilities(scores, rows, cols, a)))
             if support >= MIN_SUPPORT:
                 candidates.append((support, r, int(a), fit[0], fit[2]))
     out = labels.copy()

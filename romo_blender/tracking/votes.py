@@ -25,6 +25,14 @@ def _row_blocks(conf_rows: np.ndarray, flat: np.ndarray):
         yield s, conf_rows.take(flat[s:s + _ROWS], axis=0).astype(np.float32, copy=False)
 
 
+def probabilities(scores, t, p, column) -> np.ndarray:
+    """float32 scores[t, p, column] of a dense [T, P, N+1] array, or of anything that looks
+    its probabilities up with ``at(t, p, column)`` (labelling.top_scores.TopScores)."""
+    if hasattr(scores, "at"):
+        return scores.at(t, p, column)
+    return np.asarray(scores[t, p, column], np.float32)
+
+
 def node_argmax(conf_rows: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """Per-frame label (argmax of the confidences, N = null) of each node. float16 rows
     without a sign bit set (confidences are >= 0) order as their bit patterns do, so their

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from romo_blender.labelling.half import to_float16
-from romo_blender.labelling.top_scores import TopScores, probabilities
+from romo_blender.labelling.top_scores import TopScores
+from romo_blender.tracking.votes import probabilities
 
 
 def _rows(n, N, rng):

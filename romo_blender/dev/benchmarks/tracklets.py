@@ -8,7 +8,6 @@ features that are noisy per-label embeddings and confidences whose per-frame
 argmax is wrong at a given rate.
 """
 
-import os
 import resource
 import time
 from dataclasses import dataclass
@@ -317,9 +316,9 @@ def _in_own_process(frames: int):
     import json
     import subprocess
     import sys
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    from ...constants import REPO_ROOT
     run = subprocess.run([sys.executable, "-m", "romo_blender.dev.benchmarks.tracklets", str(frames), "90"],
-                         cwd=root, capture_output=True, text=True)
+                         cwd=REPO_ROOT, capture_output=True, text=True)
     try:
         return json.loads(run.stdout.strip().splitlines()[-1])
     except (ValueError, IndexError):
