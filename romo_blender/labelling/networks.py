@@ -34,6 +34,7 @@ from ..errors import RomoError
 from ..onnx_sessions import run as run_network, session as open_session, side_by_side
 from ..tracking.votes import probabilities
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
+from .keyed_alignment import KEY_RATE_HZ, key_stride, span_rotations
 from .top_scores import TopScores
 
 MIN_POINTS = 12  # clouds are padded to at least this (kNN needs more points than neighbours)
@@ -372,6 +373,19 @@ def single_network_frames(points, mask, layout, model_dir=None):
     return scores[:, :P], f[:, :P], parts[:, :P].astype(np.int8), R
 
 
+def _aligned(net, pts, mask):
+    """The alignment network's rotations [B, 3, 3] of centred frames."""
+    return project_so3(_run(net, pts, mask)[0])
+
+
+def align_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None) -> np.ndarray:
+    """The alignment network's rotations [B, 3, 3] of frames (points [B, P, 3] world, mask [B, P]),
+    centred as ``label_frames`` centres them."""
+    points, mask = _pad_to_min_points(points, mask)
+    pts, _ = centre(points.astype(np.float32), mask)
+    return _aligned(load_model(layout, "align", model_dir)[0], pts, mask)
+
+
 def default_headings(align_card: dict) -> int:
     """Heading candidates of the flip guard for an alignment model (its card): HEADINGS for
     a heading-frame model, 1 (no guard) for a root-frame one (see label_frames)."""
@@ -380,9 +394,12 @@ def default_headings(align_card: dict) -> int:
 
 def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Optional[str] = None,
                  headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
-                 rotations: Optional[np.ndarray] = None, hands: bool = True):
+                 rotations: Optional[np.ndarray] = None, hands: bool = True,
+                 aligned: Optional[np.ndarray] = None):
     """Label a batch of frames: points float32 [B, P, 3] (world, metres), mask bool [B, P].
     ``rotations`` [B, 3, 3] replaces the alignment network's (and the guard's) rotations.
+    ``aligned`` [B, 3, 3]: the alignment's rotations found already (``label_capture``'s key
+    frames), the guard still run on them.
     ``hands`` False labels every point with the body network (a take without finger markers,
     see ``finger_markers_present``): no segmentation, no hand networks.
 
@@ -410,7 +427,10 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if acard.get("align_target", "heading") != card.get("align_target", "heading"):
         raise RomoError(f"alignment and body models of layout {layout.name!r} use different canonical "
                         "frames (align_target in their cards); retrain or restore them together")
-    R0 = project_so3(_run(net, pts, mask)[0] if rotations is None else np.asarray(rotations, np.float32))
+    if rotations is not None:
+        R0 = project_so3(np.asarray(rotations, np.float32))
+    else:
+        R0 = _aligned(net, pts, mask) if aligned is None else np.asarray(aligned, np.float32)
     out = _body_pass(layout, st, pts, mask, R0, model_dir, hands)
     K = 1 if rotations is not None else max(1, int(default_headings(acard) if headings is None else headings))
     fit = out["fit"]
@@ -540,7 +560,8 @@ def finger_markers_present(pos: np.ndarray, layout, model_dir: Optional[str] = N
 def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[str] = None,
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
                   headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
-                  pipeline: str = "romo", hands="auto", placement: str = "auto") -> LabelResult:
+                  pipeline: str = "romo", hands="auto", placement: str = "auto",
+                  align_key_hz: float = KEY_RATE_HZ) -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -554,6 +575,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     ``placement``: "auto" (a placement variant of the layout's networks where the take's points
     fit it clearly better, ``placement_networks``), "shipped" or a variant's name;
     ``result.placement`` says which labelled the take.
+    ``align_key_hz``: the alignment network's key frames a second (``keyed_alignment``; 0 every
+    frame).
     """
     if pipeline not in PIPELINES:
         raise RomoError(f"unknown labelling pipeline {pipeline!r} (use {' or '.join(PIPELINES)})")
@@ -576,15 +599,23 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     if hands == "auto":
         hands = pipeline == SINGLE or finger_markers_present(pos, layout, model_dir)
     choice = None
+    stride = key_stride(capture.frame_rate, align_key_hz)
     if pipeline != SINGLE:
         model_dir, choice = placement_networks(pos, vis, layout, model_dir, bool(hands), placement)
+
+    def network_rotations(frames):
+        _, cm, cp = compact_frames(pos, vis, frames)
+        return align_frames(cp, cm, layout, model_dir)
 
     def run(frames, rotations=None):
         """Label ``frames`` (compacted: visible points first); the outputs in compact order."""
         order, cm, cp = compact_frames(pos, vis, frames)
         if pipeline == SINGLE:
             return (order, cm) + single_network_frames(cp, cm, layout, model_dir)
-        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations, hands)
+        aligned = None if rotations is not None or stride == 1 else \
+            span_rotations(frames, T, stride, network_rotations, vis.any(1))
+        return (order, cm) + label_frames(cp, cm, layout, model_dir, headings, retry_margin, rotations, hands,
+                                          aligned)
 
     def store(frames, order, cm, s, f, pt, R):
         nonlocal feats

@@ -54,3 +54,30 @@ def test_code_levers_put_back_code_of_the_same_labels():
         with patch():
             got = labels()
         assert all(np.array_equal(g, w) for g, w in zip(got, want)), name
+
+
+def test_option_rows_run_their_options():
+    from romo_blender.dev.benchmarks.pipeline import OPTIONS, versus_today
+    seen, report = [], {}
+    versus_today(report, "x", 10, 1, O.DEFAULT, lambda align_key_hz=0.0: seen.append(align_key_hz),
+                 options={"keyed": OPTIONS["keyed_alignment"]})
+    assert sorted(seen) == [0.0, 0.0, 40.0] and "x_keyed_fps" in report
+
+
+def test_keyed_alignment_option_aligns_fewer_frames_and_changes_little():
+    """The option the bench's keyed_alignment rows time: the heading of frames between keys
+    is slerped (so it differs from the network's own), the labels nearly all the same."""
+    import numpy as np
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.dev.benchmarks.pipeline import OPTIONS
+    from romo_blender.labelling.networks import label_capture
+    from romo_blender.synth.takes import generate_take
+    layout = load_layout("production")
+    raw = generate_take("production", n_frames=120, seed=5, noise="production").capture
+    every = label_capture(raw, layout, per_frame=True)
+    keyed = label_capture(raw, layout, per_frame=True, **OPTIONS["keyed_alignment"])
+    # the keys are the network's (but where the flip guard or the temporal check turned one)
+    same = np.abs(keyed.heading - every.heading).max((1, 2)) < 1e-5
+    assert same[::3].mean() > 0.9 and same.mean() < 0.9
+    assert not np.array_equal(keyed.heading, every.heading)
+    assert np.mean(keyed.labels == every.labels) > 0.99

@@ -15,7 +15,9 @@ alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
 ``logsumexp_graphs`` lever run the labelling networks as exported before their
 Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git); the
 ``astype_store``, ``sorted_medians``, ``nanmedian_centres`` and ``every_pair_medians`` rows
-put back the code before a lever of the labelling stage (label_baselines), each alone.
+put back the code before a lever of the labelling stage (label_baselines), each alone; the
+``keyed_alignment`` rows run the alignment on 40 key frames a second (OPTIONS: an option,
+not the default, since it moves the labels a little, README).
 """
 
 import time
@@ -28,6 +30,9 @@ from ...onnx_sessions import TODAY, RunConfig, current, session, using
 from .graph_baseline import BEFORE, previous_graphs
 from .label_baselines import CODE_LEVERS, astype_store, nanmedian_centres
 
+# options of the labelling that are not its defaults, each its own row (issue 21): the
+# alignment on 40 key frames a second (labelling.keyed_alignment; moves the labels a little)
+OPTIONS = {"keyed_alignment": {"align_key_hz": 40.0}}
 # each lever alone, as its own row beside today's path (issue 21)
 LEVERS = {
     "onnx_1thread": RunConfig(threads=1, spinning=True, batch=0, workers=1),
@@ -74,13 +79,16 @@ def _take(args):
     return generate_take("production", n_frames=frames, seed=5, noise="production")
 
 
-def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, today=TODAY, code_levers=None, **kw):
+def versus_today(report, stage, frames, repeats, config, fn, *a, levers=None, today=TODAY, code_levers=None,
+                 options=None, **kw):
     """Rows ``<stage>_fps`` (fn(*a, **kw) with the networks run as ``config``),
     ``<stage>_today_fps`` (as ``today``), ``<stage>_speedup`` and ``<stage>_<lever>_fps`` for
-    each of ``levers`` (RunConfigs) and of ``code_levers`` (name -> a context manager putting
-    back the code before that lever, run as ``config``), all timed in turn (best_times)."""
+    each of ``levers`` (RunConfigs), of ``code_levers`` (name -> a context manager putting
+    back the code before that lever, run as ``config``) and of ``options`` (name -> keyword
+    arguments of fn that are not its defaults, run as ``config``), all timed in turn (best_times)."""
     jobs = {"today": under(today, fn, *a, **kw), "default": under(config, fn, *a, **kw)}
     jobs.update({k: under(c, fn, *a, **kw) for k, c in (levers or {}).items()})
+    jobs.update({k: under(config, fn, *a, **{**kw, **o}) for k, o in (options or {}).items()})
     for k, patch in (code_levers or {}).items():
         jobs[k] = patched(patch, under(config, fn, *a, **kw))
     if code_levers:  # today's path is the code before them too
@@ -146,9 +154,10 @@ def run(report: dict, args) -> None:
         levers["logsumexp_graphs"] = replace(default, model_dir=before)
     warm([today, default, *levers.values()], layout)
     versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
-                 levers=levers, today=today, code_levers={"astype_store": astype_store, "nanmedian_centres": nanmedian_centres})
+                 levers=levers, today=today, code_levers={"astype_store": astype_store, "nanmedian_centres": nanmedian_centres},
+                 options=OPTIONS)
     versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today,
-                 code_levers=CODE_LEVERS)
+                 code_levers=CODE_LEVERS, options=OPTIONS)
     result = label_capture(raw, layout, per_frame=False)
 
     markers = assemble(raw, result.labels, layout.names, result.confidence).markers

@@ -31,7 +31,7 @@ import numpy as np
 
 from ...body.layouts import load_layout
 from ...errors import RomoError
-from ...labelling.networks import HEADINGS, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
+from ...labelling.networks import HEADINGS, KEY_RATE_HZ, PIPELINES, RETRY_MARGIN, default_headings, load_model, tracklet_defaults
 from ...tracking.tracklets import add_tracklet_arguments, tracklet_params_from_args
 
 HELP = "labelling F1/accuracy on held-out synthetic takes or a real labelled C3D"
@@ -87,6 +87,9 @@ def add_arguments(p):
                         "models, 1 for root-frame ones; 1 = alignment only)")
     p.add_argument("--retry-margin", type=float, default=RETRY_MARGIN,
                    help=f"a frame fitting this much below the batch's 90th percentile tries the other headings (default {RETRY_MARGIN}; <0 all)")
+    p.add_argument("--align-key-hz", type=float, default=KEY_RATE_HZ, metavar="HZ",
+                   help=f"the alignment network's key frames a second, slerped between where they agree "
+                        f"(default {KEY_RATE_HZ:g}; 0 = every frame)")
     p.add_argument("--placement", default="auto", metavar="NAME",
                    help="auto (a layout's placement variant labels a take whose points fit it clearly "
                         "better), shipped, or a variant's name (models/variants/NAME) for every take")
@@ -439,12 +442,12 @@ def run(args) -> dict:
                 "seconds": round(time.time() - t0, 1)}
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline,
-                                   placement=args.placement)
+                                   placement=args.placement, align_key_hz=args.align_key_hz)
     frames = sum(c.capture.n_frames for c in cases)
     headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
         default_headings(load_model(layout, "align", args.models)[1])
     common = {"layout": layout.name, "frames": frames, **source, "pipeline": args.pipeline, "headings": headings,
-              "retry_margin": args.retry_margin, "label_fps": round(frames / max(label_s, 1e-9), 1)}
+              "retry_margin": args.retry_margin, "align_key_hz": args.align_key_hz, "label_fps": round(frames / max(label_s, 1e-9), 1)}
     per_frame = score(cases, [r.labels for r in results], layout)
     if args.compare:  # the labelling table's rows from one network pass
         rows = {"per_frame": per_frame}
