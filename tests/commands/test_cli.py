@@ -1,0 +1,24 @@
+"""The command line loads only the command it runs; --help and unknown names see them all."""
+
+import subprocess
+import sys
+
+from romo_blender.cli import COMMANDS, main
+from romo_blender.constants import REPO_ROOT
+
+
+def test_a_command_loads_only_its_own_module():
+    code = ("import sys; from romo_blender.cli import build_parser; build_parser('inspect'); "
+            "print(sorted(m for m in sys.modules if m.startswith('romo_blender.commands.')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "['romo_blender.commands.inspect']"
+
+
+def test_help_and_unknown_commands_list_every_command(capsys):
+    for argv in (["--help"], ["nosuch"]):
+        try:
+            main(argv)
+        except SystemExit:
+            pass
+        text = capsys.readouterr()
+        assert all(name in text.out + text.err for name in COMMANDS)
