@@ -1,5 +1,6 @@
 """``process`` of the bundled sample take, wall clock of the whole command in a fresh
-Python (start, imports, models, labelled C3D + BVH + quality picture + report; no .blend):
+Python (start, imports of the compiled package, models, labelled C3D + BVH + quality picture +
+report; no .blend):
 ``sample_process_s`` with the networks run as onnx_sessions.current() says, and
 ``sample_process_today_s`` with today's path (onnx_sessions.TODAY and the labelling graphs
 before issue 21's re-export, graph_baseline), alternating,
@@ -29,7 +30,16 @@ def process_job(config_name: str, out: str, model_dir: str = ""):
     return job
 
 
+def compiled() -> None:
+    """The package's modules compiled to bytecode first (``__pycache__``), as every run of an
+    installed copy after its first finds them: a process started with PYTHONDONTWRITEBYTECODE
+    (this machine's environment sets it) would otherwise compile ~120 modules each time."""
+    import compileall
+    compileall.compile_dir(os.path.join(REPO_ROOT, "romo_blender"), quiet=1)
+
+
 def run(report: dict, args) -> None:
+    compiled()
     with tempfile.TemporaryDirectory(prefix="romo_bench_process_") as out:
         before = previous_graphs(out)  # today's path: the labelling graphs before issue 21's re-export
         s = best_times({"today": process_job("TODAY", os.path.join(out, "today"), before or ""),
