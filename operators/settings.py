@@ -154,6 +154,10 @@ class StepSettings:
         description="Finger joints turn only as hands do: knuckles bend and spread without turning about "
                     "the bone, the middle and end joints are hinges (for clean hand data: on noisy hands "
                     "the hinged fingers jump more often)")
+    finger_limits: BoolProperty(
+        name="Finger Limits", default=_SOLVE.finger_limits,
+        description="Keep the fingers' joints within how far fingers bend: no finger bent backwards or "
+                    "sideways where its two markers cannot tell (the thumbs are left free)")
 
     def layout_name(self) -> str:
         if self.layout == "CUSTOM":
@@ -167,7 +171,7 @@ class StepSettings:
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold",
                      "absent_check", "empty_fill")
-SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "outlier_distance")  # SolveParams fields
+SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "finger_limits", "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 
 

@@ -21,7 +21,7 @@ from dataclasses import asdict
 
 from ..errors import RomoError, stdout_to_stderr
 from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..solving.params import MAX_FILL_GAP, OUTLIER_DISTANCE, SolveParams
+from ..solving.params import FINGER_LIMITS_HELP, MAX_FILL_GAP, OUTLIER_DISTANCE, SolveParams
 from .progress import ProgressLines, TakeProgress
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
@@ -62,6 +62,7 @@ def add_arguments(p):
     p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only in their anatomical axes (default: every axis free)")
+    p.add_argument("--no-finger-limits", action="store_true", help=FINGER_LIMITS_HELP)
     p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
                    help=f"labelled markers further than this (m) from the solve are left out as mislabels "
                         f"(default {OUTLIER_DISTANCE}; 0 = off)")
@@ -253,7 +254,8 @@ def run(args) -> int:
         from ..labelling.placement_variants import variant_named
         variant_named(args.placement, layout.name)
     solve = SolveParams(max_fill_gap=args.max_fill_gap, repair_flips=not args.no_flip_repair,
-                        finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance)
+                        finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
+                        finger_limits=not args.no_finger_limits)
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "solve": solve,
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 
 from ..errors import RomoError
-from ..solving.params import OUTLIER_DISTANCE, SolveParams
+from ..solving.params import FINGER_LIMITS_HELP, OUTLIER_DISTANCE, SolveParams
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -27,6 +27,7 @@ def add_arguments(p):
     p.add_argument("--finger-hinges", action="store_true",
                    help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
                         "other finger joints hinges (default: every axis free)")
+    p.add_argument("--no-finger-limits", action="store_true", help=FINGER_LIMITS_HELP)
     p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
                    help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
                         f"left out and its frames solved again (default {OUTLIER_DISTANCE}; 0 = off)")
@@ -76,7 +77,7 @@ def run(args) -> int:
     cap.labels = [marker_name(l, layout, extra) or l for l in cap.labels]
     params = SolveParams(max_fill_gap=args.max_gap, repair_flips=not args.no_flip_repair,
                          finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
-                         fill=not args.no_fill, fk_correction=not args.no_fk_correction)
+                         finger_limits=not args.no_finger_limits, fill=not args.no_fill, fk_correction=not args.no_fk_correction)
     res = solve_capture(cap, layout, params, model_dir=args.models, subject=subject)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:

@@ -21,7 +21,7 @@ import numpy as np
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import kabsch, rotvec_to_matrix
-from ..body.skeleton import N_BODY, Skeleton, attach, forward_kinematics, project_joint
+from ..body.skeleton import N_BODY, Skeleton, attach, clamp_rotations, forward_kinematics, project_joint
 from .normal_equations import host_gradients, host_quadratics, tree_factor, tree_solve
 
 
@@ -86,7 +86,7 @@ def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None):
 
 
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
-              joint_weight=0.0, free=None, fix_root=False, dof=None, refresh=1):
+              joint_weight=0.0, free=None, fix_root=False, dof=None, refresh=1, limited=None):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
     root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
     ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
@@ -96,7 +96,10 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     the system is rebuilt every ``refresh`` iterations, the steps between are chord steps
     (this pose's gradient through the last rebuilt system; 1: every step exact). A frame a
     chord step made worse takes it back and an exact step instead: far from the minimum a
-    stale system can overshoot (acrobatic takes did, to NaN, without this).
+    stale system can overshoot (acrobatic takes did, to NaN, without this). ``limited`` [J]
+    bool: joints kept in their limit boxes (``skel.limit_lo`` / ``limit_hi``), at the start
+    and after every step: two markers on a finger cannot tell a finger bent backwards and
+    sideways from one bent as fingers bend, and from a bad start the fit found the former.
     Returns (root, L, rms marker residual)."""
     J = skel.n_joints
     parents = np.asarray(skel.parents)
@@ -136,6 +139,14 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
             x = np.concatenate([x, P[:, jsel]], 1)
         return G, P, x, (((x - X) * W[..., None]) ** 2).sum((1, 2))
 
+    boxed = [] if limited is None else [j for j in ju if limited[j]]
+
+    def keep_in_boxes(L):
+        for j in boxed:
+            L[:, j] = clamp_rotations(L[:, j], skel.limit_lo[j], skel.limit_hi[j])
+        return L
+    if boxed:
+        L = keep_in_boxes(np.array(L, dtype=np.float64))
     factor, chord, last = None, False, None
     G, P, x, cost = pose(L, root)
     for it in range(iters + 1):
@@ -157,6 +168,7 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
         L[:, ju] = L[:, ju] @ rotvec_to_matrix(step)
         for j in constrained:  # a step about free axes leaves a second-order turn about the others
             L[:, j] = project_joint(L[:, j], dof[j])
+        L = keep_in_boxes(L)
         G, P, x, cost = pose(L, root)
     m0 = len(joints)
     res = np.linalg.norm(x[:, :m0] - X[:, :m0], axis=-1)
@@ -166,11 +178,12 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
-           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, refresh=(1, 1)):
+           joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, refresh=(1, 1),
+           limited=None):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
-    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` as fit_chunk's;
-    ``refresh``: the body's pass's and the fingers' fit_chunk refresh)."""
+    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` and ``limited`` as
+    fit_chunk's; ``refresh``: the body's pass's and the fingers' fit_chunk refresh)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -207,7 +220,7 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
                 a, b = span
                 return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
-                                 free=free, fix_root=fix, dof=dof, refresh=every)
+                                 free=free, fix_root=fix, dof=dof, refresh=every, limited=limited)
 
             # chunks are independent (no warm start across them): same result on any thread count
             for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):

@@ -27,6 +27,8 @@ class SolveParams:
     finger_hinges: joints turn only about their anatomical axes (skeleton.JOINT_DOF: finger
         hinges, knuckles without a turn about the bone) in the IK and the refinement (off by
         default: on takes through the labeller the hinges jump more in noisy hand sections).
+    finger_limits: the refinement keeps the four fingers' joints in the skeleton's limit
+        boxes (no finger bent backwards or sideways; on by default).
     outlier_distance: metres; measured markers further than this from the solve are left
         out as mislabels and their frames solved again (0 = off).
     fill: fill gaps at all (off: the networks see every gap as missing).
@@ -36,6 +38,7 @@ class SolveParams:
     max_fill_gap: int = MAX_FILL_GAP
     repair_flips: bool = True
     finger_hinges: bool = False
+    finger_limits: bool = True
     outlier_distance: float = OUTLIER_DISTANCE
     fill: bool = True
     fk_correction: bool = True
@@ -43,3 +46,7 @@ class SolveParams:
     def check(self):
         if not self.outlier_distance >= 0:
             raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {self.outlier_distance}")
+
+
+FINGER_LIMITS_HELP = ("let the refinement turn finger joints outside the skeleton's limit boxes (default: "
+                      "kept in them, no finger bent backwards or sideways)")

@@ -27,7 +27,7 @@ import numpy as np
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import angle_deg, continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix
-from ..body.skeleton import (BODY_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
+from ..body.skeleton import (BODY_JOINTS, FINGER_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
                              Skeleton, forward_kinematics, make_skeleton)
 from ..body.subject import reference_subject
 from ..constants import MODEL_DIR, REFERENCE_RATE
@@ -324,7 +324,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
                   finger_hinges: bool = False, joint_weight: float = REFINE_JOINT_WEIGHT,
                   finger_iters: Optional[int] = None, repair_refined: bool = False,
-                  refresh=REFINE_REFRESH) -> SolveResult:
+                  refresh=REFINE_REFRESH, finger_limits: bool = True) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -342,6 +342,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     jump more in noisy hand sections, see the README's solving section). ``refresh`` (body,
     fingers): the refinement rebuilds its systems every this many iterations, chord steps
     between (baseline.fit_chunk; (1, 1): every step exact, as the subject refinement takes them).
+    ``finger_limits``: the refinement keeps the four fingers' joints in the skeleton's limit
+    boxes (skeleton.FINGER_JOINTS): no finger bent backwards or sideways.
     ``progress(done, total)`` is called between the stages (networks, IK, refinement),
     where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
@@ -391,7 +393,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, joint_weight, refine_iters,
                          finger_iters=min(refine_iters, REFINE_FINGER_ITERS) if finger_iters is None else finger_iters,
-                         dof=dof, refresh=refresh)
+                         dof=dof, refresh=refresh, limited=FINGER_JOINTS if finger_limits else None)
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     if repair_flips and repair_refined and refine_iters > 0:
@@ -461,7 +463,8 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
         progress(1, 4)
     opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=params.fk_correction,
                 frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,
-                repair_flips=params.repair_flips, finger_hinges=params.finger_hinges)
+                repair_flips=params.repair_flips, finger_hinges=params.finger_hinges,
+                finger_limits=params.finger_limits)
     opts.update({k: v for k, v in known.items() if k not in ("offsets", "marker_offsets")})
     fixed = {k: known[k] for k in ("offsets", "marker_offsets") if k in known}
     res = solve_markers(X, np.isfinite(X).all(-1), layout, measured=measured, progress=progress, **fixed, **opts)

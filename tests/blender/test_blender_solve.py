@@ -39,3 +39,11 @@ def test_solve_before_label_says_why(scene, tmp_path):
     bpy.ops.romo.import_c3d(filepath=str(write_raw_c3d(tmp_path / "raw.c3d", pts, ["A", "B", "C"])))
     with pytest.raises(RuntimeError, match="not labelled"):
         bpy.ops.romo.solve()
+
+
+def test_finger_limits_setting_reaches_the_solve(scene):
+    import bpy
+    settings = bpy.context.scene.romo
+    assert settings.finger_limits and settings.solve_params().finger_limits  # on by default
+    settings.finger_limits = False
+    assert settings.solve_params().finger_limits is False

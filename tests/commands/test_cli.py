@@ -22,3 +22,12 @@ def test_help_and_unknown_commands_list_every_command(capsys):
             pass
         text = capsys.readouterr()
         assert all(name in text.out + text.err for name in COMMANDS)
+
+
+def test_solve_and_process_offer_free_fingers(capsys):
+    for command in ("solve", "process"):
+        try:
+            main([command, "--help"])
+        except SystemExit:
+            pass
+        assert "--no-finger-limits" in capsys.readouterr().out

@@ -262,3 +262,32 @@ def test_eval_solve_reports_acrobatic_takes_and_rejects_a_bad_share(capsys):
     assert 0 < out["acro_body_mpjpe_cm"] < 5 and out["acro_flip_frames_per_take"] >= 0
     assert main(args + ["1.5"]) == 2
     assert "--acro must be between 0 and 1" in capsys.readouterr().err
+
+
+def test_refinement_keeps_fingers_in_their_boxes(take):
+    """A start with the right hand's fingers bent backwards and sideways (as the free fit found
+    on takes whose two finger markers allow it) ends inside the limit boxes with limited
+    joints, and nearer the truth than the free fit gets from there."""
+    from romo_blender.solving.baseline import refine
+    from romo_blender.body.skeleton import FINGER_JOINTS, LIMIT_HI, LIMIT_LO, attach, within_limits
+    from romo_blender.body.rotations import matrix_to_rotvec
+    tr, skel, R, G, P = take
+    L = load_layout("production")
+    X, n = tr["markers"][:40].astype(np.float64), 40
+    root = tr["joint_positions"][:n, 0].astype(np.float64)
+    right = [JOINT_INDEX[f"right_{f}{k}"] for f in ("index", "middle", "ring", "pinky") for k in (2, 3)]
+    start = R[:n].copy()
+    start[:, right] = start[:, right] @ rotvec_to_matrix(np.array([0.0, 1.2, 0.8]))  # backwards (+Y right) and sideways
+    args = (X, np.ones(X.shape[:2], bool), L, skel, root, start, tr["marker_offsets"])
+    _, free = refine(*args, iters=8)
+    _, boxed = refine(*args, iters=8, limited=FINGER_JOINTS)
+    rv = matrix_to_rotvec(boxed)
+    assert within_limits(rv[:, FINGER_JOINTS], LIMIT_LO[FINGER_JOINTS], LIMIT_HI[FINGER_JOINTS], tol=1e-6).all()
+    assert not within_limits(matrix_to_rotvec(free)[:, right], LIMIT_LO[right], LIMIT_HI[right]).all()
+    err = lambda out: rotation_error_deg(out[:, right], R[:n, right]).mean()  # noqa: E731
+    assert err(boxed) < 0.5 * err(free)
+
+    def residual(Lr):
+        Gr, Pr = forward_kinematics(Lr, skel.offsets, root)
+        return np.linalg.norm(attach(Gr, Pr, np.asarray(L.joints), tr["marker_offsets"]) - X, axis=-1).mean()
+    assert residual(boxed) < 0.5 * residual(start)
