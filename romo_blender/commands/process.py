@@ -21,7 +21,7 @@ from dataclasses import asdict
 
 from ..errors import RomoError, stdout_to_stderr
 from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
-from ..solving.params import FINGER_LIMITS_HELP, MAX_FILL_GAP, OUTLIER_DISTANCE, SolveParams
+from ..solving.params import MAX_FILL_GAP, add_solve_arguments, solve_params_from_args
 from .progress import ProgressLines, TakeProgress
 
 HELP = "label and solve C3D takes: labelled C3D, BVH, a JSON report, optionally a .blend"
@@ -59,13 +59,7 @@ def add_arguments(p):
                    help="labels less confident than this (0-1) are left unlabelled")
     p.add_argument("--max-fill-gap", type=int, default=MAX_FILL_GAP,
                    help="longest gap filled before solving (frames)")
-    p.add_argument("--no-flip-repair", action="store_true", help="keep short rotation flips of the solve")
-    p.add_argument("--finger-hinges", action="store_true",
-                   help="finger joints turn only in their anatomical axes (default: every axis free)")
-    p.add_argument("--no-finger-limits", action="store_true", help=FINGER_LIMITS_HELP)
-    p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
-                   help=f"labelled markers further than this (m) from the solve are left out as mislabels "
-                        f"(default {OUTLIER_DISTANCE}; 0 = off)")
+    add_solve_arguments(p)
     p.add_argument("--subject", metavar="SUBJECT.json",
                    help="solve every take on this calibrated performer (python -m romo_blender calibrate)")
 
@@ -253,9 +247,7 @@ def run(args) -> int:
     if args.placement != "auto":  # an unknown variant is one error up front too
         from ..labelling.placement_variants import variant_named
         variant_named(args.placement, layout.name)
-    solve = SolveParams(max_fill_gap=args.max_fill_gap, repair_flips=not args.no_flip_repair,
-                        finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
-                        finger_limits=not args.no_finger_limits)
+    solve = solve_params_from_args(args, max_fill_gap=args.max_fill_gap)
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "solve": solve,
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 
 from ..errors import RomoError
-from ..solving.params import FINGER_LIMITS_HELP, OUTLIER_DISTANCE, SolveParams
+from ..solving.params import add_solve_arguments, solve_params_from_args
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
 
@@ -22,15 +22,7 @@ def add_arguments(p):
     p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
     p.add_argument("--no-fk-correction", action="store_true",
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
-    p.add_argument("--no-flip-repair", action="store_true",
-                   help="keep short rotation flips of the per-frame solve (default: repaired, see flip_repair)")
-    p.add_argument("--finger-hinges", action="store_true",
-                   help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
-                        "other finger joints hinges (default: every axis free)")
-    p.add_argument("--no-finger-limits", action="store_true", help=FINGER_LIMITS_HELP)
-    p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
-                   help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
-                        f"left out and its frames solved again (default {OUTLIER_DISTANCE}; 0 = off)")
+    add_solve_arguments(p)
     p.add_argument("--subject", metavar="SUBJECT.json",
                    help="a calibrated performer (python -m romo_blender calibrate): its bone lengths and marker "
                         "offsets, the poses fitted to them")
@@ -75,9 +67,8 @@ def run(args) -> int:
     if differs:
         print(f"warning: {args.input}: {differs}", file=sys.stderr)
     cap.labels = [marker_name(l, layout, extra) or l for l in cap.labels]
-    params = SolveParams(max_fill_gap=args.max_gap, repair_flips=not args.no_flip_repair,
-                         finger_hinges=args.finger_hinges, outlier_distance=args.outlier_distance,
-                         finger_limits=not args.no_finger_limits, fill=not args.no_fill, fk_correction=not args.no_fk_correction)
+    params = solve_params_from_args(args, max_fill_gap=args.max_gap, fill=not args.no_fill,
+                                    fk_correction=not args.no_fk_correction)
     res = solve_capture(cap, layout, params, model_dir=args.models, subject=subject)
     write_result_bvh(out, res, units=args.units, y_up=not args.z_up)
     if args.npz:

@@ -48,5 +48,23 @@ class SolveParams:
             raise RomoError(f"the outlier distance must be >= 0 metres (0 = off), got {self.outlier_distance}")
 
 
-FINGER_LIMITS_HELP = ("let the refinement turn finger joints outside the skeleton's limit boxes (default: "
-                      "kept in them, no finger bent backwards or sideways)")
+def add_solve_arguments(p) -> None:
+    """The solve's command-line flags that ``solve`` and ``process`` share (SolveParams fields;
+    ``solve_params_from_args`` reads them back)."""
+    p.add_argument("--no-flip-repair", action="store_true",
+                   help="keep short rotation flips of the per-frame solve (default: repaired, see flip_repair)")
+    p.add_argument("--finger-hinges", action="store_true",
+                   help="finger joints turn only as hands do: knuckles without a turn about the bone, the "
+                        "other finger joints hinges (default: every axis free)")
+    p.add_argument("--no-finger-limits", action="store_true",
+                   help="let the refinement turn finger joints outside the skeleton's limit boxes (default: "
+                        "kept in them, no finger bent backwards or sideways)")
+    p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
+                   help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
+                        f"left out and its frames solved again (default {OUTLIER_DISTANCE}; 0 = off)")
+
+
+def solve_params_from_args(args, **fields) -> SolveParams:
+    """SolveParams from ``add_solve_arguments``' flags, with the other ``fields`` given."""
+    return SolveParams(repair_flips=not args.no_flip_repair, finger_hinges=args.finger_hinges,
+                       finger_limits=not args.no_finger_limits, outlier_distance=args.outlier_distance, **fields)

@@ -31,3 +31,14 @@ def test_solve_and_process_offer_free_fingers(capsys):
         except SystemExit:
             pass
         assert "--no-finger-limits" in capsys.readouterr().out
+
+
+def test_solve_flags_reach_the_solve_params():
+    import argparse
+    from romo_blender.solving.params import SolveParams, add_solve_arguments, solve_params_from_args
+    p = argparse.ArgumentParser()
+    add_solve_arguments(p)
+    assert solve_params_from_args(p.parse_args([]), max_fill_gap=7) == SolveParams(max_fill_gap=7)
+    got = solve_params_from_args(p.parse_args(["--no-flip-repair", "--finger-hinges", "--no-finger-limits",
+                                               "--outlier-distance", "0.1"]))
+    assert (got.repair_flips, got.finger_hinges, got.finger_limits, got.outlier_distance) == (False, True, False, 0.1)
