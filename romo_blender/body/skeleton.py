@@ -167,7 +167,7 @@ def _limits() -> Tuple[np.ndarray, np.ndarray]:
 LIMIT_LO, LIMIT_HI = _limits()
 # The four fingers' joints (knuckles, middle and end joints; not the thumbs, whose boxes are
 # looser guesses), which the solve's refinement keeps in their boxes (SolveParams.finger_limits).
-FINGER_JOINTS = np.array([n.split("_", 1)[-1][:-1] in ("index", "middle", "ring", "pinky") for n in JOINT_NAMES])
+FINGER_JOINTS = np.array([_limit_key(n).startswith("finger") for n in JOINT_NAMES])
 
 
 def _dof() -> np.ndarray:

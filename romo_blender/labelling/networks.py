@@ -495,8 +495,7 @@ def probe_clouds(pos: np.ndarray, vis: np.ndarray, layout, model_dir, frames: in
     _, cm, cp = compact_frames(pos, vis, at)
     cp, cm = _pad_to_min_points(cp.astype(np.float32), cm)
     pts, _ = centre(cp, cm)
-    net, _ = load_model(layout, "align", model_dir)
-    return pts, cm, project_so3(_run(net, pts, cm)[0])
+    return pts, cm, _aligned(load_model(layout, "align", model_dir)[0], pts, cm)
 
 
 def hand_points_per_frame(pos: np.ndarray, layout, model_dir: Optional[str] = None,

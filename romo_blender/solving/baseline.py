@@ -142,8 +142,8 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     boxed = [] if limited is None else [j for j in ju if limited[j]]
 
     def keep_in_boxes(L):
-        for j in boxed:
-            L[:, j] = clamp_rotations(L[:, j], skel.limit_lo[j], skel.limit_hi[j])
+        if boxed:
+            L[:, boxed] = clamp_rotations(L[:, boxed], skel.limit_lo[boxed], skel.limit_hi[boxed])
         return L
     if boxed:
         L = keep_in_boxes(np.array(L, dtype=np.float64))
