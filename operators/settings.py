@@ -158,6 +158,10 @@ class StepSettings:
         name="Finger Limits", default=_SOLVE.finger_limits,
         description="Keep the fingers' joints within how far fingers bend: no finger bent backwards or "
                     "sideways where its two markers cannot tell (the thumbs are left free)")
+    finger_coupling: BoolProperty(
+        name="Finger Coupling", default=_SOLVE.finger_coupling,
+        description="Bend each finger's end joint with its middle joint (about two thirds of its angle, as "
+                    "free fingers move) where its markers leave it loose (the thumbs are left free)")
 
     def layout_name(self) -> str:
         if self.layout == "CUSTOM":
@@ -171,7 +175,8 @@ class StepSettings:
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold",
                      "absent_check", "empty_fill")
-SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "finger_limits", "outlier_distance")  # SolveParams fields
+SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "finger_limits", "finger_coupling",
+                  "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS
 
 

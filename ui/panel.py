@@ -178,6 +178,7 @@ class ROMO_PT_solve(RomoPanel, bpy.types.Panel):
         self.layout.prop(context.scene.romo, "repair_flips")
         self.layout.prop(context.scene.romo, "finger_hinges")
         self.layout.prop(context.scene.romo, "finger_limits")
+        self.layout.prop(context.scene.romo, "finger_coupling")
         self.layout.prop(context.scene.romo, "outlier_distance")
         self.layout.prop(context.scene.romo, "subject_file")
         step_button(self.layout, "romo.calibrate_subject", "Calibrate from this take...", "OUTLINER_OB_ARMATURE")

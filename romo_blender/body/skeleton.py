@@ -189,6 +189,19 @@ def _dof() -> np.ndarray:
 
 JOINT_DOF = _dof()
 
+# Free motion: a finger's end joint (DIP) does not flex alone, it follows the middle one (PIP)
+# at about two thirds of its angle (Rijpkema & Girard 1991, SIGGRAPH; Lin, Wu & Huang 2000,
+# IEEE HUMO), with a spread between fingers and people (Roda-Sales et al. 2022, PeerJ 10:e14051).
+DIP_PIP_RATIO = 2.0 / 3.0
+FOUR_FINGERS = ("index", "middle", "ring", "pinky")
+
+
+def distal_couplings(sides=("left", "right"), weight: float = 1.0) -> tuple:
+    """Rows (end joint, middle joint, local flexion axis Y, DIP_PIP_RATIO, weight) of the four
+    fingers of each side: a joint coupling for joint_fit and baseline.fit_chunk."""
+    return tuple((JOINT_INDEX[f"{s}_{f}3"], JOINT_INDEX[f"{s}_{f}2"], 1, DIP_PIP_RATIO, weight)
+                 for s in sides for f in FOUR_FINGERS)
+
 
 @dataclass
 class Skeleton:

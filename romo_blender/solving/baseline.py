@@ -20,9 +20,9 @@ import numpy as np
 
 from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
-from ..body.rotations import kabsch, rotvec_to_matrix
+from ..body.rotations import kabsch, matrix_to_rotvec, right_jacobian_inv, rotvec_to_matrix
 from ..body.skeleton import N_BODY, Skeleton, attach, clamp_rotations, forward_kinematics, project_joint
-from .normal_equations import host_gradients, host_quadratics, tree_factor, tree_solve
+from .normal_equations import Couplings, host_gradients, host_quadratics, tree_factor, tree_solve
 
 
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
@@ -72,21 +72,47 @@ class Rows:
     fix_root: bool
 
 
-def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None):
+def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None, couplings=None):
     """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3],
     the system's factor). ``factor``: an earlier pose's, to take a chord step with (the
-    gradient of this pose, that pose's curvature); None: this pose's, the exact step."""
+    gradient of this pose, that pose's curvature); None: this pose's, the exact step.
+    ``couplings``: (Couplings linearised at this pose, their rows [T, K]) or None."""
+    lin, r = couplings if couplings is not None else (None, None)
     if factor is None:
         Lam, b, moments = host_quadratics(x, X, W, rows.slot, len(rows.order) + 1)
         factor = tree_factor(Lam, moments, rows.parents, rows.order, rows.solved, P, G, lam, rows.free_axes,
-                             not rows.fix_root)
+                             not rows.fix_root, lin)
     else:
         b = host_gradients(x, X, W, rows.slot, len(rows.order) + 1)
-    return tree_solve(factor, b, P, G) + (factor,)
+    return tree_solve(factor, b, P, G, r) + (factor,)
+
+
+class JointCouplings:
+    """Rows ``w (rv_child[axis] - ratio rv_parent[axis])`` on local rotation vectors (a
+    finger's end joint flexing with its middle joint), for fit_chunk's steps and cost."""
+
+    def __init__(self, couplings):
+        child, parent, axis, ratio, weight = zip(*couplings)
+        self.child, self.parent, self.axis = np.array(child), np.array(parent), np.array(axis)
+        self.ratio, self.weight = np.array(ratio, dtype=np.float64), np.array(weight, dtype=np.float64)
+
+    def residuals(self, L):
+        """[T, K] the rows at local rotations L [T, J, 3, 3]."""
+        k = np.arange(len(self.child))
+        rc, rp = matrix_to_rotvec(L[:, self.child])[:, k, self.axis], matrix_to_rotvec(L[:, self.parent])[:, k, self.axis]
+        return self.weight * (rc - self.ratio * rp)
+
+    def linearised(self, L):
+        """normal_equations.Couplings at L: each row's gradient in the two joints' local turns."""
+        k = np.arange(len(self.child))
+        jc = right_jacobian_inv(matrix_to_rotvec(L[:, self.child]))[:, k, self.axis]  # [T, K, 3]
+        jp = right_jacobian_inv(matrix_to_rotvec(L[:, self.parent]))[:, k, self.axis]
+        w = self.weight[:, None]
+        return Couplings(self.child, self.parent, w * jc, -(w * self.ratio[:, None]) * jp)
 
 
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,
-              joint_weight=0.0, free=None, fix_root=False, dof=None, refresh=1, limited=None):
+              joint_weight=0.0, free=None, fix_root=False, dof=None, refresh=1, limited=None, couplings=()):
     """LM iterations on a chunk: X [T, M, 3] markers, W [T, M] weights (0 = missing),
     root [T, 3], L [T, J, 3, 3] initial pose. ``joint_targets`` [T, J, 3] adds residuals
     ``joint_weight * (p_j - target_j)`` (a prior that keeps the joints where an estimate
@@ -100,7 +126,9 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     bool: joints kept in their limit boxes (``skel.limit_lo`` / ``limit_hi``), at the start
     and after every step: two markers on a finger cannot tell a finger bent backwards and
     sideways from one bent as fingers bend, and from a bad start the fit found the former.
-    Returns (root, L, rms marker residual)."""
+    ``couplings``: rows (child joint, its parent, local axis, ratio, weight) pulling the
+    child's rotation vector's axis component toward ratio x the parent's (those of joints
+    solved here; the others are dropped). Returns (root, L, rms marker residual)."""
     J = skel.n_joints
     parents = np.asarray(skel.parents)
     anc = _ancestors(parents, np.arange(J))  # [J, J]: joint k is joint j or an ancestor of it
@@ -132,12 +160,18 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     host = host_joint[moves]
     slot = np.where(host >= 0, np.searchsorted(order, host), len(order))
     rows = Rows(A[moves], slot, order, parents, ju, dof[ju], fix_root)
+    solved = set(ju.tolist())
+    coupled = [c for c in couplings if c[0] in solved and c[1] in solved and parents[c[0]] == c[1]]
+    tied = JointCouplings(coupled) if coupled else None
+
     def pose(L, root):
         G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
         x = attach(G, P, joints, mo)  # [T, M, 3]
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
-        return G, P, x, (((x - X) * W[..., None]) ** 2).sum((1, 2))
+        cost = (((x - X) * W[..., None]) ** 2).sum((1, 2))
+        tie = None if tied is None else tied.residuals(L)
+        return G, P, x, cost if tie is None else cost + (tie ** 2).sum(1), tie
 
     boxed = [] if limited is None else [j for j in ju if limited[j]]
 
@@ -148,20 +182,21 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
     if boxed:
         L = keep_in_boxes(np.array(L, dtype=np.float64))
     factor, chord, last = None, False, None
-    G, P, x, cost = pose(L, root)
+    G, P, x, cost, tie = pose(L, root)
     for it in range(iters + 1):
         if chord:  # a frame whose cost a chord step raised takes it back, and an exact step next
             worse = cost > last[2] * (1 + 1e-12) + 1e-18
             if worse.any():
                 L, root = np.where(worse[:, None, None, None], last[0], L), np.where(worse[:, None], last[1], root)
-                G, P, x, cost = pose(L, root)
+                G, P, x, cost, tie = pose(L, root)
                 factor = None
         if it == iters:
             break
         chord = factor is not None and it % refresh != 0
         last = (L, root, cost)
+        ties = None if tied is None else (None if chord else tied.linearised(L), tie)
         step, root_step, factor = gauss_newton_step(x[:, moves], X[:, moves], W[:, moves], P, G, rows, lam,
-                                                    factor if chord else None)
+                                                    factor if chord else None, ties)
         if not fix_root:
             root = root + root_step
         L = L.copy()
@@ -169,7 +204,7 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
         for j in constrained:  # a step about free axes leaves a second-order turn about the others
             L[:, j] = project_joint(L[:, j], dof[j])
         L = keep_in_boxes(L)
-        G, P, x, cost = pose(L, root)
+        G, P, x, cost, tie = pose(L, root)
     m0 = len(joints)
     res = np.linalg.norm(x[:, :m0] - X[:, :m0], axis=-1)
     w = W[:, :m0] > 0
@@ -179,11 +214,11 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
 
 def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_offsets, joint_targets=None,
            joint_weight=0.3, iters=4, chunk=REFINE_CHUNK, finger_iters=None, dof=None, refresh=(1, 1),
-           limited=None):
+           limited=None, couplings=()):
     """A few LM iterations from a given solve (e.g. the hybrid IK's) on the measured
     markers at calibrated offsets, optionally held near ``joint_targets`` [T, J, 3]
-    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof`` and ``limited`` as
-    fit_chunk's; ``refresh``: the body's pass's and the fingers' fit_chunk refresh)."""
+    (``finger_iters`` for the fingers' pass; default ``iters``; ``dof``, ``limited`` and
+    ``couplings`` as fit_chunk's; ``refresh``: the body's pass's and the fingers' fit_chunk refresh)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     meas = np.asarray(measured, bool)
     X = np.where(meas[..., None], np.asarray(markers, dtype=np.float64), 0.0)
@@ -220,7 +255,8 @@ def refine(markers, measured, layout, skel: Skeleton, root, local_rot, marker_of
                 a, b = span
                 return fit_chunk(X[a:b], Wp[a:b], skel, joints, marker_offsets, root[a:b], L[a:b], n_iter,
                                  joint_targets=None if jt is None else jt[a:b], joint_weight=joint_weight,
-                                 free=free, fix_root=fix, dof=dof, refresh=every, limited=limited)
+                                 free=free, fix_root=fix, dof=dof, refresh=every, limited=limited,
+                                 couplings=couplings)
 
             # chunks are independent (no warm start across them): same result on any thread count
             for (a, b), (r, l, _) in zip(spans, list(pool.map(fit, spans))):

@@ -37,7 +37,7 @@ import numpy as np
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import matrix_to_rotvec
 from ..body.skeleton import (JOINT_DOF, JOINT_NAMES, LEFT_HAND, N_BODY, RIGHT_HAND, attach, bone_axes,
-                             forward_kinematics, make_skeleton, mirror_name)
+                             distal_couplings, forward_kinematics, make_skeleton, mirror_name)
 from ..body.subject import place_markers
 from ..errors import RomoError
 from ..io.capture import Capture
@@ -55,10 +55,9 @@ MARKER_SD = 0.001  # m: a measured marker's weight (0.4 mm noise, skin, shifts)
 OFFSET_SD = {"body": 0.015, "hand": 0.004}  # m: marker placement varies by 1-2 cm (hands: mm)
 LENGTH_SD = {"body": 0.03, "hand": 0.002}  # m: pull toward the start (decides what markers cannot; the
 # networks' finger lengths start within 1-2 mm, and one marker per phalanx shows little more)
-# a finger's end joint (DIP) follows its middle one (PIP) at about 2/3 of its flexion (see
-# synth.motion.DIP_PIP_RATIO): without it the fit's four free finger axes absorbed the two
+# a finger's end joint (DIP) follows its middle one (PIP) at about 2/3 of its flexion
+# (skeleton.DIP_PIP_RATIO): without it the fit's four free finger axes absorbed the two
 # markers and moved each knuckle 9 mm along the finger
-DIP_PIP_RATIO = 2.0 / 3.0
 DIP_PIP_SD_DEG = 8.0
 # the networks' joints, a weak pull (sd): each segment's frame stays where the networks put it
 # on average where markers leave it free (a few mislabelled hand samples from the labeller
@@ -105,12 +104,9 @@ def fit_dof() -> np.ndarray:
     return dof
 
 
-def distal_couplings(part: str) -> tuple:
+def hand_couplings(part: str) -> tuple:
     """joint_fit couplings of one hand's fingers: DIP flexion (Y) ~ DIP_PIP_RATIO x PIP's."""
-    side = part.split("_")[0]
-    w = 1.0 / np.radians(DIP_PIP_SD_DEG)
-    return tuple((JOINT_NAMES.index(f"{side}_{f}3"), JOINT_NAMES.index(f"{side}_{f}2"), 1, DIP_PIP_RATIO, w)
-                 for f in ("index", "middle", "ring", "pinky"))
+    return distal_couplings((part.split("_")[0],), 1.0 / np.radians(DIP_PIP_SD_DEG))
 
 
 def _left_key(name: str) -> str:
@@ -185,7 +181,7 @@ def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, 
         rot_w=axis_weights(), len0=len_prior,
         len_w=np.where(np.arange(len(parents)) < N_BODY, 1 / LENGTH_SD["body"], 1 / LENGTH_SD["hand"]),
         mo0=mo_prior, mo_w=np.where(hand, 1 / OFFSET_SD["hand"], 1 / OFFSET_SD["body"]), bone_axis=axes,
-        couplings=distal_couplings(part) if part != "body" else (),
+        couplings=hand_couplings(part) if part != "body" else (),
         d_min=0.5 * perp, d_max=1.5 * perp + 0.05 + layout.sticks)
 
 
@@ -205,7 +201,10 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     # outlier distance from the solve left out, as the solve does)
     chosen = Capture(positions=np.where(measured[idx, :, None], X0[idx], np.nan).astype(np.float32),
                      labels=list(layout.names), frame_rate=rate * len(idx) / len(measured))
-    start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP), model=model, model_dir=model_dir)
+    # no finger coupling in the start: the fit below couples the fingers itself, and a coupled
+    # start cost the subject's body rotations (docs/rules/2026-12-24_calibration_start_coupling.txt)
+    start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP, finger_coupling=False), model=model,
+                          model_dir=model_dir)
     X, meas = np.where(start.measured[..., None], X0[idx], 0.0), start.measured
     mo = calibrate_marker_offsets(start, layout, X, meas, robust=True)
     meas = meas & ~(np.nan_to_num(marker_residuals(start, layout, mo, markers=X, measured=meas), nan=0.0) > CLEAN_M)

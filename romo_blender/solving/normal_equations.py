@@ -10,6 +10,11 @@ unknowns can be eliminated into a 6x6 quadratic of its parent's twist (as the ar
 body inertia is in Featherstone's algorithm). Leaves first up, then the unknowns down:
 the exact solution of the damped normal equations, without forming the Jacobian (rows x
 unknowns per frame) or factorising the dense system, which were most of the solve's time.
+
+Couplings (a solved joint's turn tied to its solved parent's, e.g. a finger's end joint
+flexing with its middle joint) join a child's unknown to its parent's directly, beside
+the twist: eliminating the child leaves the parent a cross term with the twist its
+children see and a quadratic of its own turn, folded in when the parent is eliminated.
 """
 
 import numpy as np
@@ -111,18 +116,42 @@ def _t(M):
     return np.swapaxes(M, -1, -2)
 
 
+class Couplings:
+    """Rows ``r_k`` tying solved joint ``child[k]``'s turn to its solved parent's
+    ``parent[k]``, linearised: ``dr_k = a_child[:, k] . u_child + a_parent[:, k] . u_parent``
+    (u: the joints' local turns; [T, K, 3] each)."""
+
+    def __init__(self, child, parent, a_child, a_parent):
+        self.child, self.parent = list(child), list(parent)
+        self.a_child, self.a_parent = a_child, a_parent
+
+    def gradients(self, r):
+        """{joint: [T, 3, 1]} each joint's share of the rows' gradient ``a^T r`` (r [T, K])."""
+        g = {}
+        for k, (c, p) in enumerate(zip(self.child, self.parent)):
+            for j, a in ((c, self.a_child[:, k]), (p, self.a_parent[:, k])):
+                g[j] = g.get(j, 0.0) + (a * r[:, k, None])[..., None]
+        return g
+
+
+def _outer(a, b):
+    return a[..., :, None] * b[..., None, :]
+
+
 class TreeFactor:
     """A chunk's damped Gauss-Newton system eliminated along the tree (tree_factor): what
     turns a gradient into a step (tree_solve), reusable for later gradients (a chord step,
     the Hessian of an earlier pose with the gradient of the current one)."""
 
-    def __init__(self, order, up, unknown, feeds, kept, root_inverse):
+    def __init__(self, order, up, unknown, feeds, kept, root_inverse, couplings=None, cross=None):
         self.order, self.up, self.unknown, self.feeds = order, up, unknown, feeds
         self.kept = kept  # solved joint -> (LS, LSt, K): its coupling to its subtree, its inverse
         self.root_inverse = root_inverse  # [T, 3, 3] or None (root translation fixed)
+        self.couplings = couplings
+        self.cross = cross or {}  # coupled child -> (parent, X [T, 3, 3]: the rows' child x parent block
 
 
-def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with_root):
+def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with_root, couplings=None):
     """Eliminate the damped Gauss-Newton system along the tree, leaves first.
 
     Lam, moments: host_quadratics (consumed) over hosts ``order`` (joint ids, parents first,
@@ -133,7 +162,8 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
     others are not unknowns: its turn is solved in the free axes' span, exactly).
 
     Each joint is solved in its local axes, so the damping and the locked axes need no
-    turning, and every product with S (the twist of a local turn) is a 3x3 one."""
+    turning, and every product with S (the twist of a local turn) is a 3x3 one.
+    ``couplings``: a Couplings of solved child / parent pairs (or None)."""
     T, n = Lam.shape[1], len(order)
     slot = {j: i for i, j in enumerate(order)}
     up = [slot.get(parents[j], n) for j in order]
@@ -144,7 +174,13 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
     feeds = np.full(n, with_root)
     for i, j in enumerate(order):
         feeds[i] |= up[i] < n and (feeds[up[i]] or order[up[i]] in unknown)
-    kept = {}
+    kept, cross, own, pending = {}, {}, {}, {}
+    if couplings is not None:  # each joint's own rows' quadratic, and each child's cross block
+        for k, (c, pj) in enumerate(zip(couplings.child, couplings.parent)):
+            ac, ap = couplings.a_child[:, k], couplings.a_parent[:, k]
+            own[c] = own.get(c, 0.0) + _outer(ac, ac)
+            own[pj] = own.get(pj, 0.0) + _outer(ap, ap)
+            cross[c] = (pj, _outer(ac, ap))
     for i in reversed(range(n)):
         j = order[i]
         if j not in unknown and not feeds[i]:
@@ -155,6 +191,13 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
             E = elim[i]
             LSt = St @ E  # (Lam S)^T
             H = LSt @ S  # S^T Lam S
+            if j in own:
+                H += own[j]
+            if j in pending:  # coupled children eliminated: C couples this turn to the twist below it
+                C, D = pending.pop(j)
+                CtS = _t(C) @ S
+                H += CtS + _t(CtS) + D
+                LSt = LSt + _t(C)
             # the damping reads the rows' own J^T J of this turn (no eliminated subtree in it):
             # sum w [y - p]x^T [y - p]x = tr(M) I - M
             r = raw[i]
@@ -163,6 +206,8 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
                  - p[:, :, None] * s1[:, None, :] + r[:, 0, None, None] * p[:, :, None] * p[:, None, :])
             # its diagonal on the local axes g: g^T (tr(M) I - M) g = tr(M) - g^T M g
             diag = np.trace(M, axis1=1, axis2=2)[:, None] - (Gj * (M @ Gj)).sum(1)
+            if j in own:  # the coupling rows are J^T J's too
+                diag = diag + np.diagonal(own[j], axis1=1, axis2=2)
             H.reshape(T, 9)[:, ::4] += lam * (1.0 + diag)
             f = free_axes[unknown[j]]
             if f.all():
@@ -172,6 +217,11 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
                 K = np.where(keep, _inverse3(np.where(keep, H, np.diag(~f).astype(float))), 0.0)
             LS = np.ascontiguousarray(_t(LSt)) if feeds[i] else None
             kept[j] = (LS, LSt, K)
+            if j in cross:  # what eliminating this turn leaves its parent's turn
+                pj, X = cross[j]
+                KX = K @ X
+                C0, D0 = pending.get(pj, (0.0, 0.0))
+                pending[pj] = (C0 - LS @ KX, D0 - _t(X) @ KX)
             if not feeds[i]:
                 continue
             E -= LS @ (K @ LSt)
@@ -180,7 +230,7 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
     root_inverse = None
     if with_root:  # the translation: the last unknown up, the first down
         root_inverse = _inverse3(elim[n, :, 3:, 3:] + (lam * (1.0 + raw[n, :, 0]))[:, None, None] * np.eye(3))
-    return TreeFactor(order, up, unknown, feeds, kept, root_inverse)
+    return TreeFactor(order, up, unknown, feeds, kept, root_inverse, couplings, cross)
 
 
 def twist_columns(p, Gj):
@@ -190,12 +240,14 @@ def twist_columns(p, Gj):
     return S, np.ascontiguousarray(_t(S))
 
 
-def tree_solve(factor: TreeFactor, b, P, G):
+def tree_solve(factor: TreeFactor, b, P, G, coupling_residuals=None):
     """The step for gradient b [n, T, 6] (host_quadratics' or host_gradients', consumed) at
     pose P, G through ``factor``: local rotation vectors [T, n solved, 3] and the root
-    translation's [T, 3]. With the factor of the same pose this is the exact damped step."""
+    translation's [T, 3]. With the factor of the same pose this is the exact damped step.
+    ``coupling_residuals`` [T, K]: the factor's couplings' rows at this pose."""
     T, n = b.shape[1], len(factor.order)
-    up, unknown, feeds, kept = factor.up, factor.unknown, factor.feeds, factor.kept
+    up, unknown, feeds, kept, cross = factor.up, factor.unknown, factor.feeds, factor.kept, factor.cross
+    g = factor.couplings.gradients(coupling_residuals) if factor.couplings is not None else {}
     cols = {}
     for i in reversed(range(n)):
         j = factor.order[i]
@@ -204,6 +256,11 @@ def tree_solve(factor: TreeFactor, b, P, G):
         if j in kept:
             S, St = twist_columns(P[:, j], G[:, j])
             Sb = St @ b[i, :, :, None]  # S^T b [T, 3, 1]
+            if j in g:
+                Sb = Sb + g[j]
+            if j in cross:
+                pj, X = cross[j]
+                g[pj] = g.get(pj, 0.0) - _t(X) @ (kept[j][2] @ Sb)
             cols[j] = (S, Sb)
             if not feeds[i]:
                 continue
@@ -221,7 +278,11 @@ def tree_solve(factor: TreeFactor, b, P, G):
         t[:] = twist[up[i]]
         if j in kept:
             (S, Sb), (_, LSt, K) = cols[j], kept[j]
-            u = -(K @ (LSt @ t[..., None] + Sb))  # [T, 3, 1], local
+            rhs = LSt @ t[..., None] + Sb
+            if j in cross:  # the parent's turn, solved already (parents first)
+                pj, X = cross[j]
+                rhs = rhs + X @ steps[:, unknown[pj], :, None]
+            u = -(K @ rhs)  # [T, 3, 1], local
             t += (S @ u)[..., 0]
             steps[:, unknown[j]] = u[..., 0]
     return steps, root_step

@@ -29,6 +29,8 @@ class SolveParams:
         default: on takes through the labeller the hinges jump more in noisy hand sections).
     finger_limits: the refinement keeps the four fingers' joints in the skeleton's limit
         boxes (no finger bent backwards or sideways; on by default).
+    finger_coupling: the refinement pulls each finger's end joint toward two thirds of its
+        middle joint's flexion, as free fingers move (solve.DISTAL_SD_DEG; on by default).
     outlier_distance: metres; measured markers further than this from the solve are left
         out as mislabels and their frames solved again (0 = off).
     fill: fill gaps at all (off: the networks see every gap as missing).
@@ -39,6 +41,7 @@ class SolveParams:
     repair_flips: bool = True
     finger_hinges: bool = False
     finger_limits: bool = True
+    finger_coupling: bool = True
     outlier_distance: float = OUTLIER_DISTANCE
     fill: bool = True
     fk_correction: bool = True
@@ -59,6 +62,9 @@ def add_solve_arguments(p) -> None:
     p.add_argument("--no-finger-limits", action="store_true",
                    help="let the refinement turn finger joints outside the skeleton's limit boxes (default: "
                         "kept in them, no finger bent backwards or sideways)")
+    p.add_argument("--no-finger-coupling", action="store_true",
+                   help="let each finger's end joint bend on its own in the refinement (default: pulled toward "
+                        "2/3 of its middle joint's flexion, as free fingers move)")
     p.add_argument("--outlier-distance", type=float, default=OUTLIER_DISTANCE, metavar="M",
                    help=f"a labelled marker further than this (m) from the solved one is taken for a mislabel, "
                         f"left out and its frames solved again (default {OUTLIER_DISTANCE}; 0 = off)")
@@ -67,4 +73,5 @@ def add_solve_arguments(p) -> None:
 def solve_params_from_args(args, **fields) -> SolveParams:
     """SolveParams from ``add_solve_arguments``' flags, with the other ``fields`` given."""
     return SolveParams(repair_flips=not args.no_flip_repair, finger_hinges=args.finger_hinges,
-                       finger_limits=not args.no_finger_limits, outlier_distance=args.outlier_distance, **fields)
+                       finger_limits=not args.no_finger_limits, finger_coupling=not args.no_finger_coupling,
+                       outlier_distance=args.outlier_distance, **fields)

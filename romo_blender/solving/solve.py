@@ -28,7 +28,7 @@ from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import angle_deg, continuous_quaternions, kabsch, matrix_to_quaternion, quaternion_to_matrix
 from ..body.skeleton import (BODY_JOINTS, FINGER_JOINTS, JOINT_DOF, JOINT_INDEX, JOINT_NAMES, LEFT_HAND, N_BODY, N_JOINTS, RIGHT_HAND,
-                             Skeleton, forward_kinematics, make_skeleton)
+                             Skeleton, distal_couplings, forward_kinematics, make_skeleton)
 from ..body.subject import reference_subject
 from ..constants import MODEL_DIR, REFERENCE_RATE
 from ..errors import RomoError
@@ -50,6 +50,11 @@ REFINE_FINGER_ITERS = 4
 REFINE_REFRESH = (3, 2)  # their systems rebuilt every this many iterations, chord steps between (chosen on
 # validation seeds 810000-810009 + 6 acrobatic: body MPJRE 2.5430 -> 2.5436 deg, flip frames 16 -> 17)
 REFINE_JOINT_WEIGHT = 0.5  # weight of the network joints against the markers while refining
+MARKER_MM = 0.001  # a marker row's residual of 1 mm (the refinement's rows are in metres, weight 1)
+# A finger's end joint this many degrees off DIP_PIP_RATIO of its middle joint's flexion weighs
+# as 1 mm of marker residual in the refinement (docs/rules/2026-12-24_distal_coupling.txt:
+# validation hand MPJRE 3.697 -> 3.480 deg; the refinement's damping makes weaker pulls inert).
+DISTAL_SD_DEG = 0.5
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
 OUTLIER_PASSES = 2
 # Solving with a subject (io.subject_file, from solving.calibration): bone lengths and marker
@@ -324,7 +329,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
                   repair_flips: bool = True, marker_offsets: Optional[np.ndarray] = None,
                   finger_hinges: bool = False, joint_weight: float = REFINE_JOINT_WEIGHT,
                   finger_iters: Optional[int] = None, repair_refined: bool = False,
-                  refresh=REFINE_REFRESH, finger_limits: bool = True) -> SolveResult:
+                  refresh=REFINE_REFRESH, finger_limits: bool = True,
+                  distal_sd_deg: Optional[float] = DISTAL_SD_DEG) -> SolveResult:
     """Solve layout-order markers [T, M, 3] (filled; ``visible`` [T, M] what the networks may
     use). ``offsets`` [J, 3] replaces the estimated skeleton (e.g. a calibrated subject).
     ``smooth``: Gaussian sigma in frames at 120 Hz (scaled with the rate) applied to the
@@ -344,6 +350,9 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     between (baseline.fit_chunk; (1, 1): every step exact, as the subject refinement takes them).
     ``finger_limits``: the refinement keeps the four fingers' joints in the skeleton's limit
     boxes (skeleton.FINGER_JOINTS): no finger bent backwards or sideways.
+    ``distal_sd_deg``: the refinement pulls each finger's end joint toward DIP_PIP_RATIO of
+    its middle joint's flexion, this many degrees off weighing as 1 mm of marker residual
+    (None: no pull).
     ``progress(done, total)`` is called between the stages (networks, IK, refinement),
     where a cancel can stop the solve."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
@@ -393,7 +402,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
         mo = calibrate_marker_offsets(draft, layout, X, meas) if marker_offsets is None else marker_offsets
         root, L = refine(X, meas, layout, skel, root, L, mo, Jest, joint_weight, refine_iters,
                          finger_iters=min(refine_iters, REFINE_FINGER_ITERS) if finger_iters is None else finger_iters,
-                         dof=dof, refresh=refresh, limited=FINGER_JOINTS if finger_limits else None)
+                         dof=dof, refresh=refresh, limited=FINGER_JOINTS if finger_limits else None,
+                         couplings=distal_couplings(weight=MARKER_MM / np.radians(distal_sd_deg)) if distal_sd_deg else ())
         G, Pj = forward_kinematics(L, skel.offsets, root, skel.parents)
     q = continuous_quaternions(matrix_to_quaternion(L))
     if repair_flips and repair_refined and refine_iters > 0:
@@ -464,7 +474,7 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=params.fk_correction,
                 frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,
                 repair_flips=params.repair_flips, finger_hinges=params.finger_hinges,
-                finger_limits=params.finger_limits)
+                finger_limits=params.finger_limits, distal_sd_deg=DISTAL_SD_DEG if params.finger_coupling else None)
     opts.update({k: v for k, v in known.items() if k not in ("offsets", "marker_offsets")})
     fixed = {k: known[k] for k in ("offsets", "marker_offsets") if k in known}
     res = solve_markers(X, np.isfinite(X).all(-1), layout, measured=measured, progress=progress, **fixed, **opts)

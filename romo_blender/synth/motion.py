@@ -17,8 +17,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..body.rotations import matrix_to_rotvec, rotvec_to_matrix, yaw_matrix
-from ..body.skeleton import (JOINT_DOF, JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO, N_JOINTS, RIGHT_HAND, Skeleton,
-                             clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
+from ..body.skeleton import (DIP_PIP_RATIO, FOUR_FINGERS, JOINT_DOF, JOINT_INDEX, LEFT_HAND, LIMIT_HI, LIMIT_LO,
+                             N_JOINTS, RIGHT_HAND, Skeleton, clamp_rotvec, forward_kinematics, make_skeleton, mirror_rotvec)
 from ..errors import RomoError
 
 ACTIVITIES = ("walk", "run", "turn", "reach", "squat", "jump", "bend", "idle", "rom", "random", "dance",
@@ -586,14 +586,10 @@ def _hand_rv(t, dur, rng, right):
 
 
 # Free motion: a finger's distal joint (DIP) cannot flex alone, it follows the middle one (PIP)
-# at about two thirds of its angle (Rijpkema & Girard 1991, "Computer animation of
-# knowledge-based human grasping", SIGGRAPH; used by Lin, Wu & Huang 2000, "Modeling the
-# constraints of human hand motion", IEEE HUMO), with a spread between fingers and people
-# (Roda-Sales, Sancho-Bru & Vergara 2022, PeerJ 10:e14051, fit it finger by finger). The
-# generator's per-joint sway once moved every DIP on its own (1.4 deg sd): no hand does that.
-DIP_PIP_RATIO = 2.0 / 3.0
+# (skeleton.DIP_PIP_RATIO and its sources; Roda-Sales, Sancho-Bru & Vergara 2022 fit the ratio
+# finger by finger, hence a spread). The generator's per-joint sway once moved every DIP on its
+# own (1.4 deg sd): no hand does that.
 DIP_PIP_SPREAD = 0.07  # sd of the ratio per finger and take
-_FOUR = ("index", "middle", "ring", "pinky")
 _SIDE_FINGERS = LEFT_HAND + RIGHT_HAND
 
 
@@ -609,7 +605,7 @@ def couple_distal(rv: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     ratios = distal_ratios(rng)
     out = np.array(rv, dtype=np.float64)
     for s, side in enumerate(("left", "right")):
-        for k, f in enumerate(_FOUR):
+        for k, f in enumerate(FOUR_FINGERS):
             out[:, J[f"{side}_{f}3"]] = 0.0
             out[:, J[f"{side}_{f}3"], 1] = ratios[s, k] * out[:, J[f"{side}_{f}2"], 1]
     return out

@@ -41,9 +41,10 @@ def test_solve_before_label_says_why(scene, tmp_path):
         bpy.ops.romo.solve()
 
 
-def test_finger_limits_setting_reaches_the_solve(scene):
+@pytest.mark.parametrize("name", ["finger_limits", "finger_coupling"])
+def test_finger_settings_reach_the_solve(scene, name):
     import bpy
     settings = bpy.context.scene.romo
-    assert settings.finger_limits and settings.solve_params().finger_limits  # on by default
-    settings.finger_limits = False
-    assert settings.solve_params().finger_limits is False
+    assert getattr(settings, name) and getattr(settings.solve_params(), name)  # on by default
+    setattr(settings, name, False)
+    assert getattr(settings.solve_params(), name) is False

@@ -40,5 +40,6 @@ def test_solve_flags_reach_the_solve_params():
     add_solve_arguments(p)
     assert solve_params_from_args(p.parse_args([]), max_fill_gap=7) == SolveParams(max_fill_gap=7)
     got = solve_params_from_args(p.parse_args(["--no-flip-repair", "--finger-hinges", "--no-finger-limits",
-                                               "--outlier-distance", "0.1"]))
-    assert (got.repair_flips, got.finger_hinges, got.finger_limits, got.outlier_distance) == (False, True, False, 0.1)
+                                               "--no-finger-coupling", "--outlier-distance", "0.1"]))
+    assert (got.repair_flips, got.finger_hinges, got.finger_limits, got.finger_coupling, got.outlier_distance) == \
+        (False, True, False, False, 0.1)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from romo_blender.body.layouts import load_layout
-from romo_blender.body.rotations import rotvec_to_matrix
+from romo_blender.body.rotations import matrix_to_rotvec, rotvec_to_matrix
 from romo_blender.body.skeleton import JOINT_DOF, attach, forward_kinematics, make_skeleton, project_dof
 from romo_blender.solving.baseline import fit_chunk
 
@@ -28,9 +28,10 @@ def _problem(seed, T=2):
     return skel, joints, mo, root, L, X, W, targets
 
 
-def _dense_step(skel, joints, mo, root, L, X, W, targets, jw, dof, with_root=True):
+def _dense_step(skel, joints, mo, root, L, X, W, targets, jw, dof, with_root=True, couplings=()):
     """One LM step from a central-difference Jacobian over the root translation and every
-    joint's free local axes (the joint targets move with their strict ancestors only)."""
+    joint's free local axes (the joint targets move with their strict ancestors only;
+    ``couplings`` fit_chunk's, as rows on the local rotation vectors)."""
     T, J = L.shape[:2]
     cols = [("root", k) for k in range(3) if with_root] + [(j, k) for j in range(J) for k in range(3) if dof[j, k]]
 
@@ -46,7 +47,9 @@ def _dense_step(skel, joints, mo, root, L, X, W, targets, jw, dof, with_root=Tru
         G, P = forward_kinematics(Lt[None], skel.offsets, r0[None], skel.parents)
         x = attach(G, P, joints, mo)[0]
         prior = ((P[0] - targets[t]) * jw).ravel() if targets is not None else []
-        return np.concatenate([((x - X[t]) * W[t][:, None]).ravel(), prior])
+        rv = matrix_to_rotvec(Lt)
+        ties = [w * (rv[c, ax] - ratio * rv[p, ax]) for c, p, ax, ratio, w in couplings]
+        return np.concatenate([((x - X[t]) * W[t][:, None]).ravel(), prior, ties])
 
     steps = []
     for t in range(T):
@@ -97,11 +100,54 @@ def test_tree_step_with_the_root_fixed_and_some_joints_free():
     assert np.abs(Lout - L_ref).max() < 1e-5
 
 
+def _finger_couplings(weight):
+    from romo_blender.body.skeleton import JOINT_NAMES
+    return tuple((JOINT_NAMES.index(f"{s}_{f}3"), JOINT_NAMES.index(f"{s}_{f}2"), 1, 2.0 / 3.0, weight)
+                 for s in ("left", "right") for f in ("index", "middle", "ring", "pinky"))
+
+
+@pytest.mark.parametrize("hinged", [False, True])
+def test_coupled_joints_take_the_dense_step(hinged):
+    # a finger's end joint tied to its middle joint: the tree's step with the couplings is the
+    # dense Gauss-Newton step with them as rows of their own, and the tie changes the step
+    skel, joints, mo, root, L, X, W, targets = _problem(8)
+    dof = JOINT_DOF if hinged else np.ones((skel.n_joints, 3), bool)
+    ties = _finger_couplings(0.05)
+    kw = dict(iters=1, lam=LAM, joint_targets=targets, joint_weight=0.5, dof=dof if hinged else None)
+    r_ref, L_ref = _dense_step(skel, joints, mo, root, L, X, W, targets, 0.5, dof, couplings=ties)
+    r, Lout, _ = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), couplings=ties, **kw)
+    _, Lfree, _ = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), **kw)
+    if hinged:
+        L_ref = project_dof(L_ref, dof)
+    assert np.abs(Lout - Lfree).max() > 1e-3
+    assert np.abs(r - r_ref).max() < 1e-6
+    assert np.abs(Lout - L_ref).max() < 1e-5
+
+
+def test_coupled_fit_pulls_the_end_joint_toward_the_ratio():
+    # every marker seen without noise but the fingertips' (all but gone): the tie decides the
+    # end joints, each at the ratio of its middle joint's flexion
+    from romo_blender.body.skeleton import JOINT_NAMES
+    skel, joints, mo, root, L, _, _, _ = _problem(9, T=3)
+    L = project_dof(L, JOINT_DOF)
+    G, P = forward_kinematics(L, skel.offsets, root, skel.parents)
+    X = attach(G, P, joints, mo)
+    ties = _finger_couplings(0.05)
+    W = np.where(np.isin(joints, [c for c, *_ in ties]), 1e-4, 1.0)[None].repeat(3, 0)
+    _, Lt, _ = fit_chunk(X, W, skel, joints, mo, root.copy(), L.copy(), iters=200, lam=1e-3, dof=JOINT_DOF,
+                         couplings=ties)
+    rv, rv0 = matrix_to_rotvec(Lt), matrix_to_rotvec(L)
+    for c, p, ax, ratio, _ in ties:
+        assert np.abs(rv0[:, c, ax] - ratio * rv0[:, p, ax]).max() > 0.05, JOINT_NAMES[c]  # not there at the start
+        assert np.abs(rv[:, c, ax] - ratio * rv[:, p, ax]).max() < 1e-3, JOINT_NAMES[c]
+
+
 def test_the_bench_baseline_takes_the_same_steps():
     from romo_blender.dev.benchmarks.dense_refinement import dense_refinement
     skel, joints, mo, root, L, X, W, targets = _problem(6, T=3)
     args = (X, W, skel, joints, mo, root.copy(), L.copy())
-    kw = dict(iters=2, lam=LAM, joint_targets=targets, joint_weight=0.5, dof=JOINT_DOF)
+    kw = dict(iters=2, lam=LAM, joint_targets=targets, joint_weight=0.5, dof=JOINT_DOF,
+              couplings=_finger_couplings(0.05))
     r, Lt, _ = fit_chunk(*args, **kw)
     with dense_refinement():
         rd, Ld, _ = fit_chunk(*args, **kw)

@@ -66,7 +66,8 @@ def test_core_pipeline_is_exact_with_true_estimates(take, tmp_path):
     L = load_layout("production")
     model = TruthModel(L, tr, skel, G, P)
     X = tr["markers"].astype(np.float64)
-    res = solve_markers(X, np.ones(X.shape[:2], bool), L, model=model)
+    # no finger coupling: a prior toward the population's DIP/PIP ratio, not this take's
+    res = solve_markers(X, np.ones(X.shape[:2], bool), L, model=model, distal_sd_deg=None)
     err = rotation_error_deg(res.local_rot, R)
     assert err[:, 1:].max() < 1e-3 and err[:, 0].max() < 1e-3
     assert np.abs(res.joint_positions - P).max() < 1e-6

@@ -9,9 +9,9 @@ from ...solving import baseline
 from .swapped import swapped
 
 
-def dense_step(x, X, W, P, G, rows, lam, factor=None):
+def dense_step(x, X, W, P, G, rows, lam, factor=None, couplings=None):
     """baseline.gauss_newton_step, the dense way (the code of 7bb5ac0's fit_chunk: every step
-    exact, ``factor`` ignored)."""
+    exact, ``factor`` ignored; ``couplings`` as rows of their own, linearised at this pose)."""
     T, M = W.shape
     axes = [np.flatnonzero(f) for f in rows.free_axes]
     col = np.cumsum([0] + [len(a) for a in axes])
@@ -26,9 +26,20 @@ def dense_step(x, X, W, P, G, rows, lam, factor=None):
         d = x[:, ms] - P[:, j][:, None]
         blk = (-skew(d) @ G[:, j][:, None])[..., axes[k]]
         Jac[:, ms, :, r0 + col[k]:r0 + col[k + 1]] = blk * W[:, ms, None, None]
-    Jf = Jac.reshape(T, M * 3, n)
+    Jf, rf = Jac.reshape(T, M * 3, n), r.reshape(T, -1)
+    if couplings is not None:
+        lin, tie = couplings
+        if lin is None:  # a chord step: this dense step is always exact
+            raise ValueError("dense_step takes exact steps only")
+        Jc = np.zeros((T, len(lin.child), n), dtype=np.float32)
+        pos = {j: k for k, j in enumerate(rows.solved)}
+        for i, (c, p) in enumerate(zip(lin.child, lin.parent)):
+            for j, a in ((c, lin.a_child), (p, lin.a_parent)):
+                k = pos[j]
+                Jc[:, i, r0 + col[k]:r0 + col[k + 1]] = a[:, i][:, axes[k]]
+        Jf, rf = np.concatenate([Jf, Jc], 1), np.concatenate([rf, tie], 1)
     H = np.swapaxes(Jf, 1, 2) @ Jf
-    g = (np.swapaxes(Jf, 1, 2) @ r.reshape(T, -1, 1).astype(np.float32))[..., 0]
+    g = (np.swapaxes(Jf, 1, 2) @ rf[..., None].astype(np.float32))[..., 0]
     H[:, np.arange(n), np.arange(n)] += lam * (1.0 + H[:, np.arange(n), np.arange(n)])
     delta = -np.linalg.solve(H.astype(np.float64), g[..., None].astype(np.float64))[..., 0]
     step = np.zeros((T, len(rows.solved), 3))
