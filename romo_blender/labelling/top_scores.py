@@ -60,10 +60,15 @@ class TopScores:
     def put(self, t: np.ndarray, p: np.ndarray, rows: np.ndarray) -> None:
         """Store rows [n, N+1] (float32 probabilities, null last) at samples (t, p)."""
         half = to_float16(rows)
-        labels = half[:, :-1].astype(np.float32)
         k = self.index.shape[2]
-        top = np.argpartition(-labels, k - 1, axis=1)[:, :k] if k < labels.shape[1] else \
-            np.broadcast_to(np.arange(k), (len(rows), k))
+        if k < self.n_labels:
+            # a non-negative float16's bits (sign cleared: -0 is 0) order as its value, so the
+            # top k of the labels are the smallest of 0x7FFF minus them: the same comparisons,
+            # ties and selection as on the values in float32, without casting ~80 M entries
+            key = np.uint16(0x7FFF) - (half[:, :-1].view(np.uint16) & np.uint16(0x7FFF))
+            top = np.argpartition(key, k - 1, axis=1)[:, :k]
+        else:
+            top = np.broadcast_to(np.arange(k), (len(rows), k))
         self.index[t, p] = top
         self.value[t, p] = np.take_along_axis(half[:, :-1], top, 1)
         self.null[t, p] = half[:, -1]

@@ -38,6 +38,22 @@ def test_kept_rows_read_back_as_stored():
     np.testing.assert_array_equal(sc.reshape(T * P, N + 1).take(np.array([8, 0])), dense.reshape(T * P, -1)[[8, 0]])
 
 
+def test_kept_labels_are_those_of_the_values_argpartition():
+    # the top k picked on the float16 bits: the same columns as on the float32 values, ties
+    # (equal float16s, zeros, a -0) and tiny subnormal probabilities included
+    rng = np.random.default_rng(1)
+    rows = _rows(4000, 40, rng)
+    rows[:500, 5:20] = 0.0
+    rows[500:600, 3:9] = rows[500:600, 3:4]  # six-way ties at the boundary
+    rows[600:700, 2] = -0.0
+    rows[700:800] *= 1e-4  # mostly subnormal in float16
+    sc = TopScores.empty(1, len(rows), 40, k=8)
+    sc.put(np.zeros(len(rows), int), np.arange(len(rows)), rows)
+    labels = to_float16(rows)[:, :-1].astype(np.float32)
+    want = np.argpartition(-labels, 7, axis=1)[:, :8]
+    np.testing.assert_array_equal(sc.index[0], want)
+
+
 def test_absent_samples_and_bounds():
     sc = TopScores.empty(2, 3, 5)  # fewer labels than TOP_K: every label kept
     assert sc.index.shape[2] == 5 and not sc.array().any()
