@@ -7,8 +7,10 @@ labels, or with ``labeller`` from the project's labeller and tracklets, and ever
 solved four ways: today's per-take solve (the plain keys), today's solve handed the true
 calibration (``calibrated_*``), the solve with the calibrated subject (``subject_*``) and the
 same subject solve handed the true calibration (``subject_oracle_*``, what a perfect
-calibration would give). Through the labeller, the two subject ways solve the labels after
-the subject check (what ``process --subject`` labels), the other two the labeller's own. The calibration's own errors are ``calibration_*`` (bone lengths
+calibration would give). The subject way is the product's: ``solve_capture`` with the
+subject (gap fill, the outlier passes); through the labeller it is the subject check's own
+solve, of the checked labels, as ``process --subject`` solves them. Through the labeller the
+oracle solves the checked labels too, the other two the labeller's own. The calibration's own errors are ``calibration_*`` (bone lengths
 and marker offsets against the subject's truth, mm), next to the per-take estimate's
 (``take_*``: the networks' averaged bones and the median-calibrated offsets).
 
@@ -25,7 +27,8 @@ from ...body.skeleton import N_BODY
 from ...io.capture import Capture
 from ...labelling.labelled_take import DEFAULT_NULL_THRESHOLD
 from ...solving.calibration import calibrate
-from ...solving.solve import SUBJECT_REFINEMENT, SolverModel, calibrate_marker_offsets, solve_markers, subject_options
+from ...solving.solve import (SUBJECT_REFINEMENT, SolverModel, calibrate_marker_offsets, solve_capture, solve_markers,
+                              subject_options)
 from ...synth.rom import ROM_SECONDS, rom_take
 from ...synth.takes import generate_take, seed_subject
 from .solve import CALIBRATED, EVAL_SOLVE, filled_truth_markers, labelled_truth_markers, pose_errors, pose_summary
@@ -44,17 +47,19 @@ def truth_capture(take, layout) -> Capture:
 def labelled_capture(take, layout, subject=None):
     """A synthetic take through the project's labeller and tracklets (no truth used): its
     labelled markers, and with a calibrated ``subject`` also the markers after the subject
-    check (pipeline.subject_check, as ``process --subject`` labels) as a second Capture."""
+    check (pipeline.subject_check, as ``process --subject`` labels) as a second Capture, the
+    label scores and the check's subject solve of those labels (what ``process --subject``
+    returns)."""
     from ...labelling.labelled_take import assemble
     from ...labelling.networks import tracklet_defaults
     from ...pipeline import process_take, subject_check
     out = process_take(take.capture, layout, tracklet_defaults(layout), solve=False)
     if subject is None:
         return out.take.markers
-    labels, _, _ = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE)
+    labels, _, solved = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE)
     scores = {**label_scores(take, out.labels, layout, "label_"),
               **label_scores(take, labels, layout, "subject_label_")}
-    return out.take.markers, assemble(take.capture, labels, layout.names).markers, scores
+    return out.take.markers, assemble(take.capture, labels, layout.names).markers, scores, solved
 
 
 def label_scores(take, labels, layout, prefix) -> dict:
@@ -96,10 +101,11 @@ def _solve_inputs(take, layout, capture):
     return X, meas, Xf, np.isfinite(Xf).all(-1)
 
 
-def solve_ways(take, layout, model, sub, capture=None, subject_capture=None):
+def solve_ways(take, layout, model, sub, capture=None, subject_capture=None, subject_solved=None):
     """{way: (e_pos, e_rot, e_rel)} of one performance take (``capture``: its labelled
     markers, default the truth's; ``subject_capture``: the labels the subject ways solve,
-    default ``capture``), and the per-take estimate's calibration errors."""
+    default ``capture``; ``subject_solved``: their subject solve, if done already), and the
+    per-take estimate's calibration errors."""
     inputs = {False: _solve_inputs(take, layout, capture)}
     inputs[True] = inputs[False] if subject_capture is None else _solve_inputs(take, layout, subject_capture)
     X, meas = inputs[False][:2]
@@ -109,7 +115,13 @@ def solve_ways(take, layout, model, sub, capture=None, subject_capture=None):
     out, estimate = {}, None
     for way, kw in opts.items():
         _, meas_w, Xf, vis = inputs[way.startswith("subject")]
-        r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas_w, **kw)
+        if way == "subject":  # the product's solve with a subject (fill, outlier passes)
+            labelled = subject_capture if subject_capture is not None else capture
+            r = subject_solved if subject_solved is not None else solve_capture(
+                truth_capture(take, layout) if labelled is None else labelled, layout, EVAL_SOLVE, model=model,
+                subject=sub)
+        else:
+            r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas_w, **kw)
         out[way] = pose_errors(r.local_rot, r.joint_positions, take.truth)
         if way == "take":
             estimate = calibration_errors(_Estimate(r, layout, X, meas), take.truth, layout)
@@ -135,8 +147,8 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
         cal.append(calibration_errors(sub, rom.truth, layout))
         for i in range(takes):
             take = generate_take(layout, frames, seed=s + TAKE_SEED_STEP * (i + 1), subject=subject)
-            cap, checked, scores = labelled_capture(take, layout, sub) if labeller else (None, None, {})
-            ways, estimate = solve_ways(take, layout, model, sub, cap, checked)
+            cap, checked, scores, solved = labelled_capture(take, layout, sub) if labeller else (None, None, {}, None)
+            ways, estimate = solve_ways(take, layout, model, sub, cap, checked, solved)
             label_rows.append(scores)
             est.append(estimate)
             for w, e in ways.items():
