@@ -22,7 +22,7 @@ from ..blas import single_thread_blas
 from ..body.layouts import Layout, load_layout
 from ..body.rotations import kabsch, matrix_to_rotvec, right_jacobian_inv, rotvec_to_matrix
 from ..body.skeleton import N_BODY, Skeleton, attach, clamp_rotations, forward_kinematics, project_joint
-from .normal_equations import Couplings, host_gradients, host_quadratics, tree_factor, tree_solve
+from .normal_equations import LinearCouplings, host_gradients, host_quadratics, tree_factor, tree_solve
 
 
 # Threads for the refinement's chunks: numpy releases the GIL in the batched products and
@@ -76,7 +76,7 @@ def gauss_newton_step(x, X, W, P, G, rows: Rows, lam, factor=None, couplings=Non
     """One damped step: (local rotation vectors [T, len(solved), 3], root translation [T, 3],
     the system's factor). ``factor``: an earlier pose's, to take a chord step with (the
     gradient of this pose, that pose's curvature); None: this pose's, the exact step.
-    ``couplings``: (Couplings linearised at this pose, their rows [T, K]) or None."""
+    ``couplings``: (LinearCouplings at this pose, their rows [T, K]) or None."""
     lin, r = couplings if couplings is not None else (None, None)
     if factor is None:
         Lam, b, moments = host_quadratics(x, X, W, rows.slot, len(rows.order) + 1)
@@ -103,12 +103,12 @@ class JointCouplings:
         return self.weight * (rc - self.ratio * rp)
 
     def linearised(self, L):
-        """normal_equations.Couplings at L: each row's gradient in the two joints' local turns."""
+        """normal_equations.LinearCouplings at L: each row's gradient in the two joints' local turns."""
         k = np.arange(len(self.child))
         jc = right_jacobian_inv(matrix_to_rotvec(L[:, self.child]))[:, k, self.axis]  # [T, K, 3]
         jp = right_jacobian_inv(matrix_to_rotvec(L[:, self.parent]))[:, k, self.axis]
         w = self.weight[:, None]
-        return Couplings(self.child, self.parent, w * jc, -(w * self.ratio[:, None]) * jp)
+        return LinearCouplings(self.child, self.parent, w * jc, -(w * self.ratio[:, None]) * jp)
 
 
 def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, joint_targets=None,

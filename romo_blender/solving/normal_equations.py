@@ -116,7 +116,7 @@ def _t(M):
     return np.swapaxes(M, -1, -2)
 
 
-class Couplings:
+class LinearCouplings:
     """Rows ``r_k`` tying solved joint ``child[k]``'s turn to its solved parent's
     ``parent[k]``, linearised: ``dr_k = a_child[:, k] . u_child + a_parent[:, k] . u_parent``
     (u: the joints' local turns; [T, K, 3] each)."""
@@ -148,7 +148,7 @@ class TreeFactor:
         self.kept = kept  # solved joint -> (LS, LSt, K): its coupling to its subtree, its inverse
         self.root_inverse = root_inverse  # [T, 3, 3] or None (root translation fixed)
         self.couplings = couplings
-        self.cross = cross or {}  # coupled child -> (parent, X [T, 3, 3]: the rows' child x parent block
+        self.cross = cross or {}  # coupled child -> (parent, X [T, 3, 3]: the rows' child x parent block)
 
 
 def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with_root, couplings=None):
@@ -163,7 +163,7 @@ def tree_factor(Lam, moments, parents, order, solved, P, G, lam, free_axes, with
 
     Each joint is solved in its local axes, so the damping and the locked axes need no
     turning, and every product with S (the twist of a local turn) is a 3x3 one.
-    ``couplings``: a Couplings of solved child / parent pairs (or None)."""
+    ``couplings``: a LinearCouplings of solved child / parent pairs (or None)."""
     T, n = Lam.shape[1], len(order)
     slot = {j: i for i, j in enumerate(order)}
     up = [slot.get(parents[j], n) for j in order]
