@@ -131,26 +131,40 @@ def run(model, feeds: Dict[str, np.ndarray], config: Optional[RunConfig] = None)
     return [np.concatenate([p[i] for p in parts]) for i in range(len(parts[0]))]
 
 
+def under_config(fn, config: Optional[RunConfig] = None):
+    """``fn`` run, on whichever thread calls it, with its networks run as ``config`` (default:
+    the configuration in force where this is called), so work handed to other threads runs
+    as the caller's would."""
+    config = config or current()
+
+    def run_under(*a, **kw):
+        before = getattr(_THREAD, "config", None)
+        _THREAD.config = config
+        try:
+            return fn(*a, **kw)
+        finally:
+            _THREAD.config = before
+    return run_under
+
+
+# chunks queued beyond the running ones: a worker that finishes takes the next at once instead
+# of waiting while the consumer stores the last (per-frame labelling 2-4 % faster, issue 21)
+QUEUED = 1
+
+
 def side_by_side(fn, items):
     """fn(item) for each of ``items``, yielded in order, ``current().chunks`` of them running
     at a time on threads of their own, each running its networks on one worker (so one chunk's
     numpy work overlaps the other's onnxruntime calls). Items left over once the rest are
     shared out evenly (the last of an odd count) run one at a time on every worker. At most
-    ``chunks`` run ahead of the consumer: a consumer that stops (an Esc raised in its progress)
-    leaves no thread running past the chunks already started."""
+    ``chunks`` run and QUEUED more wait ahead of the consumer: a consumer that stops (an Esc
+    raised in its progress) leaves no thread running past the chunks already started."""
     config = current()
     items = list(items)
     alone = len(items) % config.chunks if config.chunks > 1 else len(items)
     shared, rest = items[:len(items) - alone], items[len(items) - alone:]
     if shared:
-        inner = replace(config, workers=1, chunks=1)
-
-        def job(item):
-            _THREAD.config = inner
-            try:
-                return fn(item)
-            finally:
-                _THREAD.config = None
+        job = under_config(fn, replace(config, workers=1, chunks=1))
 
         from collections import deque
         with ThreadPoolExecutor(config.chunks, thread_name_prefix="romo_chunk") as pool:
@@ -158,7 +172,7 @@ def side_by_side(fn, items):
             try:
                 for item in shared:
                     pending.append(pool.submit(job, item))
-                    if len(pending) >= config.chunks:
+                    if len(pending) > config.chunks - 1 + QUEUED:
                         yield pending.popleft().result()
                 while pending:
                     yield pending.popleft().result()

@@ -129,6 +129,39 @@ def test_side_by_side_stops_with_its_consumer():
     assert max(started) <= 3 + 2 and len(started) < 10
 
 
+def test_under_config_carries_the_callers_configuration_to_other_threads():
+    """Work handed to a thread (the placement variants' probe fits) runs its networks as the
+    caller's would, and leaves that thread's own configuration as it was."""
+    from concurrent.futures import ThreadPoolExecutor
+    config = O.RunConfig(threads=1, batch=8, workers=1, chunks=1)
+    with O.using(config):
+        job = O.under_config(lambda: O.current())
+    with ThreadPoolExecutor(1) as pool:
+        assert pool.submit(job).result() == config  # using() has ended; the job still has it
+        assert pool.submit(O.current).result() == O.current()
+    inner = O.RunConfig(threads=2)
+    assert O.under_config(O.current, inner)() == inner and O.current() != inner
+
+
+def test_side_by_side_queues_one_past_the_running_chunks():
+    """A worker that finishes takes the next chunk while the consumer stores the last: with
+    two running, a third is already handed out when the first is yielded."""
+    import threading
+    third = threading.Event()
+
+    def job(k):
+        if k == 2:
+            third.set()
+        return k
+
+    with O.using(O.RunConfig(chunks=2)):
+        it = O.side_by_side(job, range(6))
+        assert next(it) == 0
+        # the consumer holds chunk 0 and has not asked for more: chunk 2 runs anyway
+        assert third.wait(10)
+        assert list(it) == [1, 2, 3, 4, 5]
+
+
 @needs_models
 def test_label_capture_same_with_chunks_side_by_side():
     from romo_blender.synth.takes import generate_take

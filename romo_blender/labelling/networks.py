@@ -31,7 +31,7 @@ import numpy as np
 from ..body.layouts import Layout, load_layout
 from ..constants import MODEL_DIR
 from ..errors import RomoError
-from ..onnx_sessions import run as run_network, session as open_session, side_by_side
+from ..onnx_sessions import run as run_network, session as open_session, side_by_side, under_config
 from ..tracking.votes import probabilities
 from .heading_track import FIT_MARGIN as ALIGN_FIT_MARGIN, alignment_outliers
 from .keyed_alignment import KEY_RATE_HZ, key_stride, span_rotations
@@ -515,13 +515,19 @@ def probe_fit(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, 
     the take's points fit the networks of ``model_dir`` (see placement_variants). ``probes``:
     a dict of the probe clouds per alignment network, filled and reused (a variant without
     an alignment network of its own shares the shipped one's)."""
+    pts, cm, R = probe_for(pos, vis, layout, model_dir, probes)
+    return float(_body_pass(layout, stages(layout), pts, cm, R, model_dir, hands)["fit"].mean())
+
+
+def probe_for(pos: np.ndarray, vis: np.ndarray, layout, model_dir, probes: Optional[dict] = None):
+    """The probe clouds (probe_clouds) of the networks of ``model_dir``, kept in ``probes`` per
+    alignment network (and read from it)."""
     from .placement_variants import PROBE_FRAMES
     probes = {} if probes is None else probes
     align = model_paths(layout.name, "align", model_dir)[0]
     if align not in probes:
         probes[align] = probe_clouds(pos, vis, layout, model_dir, PROBE_FRAMES)
-    pts, cm, R = probes[align]
-    return float(_body_pass(layout, stages(layout), pts, cm, R, model_dir, hands)["fit"].mean())
+    return probes[align]
 
 
 def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, placement: str = "auto"):
@@ -536,7 +542,10 @@ def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hand
     if not found or not vis.any():
         return model_dir, None
     probes = {}
-    choice = choose(found, lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v), hands, probes))
+    for v in (None, *found):  # the probe clouds first (a variant may share them), then the fits side by side
+        probe_for(pos, vis, layout, with_variant(model_dir, v), probes)
+    choice = choose(found, under_config(lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v), hands,
+                                                            probes)))
     chosen = next((v for v in found if v.name == choice.variant), None)
     return with_variant(model_dir, chosen), choice
 

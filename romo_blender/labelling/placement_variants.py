@@ -21,11 +21,15 @@ from dataclasses import dataclass
 from typing import Callable, List, Optional, Sequence
 
 from ..errors import RomoError
+from ..parallel import map_threads
 
 VARIANTS = "variants"  # the sub-folder of a model folder holding the variants
 # frames spread over the take the fits are measured on (on validation takes 24 already told
 # the placements apart: the fit gains with 24, 48 and 96 probes differed by < 0.007)
 PROBE_FRAMES = 48
+# the candidates' fits on two threads, each network call on one (the probe's 48 frames are one
+# onnxruntime call): the choice 0.10 -> 0.06 s of a take, the same fits
+FIT_THREADS = 2
 
 
 @dataclass(frozen=True)
@@ -88,12 +92,13 @@ def with_variant(model_dir, variant: Optional[Variant]):
 
 def choose(variants: Sequence[Variant], fit_of: Callable[[Optional[Variant]], float]) -> Choice:
     """The variant whose fit (``fit_of(variant)``; None: the shipped networks) beats the
-    shipped networks' by more than its fit_gain, the largest such margin first; else None."""
-    base = fit_of(None)
+    shipped networks' by more than its fit_gain, the largest such margin first; else None.
+    The fits are measured side by side (FIT_THREADS)."""
+    base, *others = map_threads(fit_of, [None, *variants], FIT_THREADS)
     fits = {"shipped": base}
     best, margin = None, 0.0
-    for v in variants:
-        fits[v.name] = fit = fit_of(v)
+    for v, fit in zip(variants, others):
+        fits[v.name] = fit
         if fit - base > v.fit_gain and fit - base - v.fit_gain > margin:
             best, margin = v, fit - base - v.fit_gain
     return Choice(best.name if best else None, {k: round(float(f), 4) for k, f in fits.items()})

@@ -1,15 +1,18 @@
 """The labelling stage's code as it was before the levers of issue 21, for the bench's rows
 beside them: the stored probabilities converted by numpy's astype (its slow path for
 float16 subnormals), the rigid check's pair medians by a full sort and of every pair (no
-distance prefilter), the per-frame centres by np.nanmedian. Each gives the same values as
-today's code (tests/labelling/test_half.py, test_masked_median.py, tests/tracking/
-test_tracklet_stage.py, test_rigid_relabel.py); only the time differs."""
+distance prefilter), the per-frame centres by np.nanmedian, the chunks started in step with
+the loop storing them (none queued), the placement variants' probe fits one after another.
+Each gives the same values as today's code (tests/labelling/test_half.py,
+test_masked_median.py, tests/tracking/test_tracklet_stage.py, test_rigid_relabel.py,
+tests/test_onnx_sessions.py); only the time differs."""
 
 import warnings
 
 import numpy as np
 
-from ...labelling import networks, top_scores
+from ... import onnx_sessions
+from ...labelling import networks, placement_variants, top_scores
 from ...tracking import rigid_check
 from .swapped import swapped
 
@@ -58,5 +61,17 @@ def every_pair_medians():
     return swapped(rigid_check, "_may_be_near", _every_pair)
 
 
-CODE_LEVERS = {"astype_store": astype_store, "sorted_medians": sorted_medians,
-               "nanmedian_centres": nanmedian_centres, "every_pair_medians": every_pair_medians}
+def lockstep_chunks():
+    """No chunk queued past the running ones (before onnx_sessions.QUEUED)."""
+    return swapped(onnx_sessions, "QUEUED", 0)
+
+
+def serial_probes():
+    """The placement variants' probe fits one after another (before FIT_THREADS)."""
+    return swapped(placement_variants, "FIT_THREADS", 1)
+
+
+# the levers of the networks' loop, in both labelling rows
+LOOP_LEVERS = {"astype_store": astype_store, "nanmedian_centres": nanmedian_centres,
+               "lockstep_chunks": lockstep_chunks, "serial_probes": serial_probes}
+CODE_LEVERS = {**LOOP_LEVERS, "sorted_medians": sorted_medians, "every_pair_medians": every_pair_medians}

@@ -15,7 +15,8 @@ alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
 ``logsumexp_graphs`` lever run the labelling networks as exported before their
 Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git); the
 ``astype_store``, ``sorted_medians``, ``nanmedian_centres`` and ``every_pair_medians`` rows
-put back the code before a lever of the labelling stage (label_baselines), each alone; the
+put back the code before a lever of the labelling stage (label_baselines: ``lockstep_chunks``
+and ``serial_probes`` too), each alone; the
 ``keyed_alignment`` rows run the alignment on 40 key frames a second (OPTIONS: an option,
 not the default, since it moves the labels a little, README).
 """
@@ -28,7 +29,7 @@ import numpy as np
 
 from ...onnx_sessions import TODAY, RunConfig, current, session, using
 from .graph_baseline import BEFORE, previous_graphs
-from .label_baselines import CODE_LEVERS, astype_store, nanmedian_centres
+from .label_baselines import CODE_LEVERS, LOOP_LEVERS
 
 # options of the labelling that are not its defaults, each its own row (issue 21): the
 # alignment on 40 key frames a second (labelling.keyed_alignment; moves the labels a little)
@@ -154,7 +155,7 @@ def run(report: dict, args) -> None:
         levers["logsumexp_graphs"] = replace(default, model_dir=before)
     warm([today, default, *levers.values()], layout)
     versus_today(report, "label_per_frame", T, repeats, default, label_capture, raw, layout, per_frame=True,
-                 levers=levers, today=today, code_levers={"astype_store": astype_store, "nanmedian_centres": nanmedian_centres},
+                 levers=levers, today=today, code_levers=LOOP_LEVERS,
                  options=OPTIONS)
     versus_today(report, "label", T, repeats, default, label_capture, raw, layout, per_frame=False, today=today,
                  code_levers=CODE_LEVERS, options=OPTIONS)
