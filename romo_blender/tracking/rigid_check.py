@@ -37,6 +37,8 @@ from ..parallel import map_threads
 from .graph import greedy_matching
 
 MEDIAN_THREADS = 2  # _column_medians' halves side by side
+PASS_THREADS = 2  # a pass's halves side by side: of the candidate pairs, then of the take's frames
+_MIN_SPLIT = 256  # frames per half below which a take is mended in one piece
 _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs
 MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
@@ -119,15 +121,23 @@ def _may_be_near(d: np.ndarray, count: np.ndarray, max_distance: float) -> np.nd
     return (d <= max_distance).sum(0) > (count - 1) // 2
 
 
+def _candidate_pairs(S: np.ndarray, a: np.ndarray, b: np.ndarray, params: RigidParams):
+    """(a, b, distances [frames, pairs]) of the pairs (a, b) of the sampled frames S that
+    share enough frames and may lie within max_distance (_may_be_near)."""
+    d = pair_distances(S, a, b)  # [frames, pairs], NaN where one is missing
+    count = np.isfinite(d).sum(0)
+    enough = (count >= min(params.min_frames, len(S))) & _may_be_near(d, count, params.max_distance)
+    return a[enough], b[enough], d[:, enough]
+
+
 def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(a, b, distance, spread) of the rigid label pairs, a < b."""
     T, N = X.shape[:2]
     S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
     a, b = np.triu_indices(N, 1)
-    d = pair_distances(S, a, b)  # [frames, pairs], NaN where one is missing
-    count = np.isfinite(d).sum(0)
-    enough = (count >= min(params.min_frames, len(S))) & _may_be_near(d, count, params.max_distance)
-    a, b, d = a[enough], b[enough], d[:, enough]
+    halves = [slice(0, len(a) // 2), slice(len(a) // 2, len(a))] if len(a) >= 512 else [slice(None)]
+    a, b, d = (np.concatenate(v, axis=-1) for v in zip(*map_threads(
+        lambda h: _candidate_pairs(S, a[h], b[h], params), halves, PASS_THREADS)))
     med = _column_medians(d)
     spread = _column_medians(np.abs(d - med))
     keep = (spread <= params.max_spread) & (med <= params.max_distance)
@@ -259,19 +269,36 @@ def rigid_relabel(positions: np.ndarray, labels: np.ndarray, n_labels: int,
 
 
 def _one_pass(pos, lab, N, params, vis, locked):
-    """One pass of the check: (labels, cost of the samples it matched)."""
+    """One pass of the check: (labels, cost of the samples it matched). The pairs and which
+    labels are rare are the take's; the rest is each frame's own, so halves of the take are
+    mended side by side (PASS_THREADS; the same labels as in one piece)."""
     T, P = lab.shape
-    cost_out = np.full((T, P), np.nan, np.float32)
     X = label_positions(pos, lab, N)
     a, b, d, spread = rigid_pairs(X, params)
     if len(a) == 0:
-        return lab, cost_out
-    idx, pid, dist = _partner_table(a, b, d, spread, N)
+        return lab, np.full((T, P), np.nan, np.float32)
+    table = _partner_table(a, b, d, spread, N)
+    held = held_share(lab, N)
+    rare = (held > 0) & (held < RARE_SHARE)
+    half = -(-T // PASS_THREADS) if T >= 2 * _MIN_SPLIT else T
+    spans = [(s, min(T, s + half)) for s in range(0, T, half)]
+    done = map_threads(lambda se: _mend_frames(pos[se[0]:se[1]], lab[se[0]:se[1]], X[se[0]:se[1]], vis[se[0]:se[1]],
+                                               locked[se[0]:se[1]], (a, b, d), table, rare, params), spans, PASS_THREADS)
+    return np.concatenate([n for n, _ in done]), np.concatenate([c for _, c in done])
+
+
+def _mend_frames(pos, lab, X, vis, locked, pairs, table, rare, params):
+    """Steps 2 and 3 of the check on a span of frames (the take's pairs ``pairs`` (a, b,
+    distance), their partner ``table`` and ``rare`` labels): (labels, cost of the samples
+    it matched)."""
+    T, P = lab.shape
+    N = X.shape[1]
+    a, b, d = pairs
+    idx, pid, dist = table
+    cost_out = np.full((T, P), np.nan, np.float32)
     miss = _partner_miss(X, a, b, d, pid, params.min_partners)
     t_l, p_l = np.nonzero(lab >= 0)
     l_l = lab[t_l, p_l]
-    held = held_share(lab, N)
-    rare = (held > 0) & (held < RARE_SHARE)
     # NaN miss: too few partners, kept
     bad = ((miss[t_l, l_l] > params.release) | rare[l_l]) & ~locked[t_l, p_l]
     # Released samples: their labels and points are open again, the rest is sure.

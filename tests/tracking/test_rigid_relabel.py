@@ -158,3 +158,32 @@ def test_pair_distances_are_numpys_norm_bit_for_bit():
     want = np.linalg.norm(X[:, a] - X[:, b], axis=2)
     got = pair_distances(X, a, b)
     assert got.dtype == want.dtype and np.array_equal(got, want, equal_nan=True)
+
+
+def test_halves_side_by_side_give_the_one_piece_labels(monkeypatch):
+    """A pass's candidate pairs and frames are split in halves on two threads: the same labels,
+    changes and costs as in one piece, with swaps, nulls, locks and a label rare over the
+    whole take but common in one half (rarity is the take's, not a half's)."""
+    import romo_blender.tracking.rigid_check as RC
+    rng = np.random.default_rng(7)
+    T, B = 1200, 9  # 36 labels: 630 pairs, past the pair split's threshold
+    pos = np.empty((T, 4 * B + 1, 3), np.float32)
+    for b in range(B):
+        turn = np.stack([rot_z(0.01 * t * (b + 1)) for t in range(T)])
+        pos[:, 4 * b:4 * b + 4] = np.einsum("kj,tij->tki", BODY, turn) + [0.3 * b, 0, 1]
+    pos[:, -1] = [0.1, 0.25, 1.1]  # a ghost
+    pos += rng.normal(0, 0.0005, pos.shape).astype(np.float32)
+    lab = np.tile(np.r_[np.arange(4 * B), -1], (T, 1)).astype(np.int32)
+    for t in rng.choice(T, 150, replace=False):  # swaps of two labels of one body, and nulls
+        b = 4 * rng.integers(B)
+        lab[t, [b, b + 1]] = lab[t, [b + 1, b]]
+    lab[rng.random(lab.shape) < 0.02] = -1
+    lab[:, 35] = -1
+    lab[1100:1140, 35] = 35  # held in 3 % of the take: rare, though not in its last half
+    locked = rng.random(lab.shape) < 0.02
+    halves = rigid_relabel(pos, lab, 4 * B, locked=locked)
+    monkeypatch.setattr(RC, "PASS_THREADS", 1)
+    whole = rigid_relabel(pos, lab, 4 * B, locked=locked)
+    for h, w in zip(halves, whole):
+        np.testing.assert_array_equal(h, w)
+    assert halves[1].sum() > 100  # the check had work to do

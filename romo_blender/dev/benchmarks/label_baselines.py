@@ -2,7 +2,8 @@
 beside them: the stored probabilities converted by numpy's astype (its slow path for
 float16 subnormals), the rigid check's pair medians by a full sort and of every pair (no
 distance prefilter), the per-frame centres by np.nanmedian, the chunks started in step with
-the loop storing them (none queued), the placement variants' probe fits one after another.
+the loop storing them (none queued), the placement variants' probe fits one after another,
+the rigid check's passes in one piece.
 Each gives the same values as today's code (tests/labelling/test_half.py,
 test_masked_median.py, tests/tracking/test_tracklet_stage.py, test_rigid_relabel.py,
 tests/test_onnx_sessions.py); only the time differs."""
@@ -71,7 +72,13 @@ def serial_probes():
     return swapped(placement_variants, "FIT_THREADS", 1)
 
 
+def one_piece_rigid_check():
+    """The rigid check's passes in one piece (before its halves side by side, PASS_THREADS)."""
+    return swapped(rigid_check, "PASS_THREADS", 1)
+
+
 # the levers of the networks' loop, in both labelling rows
 LOOP_LEVERS = {"astype_store": astype_store, "nanmedian_centres": nanmedian_centres,
                "lockstep_chunks": lockstep_chunks, "serial_probes": serial_probes}
-CODE_LEVERS = {**LOOP_LEVERS, "sorted_medians": sorted_medians, "every_pair_medians": every_pair_medians}
+CODE_LEVERS = {**LOOP_LEVERS, "sorted_medians": sorted_medians, "every_pair_medians": every_pair_medians,
+               "one_piece_rigid_check": one_piece_rigid_check}

@@ -14,9 +14,9 @@ alone on per-frame labelling (``label_per_frame_<lever>_fps``). Every
 ``*_speedup`` row is the default's rate over today's. Today's path and the
 ``logsumexp_graphs`` lever run the labelling networks as exported before their
 Sinkhorn became log-softmaxes (graph_baseline: the same weights, from git); the
-``astype_store``, ``sorted_medians``, ``nanmedian_centres`` and ``every_pair_medians`` rows
-put back the code before a lever of the labelling stage (label_baselines: ``lockstep_chunks``
-and ``serial_probes`` too), each alone; the
+``astype_store``, ``sorted_medians``, ``nanmedian_centres``, ``every_pair_medians``,
+``lockstep_chunks``, ``serial_probes`` and ``one_piece_rigid_check`` rows put back the code
+before a lever of the labelling stage (label_baselines), each alone; the
 ``keyed_alignment`` rows run the alignment on 40 key frames a second (OPTIONS: an option,
 not the default, since it moves the labels a little, README).
 """
