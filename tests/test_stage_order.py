@@ -31,6 +31,12 @@ def module_name(path: str) -> str:
     return ".".join(rel[:-1] if rel[-1] == "__init__" else rel)
 
 
+def _is_module(name: str) -> bool:
+    """Whether a dotted romo_blender name is a module or package of the core (not a name in one)."""
+    path = os.path.join(os.path.dirname(CORE), *name.split("."))
+    return os.path.isfile(path + ".py") or os.path.isdir(path)
+
+
 def imports(path: str):
     """Absolute names of the romo_blender modules (or packages) a file imports."""
     name = module_name(path)
@@ -43,7 +49,9 @@ def imports(path: str):
             else:
                 target = node.module or ""
             if target.split(".")[0] == "romo_blender":
-                yield target
+                # ``from .. import module`` imports that module, not its package's __init__
+                subs = [f"{target}.{a.name}" for a in node.names if _is_module(f"{target}.{a.name}")]
+                yield from subs or [target]
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 if alias.name.split(".")[0] == "romo_blender":
