@@ -39,6 +39,7 @@ from .graph import greedy_matching
 MEDIAN_THREADS = 2  # _column_medians' halves side by side
 PASS_THREADS = 2  # a pass's halves side by side: of the candidate pairs, then of the take's frames
 _MIN_SPLIT = 256  # frames per half below which a take is mended in one piece
+_MIN_PAIR_SPLIT = 512  # candidate pairs below which they are screened in one piece (33 labels)
 _STAT_FRAMES = 1000  # frames sampled for the pair statistics (every 0.6 s of a 10-minute take)
 _CHUNK = 4096  # frames per block of candidate costs
 MAX_PARTNERS = 12  # the steadiest partners of a label: more cost time and add little
@@ -135,7 +136,7 @@ def rigid_pairs(X: np.ndarray, params: RigidParams) -> Tuple[np.ndarray, np.ndar
     T, N = X.shape[:2]
     S = X[np.unique(np.linspace(0, T - 1, min(T, _STAT_FRAMES)).astype(np.int64))]
     a, b = np.triu_indices(N, 1)
-    halves = [slice(0, len(a) // 2), slice(len(a) // 2, len(a))] if len(a) >= 512 else [slice(None)]
+    halves = [slice(0, len(a) // 2), slice(len(a) // 2, len(a))] if len(a) >= _MIN_PAIR_SPLIT else [slice(None)]
     a, b, d = (np.concatenate(v, axis=-1) for v in zip(*map_threads(
         lambda h: _candidate_pairs(S, a[h], b[h], params), halves, PASS_THREADS)))
     med = _column_medians(d)
@@ -280,7 +281,7 @@ def _one_pass(pos, lab, N, params, vis, locked):
     table = _partner_table(a, b, d, spread, N)
     held = held_share(lab, N)
     rare = (held > 0) & (held < RARE_SHARE)
-    half = -(-T // PASS_THREADS) if T >= 2 * _MIN_SPLIT else T
+    half = max(1, -(-T // PASS_THREADS) if T >= 2 * _MIN_SPLIT else T)
     spans = [(s, min(T, s + half)) for s in range(0, T, half)]
     done = map_threads(lambda se: _mend_frames(pos[se[0]:se[1]], lab[se[0]:se[1]], X[se[0]:se[1]], vis[se[0]:se[1]],
                                                locked[se[0]:se[1]], (a, b, d), table, rare, params), spans, PASS_THREADS)
