@@ -96,17 +96,19 @@ class JointCouplings:
         self.child, self.parent, self.axis = np.array(child), np.array(parent), np.array(axis)
         self.ratio, self.weight = np.array(ratio, dtype=np.float64), np.array(weight, dtype=np.float64)
 
-    def residuals(self, L):
-        """[T, K] the rows at local rotations L [T, J, 3, 3]."""
+    def at(self, L):
+        """(rows [T, K], the two joints' rotation vectors [T, K, 3] each) at local rotations L
+        [T, J, 3, 3]: the vectors are what ``linearised`` reads at the same pose."""
         k = np.arange(len(self.child))
-        rc, rp = matrix_to_rotvec(L[:, self.child])[:, k, self.axis], matrix_to_rotvec(L[:, self.parent])[:, k, self.axis]
-        return self.weight * (rc - self.ratio * rp)
+        rv = matrix_to_rotvec(L[:, self.child]), matrix_to_rotvec(L[:, self.parent])
+        return self.weight * (rv[0][:, k, self.axis] - self.ratio * rv[1][:, k, self.axis]), rv
 
-    def linearised(self, L):
-        """normal_equations.LinearCouplings at L: each row's gradient in the two joints' local turns."""
+    def linearised(self, rv):
+        """normal_equations.LinearCouplings at the pose whose rotation vectors ``at`` gave:
+        each row's gradient in the two joints' local turns."""
         k = np.arange(len(self.child))
-        jc = right_jacobian_inv(matrix_to_rotvec(L[:, self.child]))[:, k, self.axis]  # [T, K, 3]
-        jp = right_jacobian_inv(matrix_to_rotvec(L[:, self.parent]))[:, k, self.axis]
+        jc = right_jacobian_inv(rv[0])[:, k, self.axis]  # [T, K, 3]
+        jp = right_jacobian_inv(rv[1])[:, k, self.axis]
         w = self.weight[:, None]
         return LinearCouplings(self.child, self.parent, w * jc, -(w * self.ratio[:, None]) * jp)
 
@@ -170,8 +172,8 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
         if joint_targets is not None:
             x = np.concatenate([x, P[:, jsel]], 1)
         cost = (((x - X) * W[..., None]) ** 2).sum((1, 2))
-        tie = None if tied is None else tied.residuals(L)
-        return G, P, x, cost if tie is None else cost + (tie ** 2).sum(1), tie
+        tie = None if tied is None else tied.at(L)  # (rows, rotation vectors)
+        return G, P, x, cost if tie is None else cost + (tie[0] ** 2).sum(1), tie
 
     boxed = [] if limited is None else [j for j in ju if limited[j]]
 
@@ -194,7 +196,7 @@ def fit_chunk(X, W, skel: Skeleton, joints, mo, root, L, iters=8, lam=1e-2, join
             break
         chord = factor is not None and it % refresh != 0
         last = (L, root, cost)
-        ties = None if tied is None else (None if chord else tied.linearised(L), tie)
+        ties = None if tied is None else (None if chord else tied.linearised(tie[1]), tie[0])
         step, root_step, factor = gauss_newton_step(x[:, moves], X[:, moves], W[:, moves], P, G, rows, lam,
                                                     factor if chord else None, ties)
         if not fix_root:

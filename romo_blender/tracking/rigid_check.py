@@ -283,8 +283,10 @@ def _one_pass(pos, lab, N, params, vis, locked):
     rare = (held > 0) & (held < RARE_SHARE)
     half = max(1, -(-T // PASS_THREADS) if T >= 2 * _MIN_SPLIT else T)
     spans = [(s, min(T, s + half)) for s in range(0, T, half)]
-    done = map_threads(lambda se: _mend_frames(pos[se[0]:se[1]], lab[se[0]:se[1]], X[se[0]:se[1]], vis[se[0]:se[1]],
-                                               locked[se[0]:se[1]], (a, b, d), table, rare, params), spans, PASS_THREADS)
+    def mend(span):
+        s, e = span
+        return _mend_frames(*(v[s:e] for v in (pos, lab, X, vis, locked)), (a, b, d), table, rare, params)
+    done = map_threads(mend, spans, PASS_THREADS)
     return np.concatenate([n for n, _ in done]), np.concatenate([c for _, c in done])
 
 
