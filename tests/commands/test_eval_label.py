@@ -143,3 +143,34 @@ def test_a_file_naming_two_markers_the_other_way_round_is_scored_with_file_swapp
     bad = run("--c3d", plain, "--file-swapped", "LTHI,NOPE")
     assert bad.returncode == 2 and "--file-swapped: 'NOPE' is not a marker of layout 'cmu41'" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_rom_takes_are_the_calibration_sessions_roms_and_bad_use_is_named():
+    """--rom scores the ROM `eval solve --calibrate` calibrates each session from (same subject,
+    motion and noise), so the chain's labelled ROM can be measured on its own."""
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.dev.evaluation.label import rom_case
+    from romo_blender.synth.rom import rom_take
+    from romo_blender.synth.takes import seed_subject
+    layout = load_layout("cmu41")
+    case = rom_case(layout, 7, 6.0, "production")
+    session = rom_take(layout, 7, 6.0, subject=seed_subject(layout, 7))
+    assert case.capture.name == "rom7" and case.capture.n_frames == session.capture.n_frames == 720
+    np.testing.assert_array_equal(case.capture.positions, session.capture.positions)
+    np.testing.assert_array_equal(case.truth["point_marker"], session.truth["point_marker"])
+    base = [sys.executable, "-m", "romo_blender", "eval", "label"]
+    for extra, message in ((["--synth", "--rom", "0"], "--rom must be a positive number of seconds, got 0"),
+                           (["--synth", "--rom", "6", "--acro", "0.2"], "--rom takes follow the ROM's own phases"),
+                           (["--c3d", "x.c3d", "--rom", "6"], "--rom makes ROM takes of synthetic takes")):
+        proc = subprocess.run(base + extra, capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_rom_takes_are_labelled_and_scored(cmu41_models):
+    proc = subprocess.run([sys.executable, "-m", "romo_blender", "eval", "label", "--synth", "--layout", "cmu41",
+                           "--rom", "6", "--seeds", "7,8", "--json"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["rom_seconds"] == 6 and out["frames"] == 1440
+    assert [(r["take"], r["frames"]) for r in out["per_take"]] == [("rom7", 720), ("rom8", 720)]
+    assert 50 < out["body_f1"] <= 100

@@ -50,6 +50,10 @@ def add_arguments(p):
                    help="share of the synthetic motion that is acrobatics (flips, cartwheels; default 0)")
     p.add_argument("--hard-poses", type=float, default=0.0, metavar="SHARE",
                    help="share of the synthetic motion that is high kicks, crossed-leg turns, lying and static calibration poses (default 0)")
+    p.add_argument("--rom", type=float, default=None, metavar="SECONDS",
+                   help="range-of-motion takes instead (--synth; synth.rom, SECONDS long, --frames unused): "
+                        "the ROM of the subject of each seed, the one `eval solve --calibrate` calibrates "
+                        "that session from")
     p.add_argument("--drop-markers", default=None, metavar="N|NAMES",
                    help="reduced marker sets (--synth): N random body markers per take (drawn from its "
                         "seed), or the named ones (comma list), absent for the whole take")
@@ -185,17 +189,25 @@ def load_cases(args):
         acro, hard = args.acro, getattr(args, "hard_poses", 0.0)
         weights = opt_in_weights(acro, hard)
         drop = getattr(args, "drop_markers", None)
+        rom = getattr(args, "rom", None)
+        if rom is not None and (acro or hard):
+            raise RomoError("--rom takes follow the ROM's own phases: they take no --acro or --hard-poses")
         cases = []
         for seed in parse_seeds(args.seeds):
-            take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
-            take.capture.name = f"seed{seed}"
+            if rom is not None:
+                take = rom_case(layout, seed, rom, args.noise)
+            else:
+                take = generate_take(layout, n_frames=args.frames, seed=seed, noise=args.noise, weights=weights)
+                take.capture.name = f"seed{seed}"
             case = Case(take.capture, take.truth["point_marker"].astype(np.int64))
             cases.append(dropped(case, layout, drop, seed))
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {}),
-                               **({"drop_markers": drop} if drop else {})}
-    if getattr(args, "drop_markers", None):
-        raise RomoError("--drop-markers makes reduced sets of synthetic takes: it goes with --synth")
+                               **({"drop_markers": drop} if drop else {}),
+                               **({"rom_seconds": rom} if rom is not None else {})}
+    for flag, name in (("drop_markers", "--drop-markers makes reduced sets"), ("rom", "--rom makes ROM takes")):
+        if getattr(args, flag, None) is not None:
+            raise RomoError(f"{name} of synthetic takes: it goes with --synth")
     layout = load_layout(args.layout or "cmu41")
     cases, sources = [], []
     from ...body.label_match import read_alias_file
@@ -212,6 +224,18 @@ def load_cases(args):
     if len(sources) == 1:
         return layout, cases, sources[0]
     return layout, cases, {"source": "c3d", "takes": len(cases), "files": [s["source"] for s in sources]}
+
+
+def rom_case(layout, seed: int, seconds: float, noise: str):
+    """The ROM take of the subject of ``seed`` as ``eval solve --calibrate`` generates it (so
+    its label scores are those of the ROM that session's chain calibrates from)."""
+    from ...synth.rom import rom_take
+    from ...synth.takes import seed_subject
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise RomoError(f"--rom must be a positive number of seconds, got {seconds:g}")
+    take = rom_take(layout, seed, seconds, noise=noise, subject=seed_subject(layout, seed))
+    take.capture.name = f"rom{seed}"
+    return take
 
 
 def file_swapped(case: Case, layout, pairs) -> Case:
