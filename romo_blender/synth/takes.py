@@ -400,16 +400,26 @@ class MotionPool:
     independent clips, and the pool regenerates itself after ``reuse`` passes."""
 
     def __init__(self, rng: np.random.Generator, size: int = 24000, spacing: float = 0.1,
-                 clip_frames: int = 600, reuse: int = 24, weights: Optional[dict] = None):
+                 clip_frames: int = 600, reuse: int = 24, weights: Optional[dict] = None, rom_share: float = 0.0):
         self.rng, self.size, self.spacing, self.clip, self.reuse = rng, size, spacing, clip_frames, reuse
         self.weights = weights  # activity weights for procedural_motion (None: its defaults)
+        # share of the poses from calibration ROMs (synth.rom: T-pose, joint sweeps, the fingers'
+        # tendon glides), which the procedural activities do not hold
+        if not 0.0 <= rom_share < 1.0:
+            raise RomoError(f"the ROM share must be in 0..1 (1 excluded), got {rom_share}")
+        self.rom_share = rom_share
         self.rot = None  # float32 [size, J, 3, 3] local rotations
         self.used = 0
 
     def _refill(self):
         ref = make_skeleton()
         rvs = []
-        for _ in range(int(np.ceil(self.size / self.clip))):
+        n_rom = int(round(self.rom_share * self.size))
+        from .rom import rom_motion  # rom builds on this module
+        while sum(len(r) for r in rvs) < n_rom:  # ROMs of 20-40 s, a pose every `spacing` s
+            rvs.append(rom_motion(self.rng, float(self.rng.uniform(20.0, 40.0)), 1.0 / self.spacing, ref).rotvec)
+        rvs = [np.concatenate(rvs)[:n_rom]] if rvs else []
+        for _ in range(int(np.ceil((self.size - n_rom) / self.clip))):
             m = procedural_motion(self.clip, self.rng, skeleton=ref,
                                   times=np.arange(self.clip) * self.spacing + self.rng.uniform(0, 1000),
                                   weights=self.weights)

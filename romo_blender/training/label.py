@@ -286,11 +286,12 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
-                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None):
+                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None, rom=0.0):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
-    stays synthetic, so it chooses the checkpoint without the real takes)."""
+    stays synthetic, so it chooses the checkpoint without the real takes). ``rom``: share of the
+    training poses from calibration ROMs (synth.rom; validation keeps the procedural poses)."""
     layout = load_layout(layout_name)
     if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
         body_context = None
@@ -314,6 +315,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     mode += [["hard", hard, list(OPT_IN["hard"])]] if hard else []
     mode += [["placement", layout.placement]] if layout.placement else []
     mode += [["absent", list(absent)]] if absent[0] > 0 else []
+    mode += [["rom", rom]] if rom else []
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
@@ -326,7 +328,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     # the default shared pool has no acrobatics; a run that wants them draws from its own
-    pool = MotionPool(np.random.default_rng([seed, 1, state["step"]]), weights=weights) if weights else None
+    pool = MotionPool(np.random.default_rng([seed, 1, state["step"]]), weights=weights, rom_share=rom) \
+        if weights or rom else None
     # real_naming: read_takes' up_axis / aliases / swapped for takes of another lab's naming
     naming = real_naming or {}
     real = real_frames.read_takes(real_takes, layout, **naming) if real_takes and real_share > 0 else None
@@ -407,7 +410,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "noise_mix": list(NOISE_MIX), "frames_per_subject": 8,
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
-                     "acro_share": acro, "hard_pose_share": hard, "data": "romo_blender.synth.takes.sample_frames",
+                     "acro_share": acro, "hard_pose_share": hard, "rom_share": rom,
+                     "data": "romo_blender.synth.takes.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__,
                      "started_from": state.get("started_from"),
                      "real_takes": [os.path.basename(p) for p in real_takes] if real is not None else [],

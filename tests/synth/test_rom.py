@@ -69,3 +69,23 @@ def test_synth_rom_cli(tmp_path, capsys):
     assert np.array_equal(a["marker_offsets"], b["marker_offsets"])  # one performer: a session
     assert main(["synth", "--rom", "--bvh", "x.bvh", "-o", str(tmp_path / "x.c3d")]) == 2
     assert "exclude each other" in capsys.readouterr().err
+
+
+def test_a_training_pool_holds_rom_poses_at_its_share():
+    """train label --rom-share: that share of a MotionPool's poses are ROMs (20-40 s, a pose
+    every `spacing` s), drawn from the pool's own stream before its procedural clips."""
+    from romo_blender.body.skeleton import make_skeleton
+    from romo_blender.synth.takes import MotionPool
+    pool = MotionPool(np.random.default_rng(3), size=600, rom_share=0.5)
+    pool.draw(1)
+    rng = np.random.default_rng(3)
+    rom = rom_motion(rng, float(rng.uniform(20.0, 40.0)), 10.0, make_skeleton())
+    n = len(rom.rotvec)  # the first ROM's poses (a second one fills the share)
+    assert 200 <= n <= 400
+    np.testing.assert_allclose(pool.rot[:n], rotvec_to_matrix(rom.rotvec.astype(np.float32)), atol=1e-6)
+    plain = MotionPool(np.random.default_rng(3), size=600)
+    plain.draw(1)
+    assert plain.rot.shape == pool.rot.shape and not np.allclose(plain.rot[:300], pool.rot[:300])
+    for bad in (-0.1, 1.0):
+        with pytest.raises(RomoError, match="ROM share must be in 0..1"):
+            MotionPool(np.random.default_rng(3), rom_share=bad)
