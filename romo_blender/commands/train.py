@@ -193,6 +193,7 @@ def run_label(args) -> int:
     from ..body.layouts import load_layout
     from ..labelling.networks import SINGLE, stages
     from ..synth.motion import opt_in_weights
+    from ..synth.takes import checked_rom_share
     from ..training.label import train_stage
 
     layout = load_layout(args.layout)
@@ -209,8 +210,7 @@ def run_label(args) -> int:
     if size and args.init_from:
         raise RomoError("--size trains a network of another size: it cannot start from --init-from's weights")
     opt_in_weights(args.acro, args.hard_poses)  # a bad share is refused before any stage trains
-    if not 0.0 <= args.rom_share < 1.0:
-        raise RomoError(f"--rom-share must be in 0..1 (1 excluded), got {args.rom_share}")
+    checked_rom_share(args.rom_share, "--rom-share")  # a bad share is refused before any stage trains
     if not 0.0 <= args.real_share <= 1.0:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
     from ..io.c3d_io import c3d_paths

@@ -394,6 +394,14 @@ class FrameBatch:
     twist: Optional[np.ndarray] = None  # float32 [N, J] twist angles (``with_twist``)
 
 
+def checked_rom_share(share: float, name: str = "the ROM share") -> float:
+    """``share`` of a MotionPool's poses from ROMs, refused outside 0..1 (1 excluded: the pool
+    keeps procedural poses)."""
+    if not 0.0 <= share < 1.0:
+        raise RomoError(f"{name} must be in 0..1 (1 excluded), got {share}")
+    return share
+
+
 class MotionPool:
     """Pre-generated procedural poses (local rotation matrices, float32)
     from which batches draw frames; poses are spaced ``spacing`` seconds apart in many
@@ -405,9 +413,7 @@ class MotionPool:
         self.weights = weights  # activity weights for procedural_motion (None: its defaults)
         # share of the poses from calibration ROMs (synth.rom: T-pose, joint sweeps, the fingers'
         # tendon glides), which the procedural activities do not hold
-        if not 0.0 <= rom_share < 1.0:
-            raise RomoError(f"the ROM share must be in 0..1 (1 excluded), got {rom_share}")
-        self.rom_share = rom_share
+        self.rom_share = checked_rom_share(rom_share)
         self.rot = None  # float32 [size, J, 3, 3] local rotations
         self.used = 0
 
@@ -415,10 +421,11 @@ class MotionPool:
         ref = make_skeleton()
         rvs = []
         n_rom = int(round(self.rom_share * self.size))
-        from .rom import rom_motion  # rom builds on this module
-        while sum(len(r) for r in rvs) < n_rom:  # ROMs of 20-40 s, a pose every `spacing` s
-            rvs.append(rom_motion(self.rng, float(self.rng.uniform(20.0, 40.0)), 1.0 / self.spacing, ref).rotvec)
-        rvs = [np.concatenate(rvs)[:n_rom]] if rvs else []
+        if n_rom:
+            from .rom import rom_motion  # rom builds on this module
+            while sum(len(r) for r in rvs) < n_rom:  # ROMs of 20-40 s, a pose every `spacing` s
+                rvs.append(rom_motion(self.rng, float(self.rng.uniform(20.0, 40.0)), 1.0 / self.spacing, ref).rotvec)
+            rvs = [np.concatenate(rvs)[:n_rom]]
         for _ in range(int(np.ceil((self.size - n_rom) / self.clip))):
             m = procedural_motion(self.clip, self.rng, skeleton=ref,
                                   times=np.arange(self.clip) * self.spacing + self.rng.uniform(0, 1000),

@@ -161,7 +161,7 @@ def test_rom_takes_are_the_calibration_sessions_roms_and_bad_use_is_named():
     base = [sys.executable, "-m", "romo_blender", "eval", "label"]
     for extra, message in ((["--synth", "--rom", "0"], "--rom must be a positive number of seconds, got 0"),
                            (["--synth", "--rom", "6", "--acro", "0.2"], "--rom takes follow the ROM's own phases"),
-                           (["--c3d", "x.c3d", "--rom", "6"], "--rom makes ROM takes of synthetic takes")):
+                           (["--c3d", "x.c3d", "--rom", "6"], "--rom makes synthetic ROM takes: it goes with --synth")):
         proc = subprocess.run(base + extra, capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 

@@ -205,9 +205,10 @@ def load_cases(args):
                                **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {}),
                                **({"drop_markers": drop} if drop else {}),
                                **({"rom_seconds": rom} if rom is not None else {})}
-    for flag, name in (("drop_markers", "--drop-markers makes reduced sets"), ("rom", "--rom makes ROM takes")):
+    for flag, what in (("drop_markers", "--drop-markers makes reduced sets of synthetic takes"),
+                       ("rom", "--rom makes synthetic ROM takes")):
         if getattr(args, flag, None) is not None:
-            raise RomoError(f"{name} of synthetic takes: it goes with --synth")
+            raise RomoError(f"{what}: it goes with --synth")
     layout = load_layout(args.layout or "cmu41")
     cases, sources = [], []
     from ...body.label_match import read_alias_file
