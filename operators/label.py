@@ -26,11 +26,11 @@ from .take_store import capture_for_collection, take_collection
 
 
 def label_and_check(raw, layout, per_frame, tracklet_params, fixes, null_threshold, subject, solve_params,
-                    placement="auto", progress=None):
+                    placement="auto", progress=None, rom=False):
     """The networks and tracklets, then (pipeline.final_labels) unsure labels dropped and, with
     a subject, the check against it: (LabelResult, labels, confidence, relabelled samples)."""
     result = label_capture(raw, layout, per_frame=per_frame, tracklet_params=tracklet_params, fixes=fixes,
-                           progress=progress, placement=placement)
+                           progress=progress, placement=placement, rom=rom)
     labels, confidence, _, changed = final_labels(raw, result, layout, null_threshold, subject, solve_params,
                                                   fixes=fixes, progress=progress)
     return result, labels, confidence, changed
@@ -62,12 +62,13 @@ class LabelJob(JobOperator):
         self._null_threshold = settings.null_threshold
         # '' where the stored choice is a variant the layout chosen since lacks: Auto then
         self._placement = settings.placement or "auto"
+        self._rom = settings.rom_take
         self._subject = scene_subject(context, self._layout)  # a bad subject file: one report line
         self._solve_params = settings.solve_params()
 
     def job(self, context):
         return threaded(label_and_check, self._raw, self._layout, self.per_frame, self._params, self._fixes,
-                        self._null_threshold, self._subject, self._solve_params, self._placement)
+                        self._null_threshold, self._subject, self._solve_params, self._placement, rom=self._rom)
 
     def apply(self, context, job_result):
         result, labels, confidence, changed = job_result

@@ -189,6 +189,10 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
         name="Placement", items=_placement_items,
         description="Which networks label the take: Auto chooses a placement variant (networks trained for "
                     "another lab's placement of the layout's markers) where the take fits it clearly better")
+    rom_take: BoolProperty(
+        name="ROM Take", default=False,
+        description="The take is a range-of-motion take (to calibrate a subject from): where a placement variant "
+                    "labels it, the variant's ROM networks do (trained on ROM poses)")
     label_items: bpy.props.CollectionProperty(type=RomoLabelItem)
     label_index: IntProperty(name="Label", default=0, min=0)
     quick_label_index: IntProperty(

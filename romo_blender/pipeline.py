@@ -59,7 +59,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
                  on_labelled: Optional[Callable[[TakeResult], None]] = None,
                  allow_truncated: bool = False,
                  progress: Optional[Callable[[str, Optional[float]], None]] = None, subject=None,
-                 hands="auto", placement: str = "auto") -> TakeResult:
+                 hands="auto", placement: str = "auto", rom: bool = False) -> TakeResult:
     """``source``: a C3D path or a Capture. ``on_labelled(result)`` runs before the solve (the
     process command stages the labelled C3D there). ``allow_truncated``: read a file holding
     fewer frames than its header declares (``raw.frames_declared`` keeps the header's count).
@@ -67,7 +67,8 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     (fraction of frames, per network chunk), ``tracklets``, ``solving`` (fraction of its
     steps); fraction None where a stage has no measure. ``subject``: a calibrated performer
     (io.subject_file.SubjectFile): the labels are checked against it (subject_check, stage
-    ``checking labels``) and the solve uses it. ``hands``, ``placement``: as ``label_capture``'s."""
+    ``checking labels``) and the solve uses it. ``hands``, ``placement``, ``rom``: as
+    ``label_capture``'s."""
     progress = progress or (lambda stage, fraction: None)
     timings = {}
     t = time.perf_counter()
@@ -77,7 +78,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     t = time.perf_counter()
     progress("labelling", 0.0)
-    result = label_capture(raw, layout, per_frame=True, hands=hands, placement=placement,
+    result = label_capture(raw, layout, per_frame=True, hands=hands, placement=placement, rom=rom,
                            progress=lambda done, total: progress("labelling", done / total))
     if not per_frame:  # label_capture's own tracklet step, called here to report it as a stage
         progress("tracklets", None)

@@ -110,6 +110,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         sub.active = settings.take_check
         sub.prop(settings, "take_check_threshold")
         self.layout.prop(settings, "placement")
+        self.layout.prop(settings, "rom_take")
         step_button(self.layout, "romo.label", "Label", "GROUP_VERTEX")
 
 

@@ -9,7 +9,7 @@ HELP = "measure a performer from a labelled range-of-motion take: a subject file
 
 
 def add_arguments(p):
-    p.add_argument("input", metavar="ROM.c3d", help="labelled ROM take (marker names of the layout; e.g. process "
+    p.add_argument("input", metavar="ROM.c3d", help="labelled ROM take (marker names of the layout; e.g. process --rom "
                    "--no-solve's .labelled.c3d)")
     p.add_argument("-o", "--output", required=True, metavar="SUBJECT.json", help="subject file to write")
     p.add_argument("--layout", default="production", help="marker layout name or .toml (default production)")

@@ -39,6 +39,9 @@ def add_arguments(p):
     p.add_argument("--placement", default="auto", metavar="NAME",
                    help="the networks' marker placement: auto (a layout's placement variant, models/variants/, "
                         "labels a take whose points fit it clearly better), shipped, or a variant's name")
+    p.add_argument("--rom", action="store_true",
+                   help="the takes are range-of-motion takes (to calibrate a subject from): a placement variant's "
+                        "ROM networks label them where it has them")
     p.add_argument("--blend", action="store_true", help="also build and save a .blend per take (needs bpy)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("-j", "--jobs", type=int, default=1, help="takes processed in parallel")
@@ -109,7 +112,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
                           solve=not options["no_solve"], on_labelled=labelled,
                           allow_truncated=options.get("allow_truncated", False), progress=progress,
                           subject=options.get("subject"), hands=options.get("hands", "auto"),
-                          placement=options.get("placement", "auto"))
+                          placement=options.get("placement", "auto"), rom=options.get("rom", False))
     if progress is not None:
         progress("writing", None)
     raw, layout, take, res = result.raw, result.layout, result.take, result.solved
@@ -253,7 +256,7 @@ def run(args) -> int:
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,
                "names": studio_names(layout, read_alias_file(args.alias, layout)) if args.alias else None,
                "subject": subject, "hands": {"auto": "auto", "on": True, "off": False}[args.hands],
-               "placement": args.placement}
+               "placement": args.placement, "rom": args.rom}
     inputs = list(dict.fromkeys(args.inputs))
     failed = 0
     done = 0

@@ -530,24 +530,30 @@ def probe_for(pos: np.ndarray, vis: np.ndarray, layout, model_dir, probes: Optio
     return probes[align]
 
 
-def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, placement: str = "auto"):
+def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hands: bool, placement: str = "auto",
+                       rom: bool = False):
     """(model folders to label the take with, placement_variants.Choice or None): ``placement``
     "auto" chooses a layout's placement variant by the probe fits (none: the folders as given),
-    "shipped" or a variant's name forces it."""
-    from .placement_variants import Choice, choose, variant_named, variants_for, with_variant
+    "shipped" or a variant's name forces it. ``rom``: the take is a range-of-motion take, so
+    the chosen variant's ROM networks come first where it has them (the choice is the same)."""
+    from dataclasses import replace
+
+    from .placement_variants import Choice, choose, rom_folder, variant_named, variants_for, with_variant
     if placement != "auto":
         chosen = variant_named(placement, layout.name, model_dir)
-        return with_variant(model_dir, chosen), Choice(chosen.name if chosen else None, {})
-    found = variants_for(layout.name, model_dir)
-    if not found or not vis.any():
-        return model_dir, None
-    probes = {}
-    for v in (None, *found):  # the probe clouds first (a variant may share them), then the fits side by side
-        probe_for(pos, vis, layout, with_variant(model_dir, v), probes)
-    choice = choose(found, under_config(lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v), hands,
-                                                            probes)))
-    chosen = next((v for v in found if v.name == choice.variant), None)
-    return with_variant(model_dir, chosen), choice
+        choice = Choice(chosen.name if chosen else None, {})
+    else:
+        found = variants_for(layout.name, model_dir)
+        if not found or not vis.any():
+            return model_dir, None
+        probes = {}
+        for v in (None, *found):  # the probe clouds first (a variant may share them), then the fits side by side
+            probe_for(pos, vis, layout, with_variant(model_dir, v), probes)
+        choice = choose(found, under_config(lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v),
+                                                                hands, probes)))
+        chosen = next((v for v in found if v.name == choice.variant), None)
+    rom = bool(rom and rom_folder(chosen))
+    return with_variant(model_dir, chosen, rom), replace(choice, rom=rom)
 
 
 FINGERLESS_NOTE = ("no finger markers found in the take: every point was labelled by the body network "
@@ -569,7 +575,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
                   tracklet_params=None, fixes=None, chunk: int = CHUNK, progress=None,
                   headings: Optional[int] = None, retry_margin: float = RETRY_MARGIN,
                   pipeline: str = "romo", hands="auto", placement: str = "auto",
-                  align_key_hz: float = KEY_RATE_HZ) -> LabelResult:
+                  align_key_hz: float = KEY_RATE_HZ, rom: bool = False) -> LabelResult:
     """Label every frame of a Capture (positions [T, P, 3], NaN missing) with ``layout``.
 
     Deterministic (fixed models, no sampling). Frames are compacted (visible points first)
@@ -583,6 +589,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     ``placement``: "auto" (a placement variant of the layout's networks where the take's points
     fit it clearly better, ``placement_networks``), "shipped" or a variant's name;
     ``result.placement`` says which labelled the take.
+    ``rom``: the take is a range-of-motion take (a calibration's): a chosen placement variant's
+    ROM networks label it where the variant has them (``placement_variants``).
     ``align_key_hz``: the alignment network's key frames a second (``keyed_alignment``; 0 every
     frame).
     """
@@ -609,7 +617,7 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
     choice = None
     stride = key_stride(capture.frame_rate, align_key_hz)
     if pipeline != SINGLE:
-        model_dir, choice = placement_networks(pos, vis, layout, model_dir, bool(hands), placement)
+        model_dir, choice = placement_networks(pos, vis, layout, model_dir, bool(hands), placement, rom)
 
     def network_rotations(frames):
         _, cm, cp = compact_frames(pos, vis, frames)

@@ -13,6 +13,13 @@ the stages it replaces (a stage it lacks is the shipped one) and ``variant.json`
 mean matched (non-null) probability of the body points (``networks.body_fit``) over 48 probe
 frames spread across the take; a variant is chosen when its fit beats the shipped networks'
 by more than ``fit_gain`` (the best such variant, if several).
+
+A variant may hold a ``rom/`` folder: networks for range-of-motion takes of that placement
+(``label_capture(rom=True)``), which come before the variant's own where the take is a ROM.
+A ROM moves every joint through its range, poses the performance-trained networks saw
+little of; the calibration learns the performer's placement from it, so a label wrong there
+is wrong in every take solved with the subject. The probe still chooses between the shipped
+networks and the variants as for any take.
 """
 
 import json
@@ -24,6 +31,7 @@ from ..errors import RomoError
 from ..parallel import map_threads
 
 VARIANTS = "variants"  # the sub-folder of a model folder holding the variants
+ROM = "rom"  # a variant's sub-folder holding its networks for range-of-motion takes
 # frames spread over the take the fits are measured on (on validation takes 24 already told
 # the placements apart: the fit gains with 24, 48 and 96 probes differed by < 0.007)
 PROBE_FRAMES = 48
@@ -46,13 +54,15 @@ class Choice:
     candidate's probe fit (``"shipped"`` and every variant's name)."""
     variant: Optional[str]
     fits: dict
+    rom: bool = False  # the variant's ROM networks labelled the take (a take called a ROM)
 
     def note(self) -> str:
         fits = ", ".join(f"{k} {v:.3f}" for k, v in self.fits.items())
         if self.variant is None:
             return f"labelled by the shipped networks (probe fit: {fits})"
+        which = "range-of-motion networks" if self.rom else "networks"
         return (f"the markers are placed as another lab places them: labelled by the '{self.variant}' "
-                f"placement networks (probe fit: {fits})")
+                f"placement {which} (probe fit: {fits})")
 
 
 def _search_dirs(model_dir) -> List[str]:
@@ -84,10 +94,20 @@ def variants_for(layout_name: str, model_dir=None) -> List[Variant]:
     return found
 
 
-def with_variant(model_dir, variant: Optional[Variant]):
-    """The model folders to search, in order, for a take labelled with ``variant``."""
+def rom_folder(variant: Optional[Variant]) -> Optional[str]:
+    """The variant's folder of networks for range-of-motion takes (None where it has none)."""
+    folder = None if variant is None else os.path.join(variant.folder, ROM)
+    return folder if folder is not None and os.path.isdir(folder) else None
+
+
+def with_variant(model_dir, variant: Optional[Variant], rom: bool = False):
+    """The model folders to search, in order, for a take labelled with ``variant`` (``rom``: a
+    range-of-motion take, the variant's ROM networks first where it has them)."""
     dirs = _search_dirs(model_dir)
-    return dirs if variant is None else [variant.folder] + dirs
+    if variant is None:
+        return dirs
+    first = [rom_folder(variant)] if rom and rom_folder(variant) else []
+    return first + [variant.folder] + dirs
 
 
 def choose(variants: Sequence[Variant], fit_of: Callable[[Optional[Variant]], float]) -> Choice:
@@ -126,4 +146,4 @@ def placement_summary(choice: Optional[Choice]) -> Optional[dict]:
     fits they were chosen by (None for a layout without variants)."""
     if choice is None:
         return None
-    return {"networks": choice.variant or "shipped", "fits": dict(choice.fits)}
+    return {"networks": choice.variant or "shipped", "fits": dict(choice.fits), "rom_networks": choice.rom}

@@ -17,7 +17,8 @@ def synthetic_take(scene, tmp_path):
 
 class RecordingLayout:
     """Stands in for the UILayout background Blender never draws: every call is accepted and
-    the texts it was given are recorded, so the panels' own code runs to the end."""
+    the texts it was given (and each drawn property, as "prop:NAME") are recorded, so the
+    panels' own code runs to the end."""
 
     def __init__(self, texts):
         self.texts = texts
@@ -26,6 +27,8 @@ class RecordingLayout:
         def call(*args, **kw):
             if "text" in kw:
                 self.texts.append(kw["text"])
+            if name == "prop" and len(args) >= 2:
+                self.texts.append(f"prop:{args[1]}")
             return RecordingLayout(self.texts)
         return call
 
@@ -155,3 +158,9 @@ def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, 
     assert "Placement variant networks labelled this take (see the report)" in drawn_texts(bpy)
     state = addon_module("label_state").LabelState.load(coll)
     assert accuracy(state.labels, truth, state.raw.visible) > max(0.9, shipped + 0.01)
+    assert "prop:rom_take" in drawn_texts(bpy)
+    scene.romo.rom_take = True  # a ROM: the variant's ROM networks label it, undoable as any Label
+    assert bpy.ops.romo.label() == {"FINISHED"}
+    assert "'wide' placement range-of-motion networks" in coll["romo_placement"]
+    rom = addon_module("label_state").LabelState.load(coll)
+    assert not np.array_equal(rom.confidence, state.confidence)

@@ -161,7 +161,10 @@ def test_rom_takes_are_the_calibration_sessions_roms_and_bad_use_is_named():
     base = [sys.executable, "-m", "romo_blender", "eval", "label"]
     for extra, message in ((["--synth", "--rom", "0"], "--rom must be a positive number of seconds, got 0"),
                            (["--synth", "--rom", "6", "--acro", "0.2"], "--rom takes follow the ROM's own phases"),
-                           (["--c3d", "x.c3d", "--rom", "6"], "--rom makes synthetic ROM takes: it goes with --synth")):
+                           (["--c3d", "x.c3d", "--rom", "6"], "--rom makes synthetic ROM takes: it goes with --synth"),
+                           (["--synth", "--rom-as-take"], "--rom-as-take labels --rom's ROM takes as any take: it "
+                                                          "goes with --rom SECONDS"),
+                           (["--c3d", "x.c3d", "--rom-as-take"], "it goes with --synth --rom SECONDS")):
         proc = subprocess.run(base + extra, capture_output=True, text=True, cwd=ROOT)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
 
@@ -171,6 +174,6 @@ def test_rom_takes_are_labelled_and_scored(cmu41_models):
                            "--rom", "6", "--seeds", "7,8", "--json"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["rom_seconds"] == 6 and out["frames"] == 1440
+    assert out["rom_seconds"] == 6 and out["frames"] == 1440 and out["rom_as_take"] is False
     assert [(r["take"], r["frames"]) for r in out["per_take"]] == [("rom7", 720), ("rom8", 720)]
     assert 50 < out["body_f1"] <= 100

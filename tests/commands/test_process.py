@@ -177,9 +177,20 @@ def test_another_labs_placement_is_labelled_by_its_variant_and_the_report_says_s
     report = json.loads((tmp_path / "out" / "t.report.json").read_text())
     assert report["placement"]["networks"] == "wide" and set(report["placement"]["fits"]) == {"shipped", "wide"}
     assert any("placed as another lab places them" in w for w in report["warnings"])
+    assert report["placement"]["rom_networks"] is False
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "rom", "--no-solve", "--rom")
+    assert proc.returncode == 0, proc.stderr
+    rom = json.loads((tmp_path / "rom" / "t.report.json").read_text())
+    assert rom["placement"]["networks"] == "wide" and rom["placement"]["rom_networks"] is True
+    assert any("placement range-of-motion networks" in w for w in rom["warnings"])
     proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out2", "--no-solve", "--placement", "shipped")
     assert proc.returncode == 0, proc.stderr
     assert json.loads((tmp_path / "out2" / "t.report.json").read_text())["placement"]["networks"] == "shipped"
+    proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out4", "--no-solve", "--rom", "--placement",
+                   "shipped")  # a ROM the artist gives the shipped networks: they label it, as any take
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "out4" / "t.report.json").read_text())["placement"] == {
+        "networks": "shipped", "fits": {}, "rom_networks": False}
     proc = run_cli("process", tmp_path / "t.c3d", "-o", tmp_path / "out3", "--placement", "narrow")
     assert proc.returncode == 2 and "no placement variant 'narrow'" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "out3").exists() or not os.listdir(tmp_path / "out3")

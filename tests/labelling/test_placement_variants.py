@@ -62,7 +62,8 @@ def test_a_variant_is_chosen_only_past_its_gain_and_the_best_margin_wins():
     assert choice.variant == "a" and choice.fits == {"shipped": 0.9, "a": 0.93, "b": 0.96}
     assert "'a' placement networks" in V.variant_note(choice)
     assert V.variant_note(V.choose([], fits.get)) == "" and V.variant_note(None) == ""
-    assert V.placement_summary(choice) == {"networks": "a", "fits": choice.fits}
+    assert V.placement_summary(choice) == {"networks": "a", "fits": choice.fits, "rom_networks": False}
+    assert "'a' placement range-of-motion networks" in V.variant_note(replace(choice, rom=True))
 
 
 def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
@@ -72,6 +73,14 @@ def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
     assert L.model_paths("production", "body", dirs)[1] == os.path.join(d, "production_body.json")
     assert L.model_paths("production", "seg", dirs)[1] == os.path.join(MODEL_DIR, "production_seg.json")
     assert V.with_variant("X", None) == ["X"]
+    assert V.with_variant(None, V.Variant("wide", d, 0.01), rom=True) == dirs  # no rom/ folder: as any take
+    rom = os.path.join(d, V.ROM)
+    os.makedirs(rom)
+    open(os.path.join(rom, "production_body.json"), "w").close()
+    rom_dirs = V.with_variant(None, V.Variant("wide", d, 0.01), rom=True)
+    assert rom_dirs == [rom] + dirs and V.with_variant(None, None, rom=True) == [MODEL_DIR]
+    assert L.model_paths("production", "body", rom_dirs)[1] == os.path.join(rom, "production_body.json")
+    assert L.model_paths("production", "seg", rom_dirs)[1] == os.path.join(MODEL_DIR, "production_seg.json")
 
 
 @needs_variant
@@ -114,3 +123,34 @@ def test_a_layout_without_variants_says_nothing():
     assert L.label_capture(take.capture, "cmu41", per_frame=True).placement is None
     with pytest.raises(RomoError, match="no placement variant 'wide' for layout 'cmu41'"):
         L.label_capture(take.capture, "cmu41", per_frame=True, placement="wide")
+
+
+needs_rom = pytest.mark.skipif(
+    not any(V.rom_folder(v) for v in V.variants_for("production")), reason="no production variant has ROM networks")
+
+
+@needs_rom
+def test_a_rom_take_of_another_labs_placement_is_labelled_by_the_variants_rom_networks():
+    from romo_blender.synth.rom import rom_take
+    lab = replace(PROD, placement={**PROD.placement, "probability": 1.0})
+    take = rom_take(lab, seed=73, seconds=2.0)
+    rom = L.label_capture(take.capture, PROD, per_frame=True, rom=True)
+    plain = L.label_capture(take.capture, PROD, per_frame=True)
+    assert rom.placement.variant == plain.placement.variant == "wide"
+    assert rom.placement.rom and not plain.placement.rom
+    assert rom.placement.fits == plain.placement.fits  # the probe's choice is any take's
+    wide = V.variants_for("production")[0]
+    by_folders = L.label_capture(take.capture, PROD, per_frame=True, placement="shipped",
+                                 model_dir=[V.rom_folder(wide), wide.folder, MODEL_DIR])
+    np.testing.assert_array_equal(rom.scores.array(), by_folders.scores.array())
+    assert not np.array_equal(rom.scores.array(), plain.scores.array())
+
+
+@needs_rom
+def test_a_studio_placed_rom_keeps_the_shipped_networks_labels():
+    from romo_blender.synth.rom import rom_take
+    take = rom_take(studio_placed(PROD), seed=74, seconds=2.0)
+    rom = L.label_capture(take.capture, PROD, per_frame=True, rom=True)
+    plain = L.label_capture(take.capture, PROD, per_frame=True)
+    assert rom.placement.variant is None and not rom.placement.rom
+    np.testing.assert_array_equal(rom.scores.array(), plain.scores.array())

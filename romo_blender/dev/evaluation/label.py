@@ -53,7 +53,9 @@ def add_arguments(p):
     p.add_argument("--rom", type=float, default=None, metavar="SECONDS",
                    help="range-of-motion takes instead (--synth; synth.rom, SECONDS long, --frames unused): "
                         "the ROM of the subject of each seed, the one `eval solve --calibrate` calibrates "
-                        "that session from")
+                        "that session from; labelled as ROMs (process --rom) unless --rom-as-take")
+    p.add_argument("--rom-as-take", action="store_true",
+                   help="with --rom: label the ROMs as any take (without a placement variant's ROM networks)")
     p.add_argument("--drop-markers", default=None, metavar="N|NAMES",
                    help="reduced marker sets (--synth): N random body markers per take (drawn from its "
                         "seed), or the named ones (comma list), absent for the whole take")
@@ -192,6 +194,9 @@ def load_cases(args):
         rom = getattr(args, "rom", None)
         if rom is not None and (acro or hard):
             raise RomoError("--rom takes follow the ROM's own phases: they take no --acro or --hard-poses")
+        as_take = getattr(args, "rom_as_take", False)
+        if as_take and rom is None:
+            raise RomoError("--rom-as-take labels --rom's ROM takes as any take: it goes with --rom SECONDS")
         cases = []
         for seed in parse_seeds(args.seeds):
             if rom is not None:
@@ -204,11 +209,13 @@ def load_cases(args):
         return layout, cases, {"source": "synth", "noise": args.noise, "seeds": args.seeds, "takes": len(cases),
                                **({"acro": acro} if acro else {}), **({"hard_poses": hard} if hard else {}),
                                **({"drop_markers": drop} if drop else {}),
-                               **({"rom_seconds": rom} if rom is not None else {})}
+                               **({"rom_seconds": rom, "rom_as_take": as_take} if rom is not None else {})}
     for flag, what in (("drop_markers", "--drop-markers makes reduced sets of synthetic takes"),
                        ("rom", "--rom makes synthetic ROM takes")):
         if getattr(args, flag, None) is not None:
             raise RomoError(f"{what}: it goes with --synth")
+    if getattr(args, "rom_as_take", False):
+        raise RomoError("--rom-as-take labels --rom's ROM takes as any take: it goes with --synth --rom SECONDS")
     layout = load_layout(args.layout or "cmu41")
     cases, sources = [], []
     from ...body.label_match import read_alias_file
@@ -467,7 +474,8 @@ def run(args) -> dict:
                 "seconds": round(time.time() - t0, 1)}
     results, label_s = label_cases(cases, layout, model_dir=args.models, headings=args.headings,
                                    retry_margin=args.retry_margin, pipeline=args.pipeline,
-                                   placement=args.placement, align_key_hz=args.align_key_hz)
+                                   placement=args.placement, align_key_hz=args.align_key_hz,
+                                   rom=getattr(args, "rom", None) is not None and not getattr(args, "rom_as_take", False))
     frames = sum(c.capture.n_frames for c in cases)
     headings = args.headings if args.headings is not None or args.pipeline != "romo" else \
         default_headings(load_model(layout, "align", args.models)[1])

@@ -44,16 +44,16 @@ def truth_capture(take, layout) -> Capture:
                    frame_rate=take.capture.frame_rate)
 
 
-def labelled_capture(take, layout, subject=None):
+def labelled_capture(take, layout, subject=None, is_rom: bool = False):
     """A synthetic take through the project's labeller and tracklets (no truth used): its
     labelled markers, and with a calibrated ``subject`` also the markers after the subject
     check (pipeline.subject_check, as ``process --subject`` labels) as a second Capture, the
     label scores and the check's subject solve of those labels (what ``process --subject``
-    returns)."""
+    returns). ``is_rom``: the take is labelled as a ROM (``process --rom``)."""
     from ...labelling.labelled_take import assemble
     from ...labelling.networks import tracklet_defaults
     from ...pipeline import process_take, subject_check
-    out = process_take(take.capture, layout, tracklet_defaults(layout), solve=False)
+    out = process_take(take.capture, layout, tracklet_defaults(layout), solve=False, rom=is_rom)
     if subject is None:
         return out.take.markers
     labels, _, solved = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE)
@@ -139,7 +139,7 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
         subject = seed_subject(layout, s)
         rom = rom_take(layout, s, rom_seconds, subject=subject)
         t0 = time.perf_counter()
-        rom_cap = labelled_capture(rom, layout) if labeller else truth_capture(rom, layout)
+        rom_cap = labelled_capture(rom, layout, is_rom=True) if labeller else truth_capture(rom, layout)
         t1 = time.perf_counter()
         sub = calibrate(rom_cap, layout, model=model)
         secs.append(time.perf_counter() - t1)
