@@ -16,7 +16,7 @@ import numpy as np
 from ..romo_blender.body.layouts import load_layout
 from ..romo_blender.errors import RomoError
 from ..romo_blender.labelling.networks import FINGERLESS_NOTE, label_capture
-from ..romo_blender.labelling.placement_variants import variant_note
+from ..romo_blender.labelling.placement_variants import rom_hint, variant_note
 from ..romo_blender.pipeline import final_labels
 from ..romo_blender.tracking.take_check import check_messages
 from .jobs import JobOperator, threaded
@@ -87,6 +87,8 @@ class LabelJob(JobOperator):
         self._take["romo_placement"] = variant_note(result.placement)
         if self._take["romo_placement"]:
             self.report({"INFO"}, f"{self._take.name}: {self._take['romo_placement']}")
+        # a ROM labelled as a performance take: Calibrate from this take says so
+        self._take["romo_rom_hint"] = rom_hint(result.placement, layout_name=self._layout.name)
         for kind, text in check_messages(result.take_swaps):
             check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(kind, "Take Check")
             self.report({"WARNING"}, f"{self._take.name}: {text} (Ctrl+Z undoes; "

@@ -55,6 +55,8 @@ class CalibrateJob(JobOperator):
         context.scene.romo.subject_file = self._path
         for line in result.warnings:
             self.report({"WARNING"}, line)
+        if self._take.get("romo_rom_hint"):
+            self.report({"WARNING"}, f"{self._take.name}: {self._take['romo_rom_hint']}")
         return (f"Calibrated '{result.name}' from {result.source['frames']} frames: marker residual "
                 f"{result.residual_mm['mean']:.2f} mm; Subject set to {self._path}")
 

@@ -141,6 +141,19 @@ def variant_note(choice: Optional[Choice]) -> str:
     return choice.note() if choice is not None and choice.variant else ""
 
 
+def rom_hint(choice: Optional[Choice], model_dir=None, layout_name: str = "production") -> str:
+    """For a take labelled as a performance take by a variant that has ROM networks: the line a
+    calibration from it shows (its ROM would label better as one); "" otherwise."""
+    if choice is None or not choice.variant or choice.rom:
+        return ""
+    variant = next((v for v in variants_for(layout_name, model_dir) if v.name == choice.variant), None)
+    if rom_folder(variant) is None:
+        return ""
+    return (f"this take was labelled as a performance take by the '{choice.variant}' placement networks, "
+            "which have range-of-motion networks: for a ROM, tick ROM Take (process --rom) and label it "
+            "again before calibrating")
+
+
 def placement_summary(choice: Optional[Choice]) -> Optional[dict]:
     """The report's ``placement`` entry: the networks that labelled the take and the probe
     fits they were chosen by (None for a layout without variants)."""

@@ -158,9 +158,10 @@ def test_another_labs_placement_is_labelled_by_its_variant(label_models, scene, 
     assert "Placement variant networks labelled this take (see the report)" in drawn_texts(bpy)
     state = addon_module("label_state").LabelState.load(coll)
     assert accuracy(state.labels, truth, state.raw.visible) > max(0.9, shipped + 0.01)
+    assert "tick ROM Take" in coll["romo_rom_hint"]  # Calibrate from this take would say so
     assert "prop:rom_take" in drawn_texts(bpy)
     scene.romo.rom_take = True  # a ROM: the variant's ROM networks label it, undoable as any Label
     assert bpy.ops.romo.label() == {"FINISHED"}
-    assert "'wide' placement range-of-motion networks" in coll["romo_placement"]
+    assert "'wide' placement range-of-motion networks" in coll["romo_placement"] and coll["romo_rom_hint"] == ""
     rom = addon_module("label_state").LabelState.load(coll)
     assert not np.array_equal(rom.confidence, state.confidence)

@@ -81,6 +81,12 @@ def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
     assert rom_dirs == [rom] + dirs and V.with_variant(None, None, rom=True) == [MODEL_DIR]
     assert L.model_paths("production", "body", rom_dirs)[1] == os.path.join(rom, "production_body.json")
     assert L.model_paths("production", "seg", rom_dirs)[1] == os.path.join(MODEL_DIR, "production_seg.json")
+    labelled = V.Choice("wide", {})
+    assert "tick ROM Take" in V.rom_hint(labelled, str(tmp_path))  # a ROM would label better as one
+    assert V.rom_hint(V.Choice("wide", {}, rom=True), str(tmp_path)) == ""
+    assert V.rom_hint(V.Choice(None, {}), str(tmp_path)) == "" and V.rom_hint(None) == ""
+    _variant_dir(str(tmp_path), "narrow", ["production"])  # no rom/ folder: nothing better to say
+    assert V.rom_hint(V.Choice("narrow", {}), str(tmp_path)) == ""
 
 
 @needs_variant
