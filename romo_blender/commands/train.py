@@ -45,6 +45,9 @@ def add_arguments(p):
     t.add_argument("--rom-share", type=float, default=0.0, metavar="SHARE",
                    help="share of the training poses from calibration ROMs (T-pose, each joint through its "
                         "range, the fingers' tendon glides; synth --rom's motion; default 0)")
+    t.add_argument("--val-rom-share", type=float, default=0.0, metavar="SHARE",
+                   help="share of the validation poses from calibration ROMs, which choose the checkpoint (default "
+                        "0: procedural poses; e.g. 0.8 for a network that labels only ROMs, a variant's rom/ folder)")
     t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
                    help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
                         "with it (default 5,20,0.3; match it to the alignment model's error)")
@@ -211,6 +214,7 @@ def run_label(args) -> int:
         raise RomoError("--size trains a network of another size: it cannot start from --init-from's weights")
     opt_in_weights(args.acro, args.hard_poses)  # a bad share is refused before any stage trains
     checked_rom_share(args.rom_share, "--rom-share")  # a bad share is refused before any stage trains
+    checked_rom_share(args.val_rom_share, "--val-rom-share")
     if not 0.0 <= args.real_share <= 1.0:
         raise RomoError(f"--real-share must be in 0..1, got {args.real_share}")
     from ..io.c3d_io import c3d_paths
@@ -224,6 +228,6 @@ def run_label(args) -> int:
                     eval_every=args.eval_every, align=align, tilt_prob=args.tilt_prob,
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
                     init_from=args.init_from, absent=absent, real_takes=real, real_share=args.real_share if real else 0.0,
-                    real_naming=naming, size=size, rom=args.rom_share,
+                    real_naming=naming, size=size, rom=args.rom_share, val_rom=args.val_rom_share,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

@@ -286,12 +286,15 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 out_dir=None, ckpt_dir=CHECKPOINTS, fresh=False, log=print, eval_every=60.0,
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
-                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None, rom=0.0):
+                real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None, rom=0.0,
+                val_rom=0.0):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
     stays synthetic, so it chooses the checkpoint without the real takes). ``rom``: share of the
-    training poses from calibration ROMs (synth.rom; validation keeps the procedural poses)."""
+    training poses from calibration ROMs (synth.rom; validation keeps the procedural poses unless
+    ``val_rom``: the share of the validation poses from ROMs, for a network that only labels ROMs,
+    a variant's rom/ folder, whose checkpoint should be chosen on the frames it will label)."""
     layout = load_layout(layout_name)
     if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
         body_context = None
@@ -316,6 +319,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     mode += [["placement", layout.placement]] if layout.placement else []
     mode += [["absent", list(absent)]] if absent[0] > 0 else []
     mode += [["rom", rom]] if rom else []
+    mode += [["val_rom", val_rom]] if val_rom else []
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
@@ -323,7 +327,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     # validates on the same frames (and never trains on them)
     vrng = np.random.default_rng(10_000 + seed)
     weights = opt_in_weights(acro, hard)
-    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096, weights=weights)
+    vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096, weights=weights, rom_share=val_rom)
     val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context, body_context)
            for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
@@ -411,6 +415,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
                      "acro_share": acro, "hard_pose_share": hard, "rom_share": rom,
+                     **({"validation_rom_share": val_rom} if val_rom else {}),
                      "data": "romo_blender.synth.takes.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__,
                      "started_from": state.get("started_from"),

@@ -147,7 +147,8 @@ def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     np.testing.assert_array_equal(a["target"], b["target"])
     assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
     for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3"),
-                      ("--acro", "1.5"), ("--size", "30,2"), ("--size", "32"), ("--size", "32,0")):
+                      ("--acro", "1.5"), ("--size", "30,2"), ("--size", "32"), ("--size", "32,0"),
+                      ("--rom-share", "1"), ("--val-rom-share", "-0.2")):
         assert main(["train", "label", "--stages", "body", flag, bad, "--minutes", "0"]) == 2
     assert main(["train", "label", "--stages", "align", "--size", "32,2", "--init-from", "production",
                  "--minutes", "0"]) == 2  # another size cannot start from the shipped weights
