@@ -88,7 +88,7 @@ class LabelJob(JobOperator):
         if self._take["romo_placement"]:
             self.report({"INFO"}, f"{self._take.name}: {self._take['romo_placement']}")
         # a ROM labelled as a performance take: Calibrate from this take says so
-        self._take["romo_rom_hint"] = rom_hint(result.placement, layout_name=self._layout.name)
+        self._take["romo_rom_hint"] = rom_hint(result.placement)
         for kind, text in check_messages(result.take_swaps):
             check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(kind, "Take Check")
             self.report({"WARNING"}, f"{self._take.name}: {text} (Ctrl+Z undoes; "

@@ -552,8 +552,8 @@ def placement_networks(pos: np.ndarray, vis: np.ndarray, layout, model_dir, hand
         choice = choose(found, under_config(lambda v: probe_fit(pos, vis, layout, with_variant(model_dir, v),
                                                                 hands, probes)))
         chosen = next((v for v in found if v.name == choice.variant), None)
-    rom = bool(rom and rom_folder(chosen))
-    return with_variant(model_dir, chosen, rom), replace(choice, rom=rom)
+    ready = rom_folder(chosen) is not None
+    return with_variant(model_dir, chosen, rom), replace(choice, rom=bool(rom and ready), rom_ready=ready)
 
 
 FINGERLESS_NOTE = ("no finger markers found in the take: every point was labelled by the body network "

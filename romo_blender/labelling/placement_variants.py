@@ -55,6 +55,7 @@ class Choice:
     variant: Optional[str]
     fits: dict
     rom: bool = False  # the variant's ROM networks labelled the take (a take called a ROM)
+    rom_ready: bool = False  # the chosen variant has ROM networks (rom/), used or not
 
     def note(self) -> str:
         fits = ", ".join(f"{k} {v:.3f}" for k, v in self.fits.items())
@@ -106,8 +107,8 @@ def with_variant(model_dir, variant: Optional[Variant], rom: bool = False):
     dirs = _search_dirs(model_dir)
     if variant is None:
         return dirs
-    first = [rom_folder(variant)] if rom and rom_folder(variant) else []
-    return first + [variant.folder] + dirs
+    rom_dir = rom_folder(variant) if rom else None
+    return ([rom_dir] if rom_dir else []) + [variant.folder] + dirs
 
 
 def choose(variants: Sequence[Variant], fit_of: Callable[[Optional[Variant]], float]) -> Choice:
@@ -141,13 +142,10 @@ def variant_note(choice: Optional[Choice]) -> str:
     return choice.note() if choice is not None and choice.variant else ""
 
 
-def rom_hint(choice: Optional[Choice], model_dir=None, layout_name: str = "production") -> str:
+def rom_hint(choice: Optional[Choice]) -> str:
     """For a take labelled as a performance take by a variant that has ROM networks: the line a
     calibration from it shows (its ROM would label better as one); "" otherwise."""
-    if choice is None or not choice.variant or choice.rom:
-        return ""
-    variant = next((v for v in variants_for(layout_name, model_dir) if v.name == choice.variant), None)
-    if rom_folder(variant) is None:
+    if choice is None or not choice.rom_ready or choice.rom:
         return ""
     return (f"this take was labelled as a performance take by the '{choice.variant}' placement networks, "
             "which have range-of-motion networks: for a ROM, tick ROM Take (process --rom) and label it "

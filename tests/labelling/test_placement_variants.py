@@ -74,6 +74,7 @@ def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
     assert L.model_paths("production", "seg", dirs)[1] == os.path.join(MODEL_DIR, "production_seg.json")
     assert V.with_variant("X", None) == ["X"]
     assert V.with_variant(None, V.Variant("wide", d, 0.01), rom=True) == dirs  # no rom/ folder: as any take
+    assert V.rom_folder(V.Variant("wide", d, 0.01)) is None and V.rom_folder(None) is None
     rom = os.path.join(d, V.ROM)
     os.makedirs(rom)
     open(os.path.join(rom, "production_body.json"), "w").close()
@@ -81,12 +82,11 @@ def test_model_paths_search_the_variant_first_then_the_shipped_models(tmp_path):
     assert rom_dirs == [rom] + dirs and V.with_variant(None, None, rom=True) == [MODEL_DIR]
     assert L.model_paths("production", "body", rom_dirs)[1] == os.path.join(rom, "production_body.json")
     assert L.model_paths("production", "seg", rom_dirs)[1] == os.path.join(MODEL_DIR, "production_seg.json")
-    labelled = V.Choice("wide", {})
-    assert "tick ROM Take" in V.rom_hint(labelled, str(tmp_path))  # a ROM would label better as one
-    assert V.rom_hint(V.Choice("wide", {}, rom=True), str(tmp_path)) == ""
-    assert V.rom_hint(V.Choice(None, {}), str(tmp_path)) == "" and V.rom_hint(None) == ""
-    _variant_dir(str(tmp_path), "narrow", ["production"])  # no rom/ folder: nothing better to say
-    assert V.rom_hint(V.Choice("narrow", {}), str(tmp_path)) == ""
+    labelled = V.Choice("wide", {}, rom_ready=True)
+    assert "tick ROM Take" in V.rom_hint(labelled)  # a ROM would label better as one
+    assert V.rom_hint(V.Choice("wide", {}, rom=True, rom_ready=True)) == ""
+    assert V.rom_hint(V.Choice(None, {})) == "" and V.rom_hint(None) == ""
+    assert V.rom_hint(V.Choice("narrow", {})) == ""  # no rom/ folder: nothing better to say
 
 
 @needs_variant
@@ -144,6 +144,7 @@ def test_a_rom_take_of_another_labs_placement_is_labelled_by_the_variants_rom_ne
     plain = L.label_capture(take.capture, PROD, per_frame=True)
     assert rom.placement.variant == plain.placement.variant == "wide"
     assert rom.placement.rom and not plain.placement.rom
+    assert rom.placement.rom_ready and plain.placement.rom_ready  # the variant has ROM networks either way
     assert rom.placement.fits == plain.placement.fits  # the probe's choice is any take's
     wide = V.variants_for("production")[0]
     by_folders = L.label_capture(take.capture, PROD, per_frame=True, placement="shipped",
@@ -158,5 +159,5 @@ def test_a_studio_placed_rom_keeps_the_shipped_networks_labels():
     take = rom_take(studio_placed(PROD), seed=74, seconds=2.0)
     rom = L.label_capture(take.capture, PROD, per_frame=True, rom=True)
     plain = L.label_capture(take.capture, PROD, per_frame=True)
-    assert rom.placement.variant is None and not rom.placement.rom
+    assert rom.placement.variant is None and not rom.placement.rom and not rom.placement.rom_ready
     np.testing.assert_array_equal(rom.scores.array(), plain.scores.array())
