@@ -56,6 +56,14 @@ MARKER_MM = 0.001  # a marker row's residual of 1 mm (the refinement's rows are 
 # validation hand MPJRE 3.697 -> 3.480 deg; the refinement's damping makes weaker pulls inert).
 DISTAL_SD_DEG = 0.5
 WRIST_FROM_HAND = 1.0  # weight of the hand network's wrist estimate against the body network's
+# A hand network frames its cloud on its wrist markers, and a layout with two of them there
+# needs a finger marker for the third: a take whose hand shows fewer than HAND_MIN_MARKERS of
+# its own markers in all but HAND_MIN_SHARE of its frames (a body-only capture of a layout
+# with hands) gets its hand from the body network instead (the wrist's twist and knuckle, the
+# fingers at rest). Generated production takes without their finger markers: wrist 57-94 deg
+# off and 230-335 flip frames in 480 through the hand network.
+HAND_MIN_MARKERS = 3
+HAND_MIN_SHARE = 0.05
 OUTLIER_PASSES = 2
 # Solving with a subject (io.subject_file, from solving.calibration): bone lengths and marker
 # offsets known, so the refinement fits the poses to them harder, the network joints a start
@@ -268,6 +276,14 @@ class SolverModel:
         return {p: {k: np.concatenate(v) for k, v in d.items()} for p, d in out.items()}
 
 
+def markerless_hands(visible: np.ndarray, layout: Layout, parts) -> List[str]:
+    """The hand parts whose own markers (the fingers', not the body's wrist markers) a take
+    barely shows: fewer than HAND_MIN_MARKERS in all but HAND_MIN_SHARE of its frames."""
+    vis = np.asarray(visible, bool)
+    return [p for p in parts if p != "body" and len(vis) and
+            np.mean(vis[:, layout.part_markers(p)].sum(1) >= HAND_MIN_MARKERS) < HAND_MIN_SHARE]
+
+
 def combine_parts(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
     """Network outputs of all parts -> (joints [T, J, 3], end sites [T, E, 3], twist [T, J],
     per-frame offsets [T, J, 3], active [J] joints with an estimate)."""
@@ -361,6 +377,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     t0 = time.perf_counter()
     T = len(markers)
     pred = model.predict(markers, visible)
+    for p in markerless_hands(visible, layout, list(pred)):
+        del pred[p]
     t_net = time.perf_counter() - t0
     progress(2, 4)
     Jest, E, tw, off_t, active = combine_parts(pred, model.specs, T)

@@ -292,3 +292,23 @@ def test_refinement_keeps_fingers_in_their_boxes(take):
         Gr, Pr = forward_kinematics(Lr, skel.offsets, root)
         return np.linalg.norm(attach(Gr, Pr, np.asarray(L.joints), tr["marker_offsets"]) - X, axis=-1).mean()
     assert residual(boxed) < 0.5 * residual(start)
+
+
+def test_a_take_without_finger_markers_gets_its_hands_from_the_body_network():
+    # a body-only capture of a layout with hands: the hand networks would frame their clouds on
+    # two wrist markers (a free roll) and turn the wrists at random (111 deg off on this take)
+    from romo_blender.solving.solve import markerless_hands
+    L = load_layout("production")
+    tr = generate_take(studio_placed(L), n_frames=120, seed=8302, noise="clean").truth
+    fingers = np.array([p != "body" for p in L.parts])
+    X = tr["markers"].astype(np.float64)
+    vis = np.ones(X.shape[:2], bool)
+    assert markerless_hands(vis, L, ["body", "left_hand", "right_hand"]) == []
+    vis[:, fingers] = False
+    assert markerless_hands(vis, L, ["body", "left_hand", "right_hand"]) == ["left_hand", "right_hand"]
+    res = solve_markers(np.where(vis[..., None], X, np.nan), vis, L)
+    wrists = [JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"]]
+    err = rotation_error_deg(res.local_rot[:, wrists], rotvec_to_matrix(tr["local_rotvecs"][:, wrists].astype(np.float64)))
+    assert err.mean() < 20.0, err.mean(0)
+    assert flip_frames(res, joints=slice(0, 22)) == 0
+    assert np.isfinite(res.rotations).all()
