@@ -43,7 +43,7 @@ def write_solve(take, layout, result):
     return (f"Solved {result.n_frames} frames{subject}: armature '{obj.name}', mean marker residual "
             f"{residual if residual is not None else float('nan'):.1f} mm, {numbers['filled_samples']} samples "
             "gap-filled" + (f", {outliers} left out as likely mislabels (check them in the label list)"
-                            if outliers else ""))
+                            if outliers else "") + (f"; {numbers['solve_note']}" if numbers["solve_note"] else ""))
 
 
 class SolveJob(JobOperator):

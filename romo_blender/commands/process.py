@@ -133,6 +133,8 @@ def write_outputs(path, outdir, options, outputs, progress=None):
         out_bvh = os.path.join(outdir, f"{name}.bvh")
         write_bvh(outputs.path(out_bvh), res.skeleton, res.root_translation, res.local_rot, raw.frame_rate)
         report.update({"bvh": out_bvh, **solve_summary(res, layout)})
+        if report["solve_note"]:
+            report["warnings"].append(f"{path}: {report['solve_note']}")
     if options.get("subject") is not None:
         report["subject"] = options["subject"].path
         report["subject_relabelled"] = result.subject_changed  # samples the subject check relabelled

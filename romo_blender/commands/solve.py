@@ -52,7 +52,7 @@ def run(args) -> int:
     from ..body.label_match import marker_name, mismatch_message, read_alias_file
     from ..body.layouts import load_layout
     from ..io.subject_file import load_subject
-    from ..solving.solve import flip_frames, marker_residuals, solve_capture
+    from ..solving.solve import flip_frames, hands_note, marker_residuals, solve_capture
 
     out = os.fspath(args.output)
     if not out.lower().endswith(".bvh"):
@@ -82,5 +82,7 @@ def run(args) -> int:
     print(f"marker residual {100 * np.nanmean(resid):.2f} cm mean, {100 * np.nanpercentile(resid, 95):.2f} cm p95; "
           f"{flip_frames(res)} flip frames; subject height {res.skeleton.height:.2f} m"
           + (f" (subject {subject.name or args.subject})" if subject else ""))
+    if hands_note(res):
+        print(f"note: {args.input}: {hands_note(res)}")
     print(f"wrote {out}" + (f" and {args.npz}" if args.npz else ""))
     return 0

@@ -228,7 +228,7 @@ class SolveResult:
     measured: np.ndarray = None  # [T, M] bool
     outliers: np.ndarray = None  # [T, M] bool: labelled samples the solve left out (outlier_distance)
     marker_offsets: np.ndarray = None  # [M, 3] the subject's marker offsets it fitted (None: per take)
-    metrics: Dict[str, float] = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)  # numbers, and "hands_from_body" (part names)
 
     @property
     def offsets(self) -> np.ndarray:
@@ -282,6 +282,13 @@ def markerless_hands(visible: np.ndarray, layout: Layout, parts) -> List[str]:
     vis = np.asarray(visible, bool)
     return [p for p in parts if p != "body" and len(vis) and
             np.mean(vis[:, layout.part_markers(p)].sum(1) >= HAND_MIN_MARKERS) < HAND_MIN_SHARE]
+
+
+def hands_note(res: "SolveResult") -> str:
+    """The report line for hands solved without their finger markers (markerless_hands), or ""."""
+    sides = [p.split("_")[0] for p in (res.metrics or {}).get("hands_from_body", [])]
+    return (f"no finger markers on the {' and '.join(sides)} hand{'s' if len(sides) > 1 else ''}: the wrist "
+            f"follows the body's markers, the fingers stay at rest") if sides else ""
 
 
 def combine_parts(pred: Dict[str, dict], specs: Dict[str, PartSpec], T: int):
@@ -377,7 +384,8 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     t0 = time.perf_counter()
     T = len(markers)
     pred = model.predict(markers, visible)
-    for p in markerless_hands(visible, layout, list(pred)):
+    from_body = markerless_hands(visible, layout, list(pred))
+    for p in from_body:
         del pred[p]
     t_net = time.perf_counter() - t0
     progress(2, 4)
@@ -441,7 +449,7 @@ def solve_markers(markers: np.ndarray, visible: np.ndarray, layout, model: Optio
     progress(4, 4)
     now = time.perf_counter()
     metrics = {"frames": T, "held_frames": int((~ok).sum()), "repaired_frames": int(spikes.any(1).sum()),
-               "network_s": t_net, "refine_s": now - t_ref,
+               "network_s": t_net, "refine_s": now - t_ref, "hands_from_body": from_body,
                "total_s": now - t0, "frames_per_s": T / max(now - t0, 1e-9)}
     return SolveResult(root, q, skel, Pj, frame_rate, L, G, Jest, metrics=metrics)
 

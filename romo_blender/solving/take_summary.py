@@ -6,7 +6,7 @@ from typing import List, Optional
 import numpy as np
 
 from ..labelling.labelled_take import LabelledTake
-from .solve import SolveResult, flip_frames, marker_residuals
+from .solve import SolveResult, flip_frames, hands_note, marker_residuals
 
 HINT_SHARE = 0.6  # the other layout shares this much of the names (found / all names)...
 HINT_MARGIN = 0.2  # ...and this much more than the chosen one
@@ -22,8 +22,8 @@ def labelling_summary(take: LabelledTake) -> dict:
 
 
 def solve_summary(res: SolveResult, layout) -> dict:
-    """Residual (mm), samples filled, flip frames, and the samples left out as likely
-    mislabels, in all and per marker (only markers with any)."""
+    """Residual (mm), samples filled, flip frames, the samples left out as likely mislabels,
+    in all and per marker (only markers with any), and the hands solved without finger markers."""
     resid = marker_residuals(res, layout)
     outliers = res.outliers if res.outliers is not None else np.zeros((res.n_frames, len(layout.names)), bool)
     per_marker = outliers.sum(axis=0)
@@ -33,6 +33,8 @@ def solve_summary(res: SolveResult, layout) -> dict:
         "flip_frames": flip_frames(res),
         "outlier_samples": int(outliers.sum()),
         "outlier_markers": {n: int(c) for n, c in zip(layout.names, per_marker) if c},
+        "hands_from_body": list((res.metrics or {}).get("hands_from_body", [])),
+        "solve_note": hands_note(res),
     }
 
 

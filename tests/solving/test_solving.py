@@ -312,3 +312,25 @@ def test_a_take_without_finger_markers_gets_its_hands_from_the_body_network():
     assert err.mean() < 20.0, err.mean(0)
     assert flip_frames(res, joints=slice(0, 22)) == 0
     assert np.isfinite(res.rotations).all()
+
+
+def test_the_report_names_hands_solved_without_finger_markers(tmp_path, capsys):
+    from romo_blender.io.c3d_io import write_c3d
+    from romo_blender.solving.solve import hands_note
+    from romo_blender.solving.take_summary import solve_summary
+    from romo_blender import cli
+    L = load_layout("production")
+    tr = generate_take(studio_placed(L), n_frames=60, seed=8302, noise="clean").truth
+    X = tr["markers"].astype(np.float64)
+    X[:, [i for i, p in enumerate(L.parts) if p == "left_hand"]] = np.nan  # the left hand's markers fell off
+    cap = Capture(positions=X.astype(np.float32), labels=list(L.names), frame_rate=120.0)
+    res = solve_capture(cap, L)
+    assert res.metrics["hands_from_body"] == ["left_hand"]
+    assert solve_summary(res, L)["hands_from_body"] == ["left_hand"]
+    assert hands_note(res).startswith("no finger markers on the left hand:")
+    path = str(tmp_path / "no_left_fingers.c3d")
+    write_c3d(cap, path)
+    assert cli.main(["solve", path, "-o", str(tmp_path / "out.bvh")]) == 0
+    assert "no finger markers on the left hand" in capsys.readouterr().out
+    full = solve_capture(Capture(positions=tr["markers"], labels=list(L.names), frame_rate=120.0), L)
+    assert full.metrics["hands_from_body"] == [] and hands_note(full) == ""
