@@ -187,8 +187,8 @@ class RomoSettings(StepSettings, bpy.types.PropertyGroup):
                     "bone lengths and marker offsets and fits the poses to them; empty: each take is measured on its own")
     placement: EnumProperty(
         name="Placement", items=_placement_items,
-        description="Which networks label the take: Auto chooses a placement variant (networks trained for "
-                    "another lab's placement of the layout's markers) where the take fits it clearly better")
+        description="Which networks label and solve the take: Auto chooses a placement variant (networks trained "
+                    "for another lab's placement of the layout's markers) where the take fits it clearly better")
     rom_take: BoolProperty(
         name="ROM Take", default=False,
         description="The take is a range-of-motion take (to calibrate a subject from): where a placement variant "

@@ -43,7 +43,9 @@ def write_solve(take, layout, result):
     return (f"Solved {result.n_frames} frames{subject}: armature '{obj.name}', mean marker residual "
             f"{residual if residual is not None else float('nan'):.1f} mm, {numbers['filled_samples']} samples "
             "gap-filled" + (f", {outliers} left out as likely mislabels (check them in the label list)"
-                            if outliers else "") + (f"; {numbers['solve_note']}" if numbers["solve_note"] else ""))
+                            if outliers else "") + (f"; {numbers['solve_note']}" if numbers["solve_note"] else "")
+            + (f"; solved by the '{numbers['solver']}' placement solver" if numbers["solver"] not in ("shipped", "given")
+               else ""))
 
 
 class SolveJob(JobOperator):
@@ -54,10 +56,12 @@ class SolveJob(JobOperator):
         self._layout, self._markers = labelled_markers(self._take)
         self._params = context.scene.romo.solve_params()
         self._subject = scene_subject(context, self._layout)  # a bad subject file: one report line
+        self._placement = context.scene.romo.placement or "auto"  # the solver's too (solver_choice)
 
     def job(self, context):
         # a cancel stops the worker at the next stage boundary, before any Blender data
-        return threaded(solve_capture, self._markers, self._layout, self._params, subject=self._subject)
+        return threaded(solve_capture, self._markers, self._layout, self._params, subject=self._subject,
+                        placement=self._placement)
 
     def apply(self, context, result):
         return write_solve(self._take, self._layout, result)

@@ -18,6 +18,7 @@ from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assem
 from .labelling.networks import label_capture, through_tracklets, tracklet_defaults
 from .solving.params import SolveParams
 from .solving.solve import SolveResult, SolverModel, recreated_markers, resolve_frames, solve_capture
+from .solving.solver_choice import choice_name
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams, fixes_array
 from .tracking.votes import FIX_NONE
@@ -102,6 +103,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
         t = time.perf_counter()
         progress("solving", 0.0)
         out.solved = solve_capture(take.markers, layout, solve_params, subject=subject,
+                                   placement=choice_name(result.placement),  # the labelling's choice
                                    progress=lambda done, total: progress("solving", done / total))
         timings["solve_s"] = time.perf_counter() - t
     return out

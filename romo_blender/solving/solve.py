@@ -87,8 +87,12 @@ NORMALISATION = {
 }
 
 
-def model_path(layout_name: str, model_dir: Optional[str] = None):
-    base = os.path.join(model_dir or MODEL_DIR, f"solve_{layout_name}")
+def model_path(layout_name: str, model_dir=None):
+    """(onnx, card) of the layout's solver: ``model_dir`` a folder, or folders searched in order
+    (a placement variant's first, solver_choice), the last one's path where none holds it."""
+    dirs = [model_dir or MODEL_DIR] if model_dir is None or isinstance(model_dir, str) else list(model_dir)
+    bases = [os.path.join(d, f"solve_{layout_name}") for d in dirs]
+    base = next((b for b in bases if os.path.isfile(b + ".onnx")), bases[-1])
     return base + ".onnx", base + ".json"
 
 
@@ -466,7 +470,7 @@ def subject_options(subject, layout) -> dict:
 def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None,
                   model: Optional[SolverModel] = None, model_dir: Optional[str] = None,
                   smooth: float = 0.0, refine_iters: int = REFINE_ITERS, progress=None,
-                  outlier_passes: int = OUTLIER_PASSES, subject=None) -> SolveResult:
+                  outlier_passes: int = OUTLIER_PASSES, subject=None, placement: str = "auto") -> SolveResult:
     """Solve a labelled capture (labels = the layout's marker names; other columns ignored,
     missing markers are gaps) with ``params`` (default SolveParams()). Gap-filled samples
     feed the networks like measured ones but stay flagged in ``SolveResult.filled``.
@@ -476,7 +480,9 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     ``progress(done, total)``: see solve_markers. ``subject``: a calibrated performer
     (io.subject_file.SubjectFile): its bone lengths and marker offsets replace the take's
     estimates, the poses are fitted to them (subject_options), and outliers are judged against
-    its offsets."""
+    its offsets. Without a ``model``, the solver is the one ``placement`` names (solver_choice:
+    "auto" lets the labelling's probe choose between the shipped solver and a placement
+    variant's; ``metrics["solver"]`` says which solved)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     params = params or SolveParams()
     known = subject_options(subject, layout) if subject is not None else {}
@@ -497,7 +503,13 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     X, F, report = filled(measured)
     if progress is not None:
         progress(1, 4)
-    opts = dict(model=model or SolverModel(layout, model_dir), fk_correction=params.fk_correction,
+    solver = "given"
+    if model is None:
+        from .solver_choice import choice_name, solver_folders
+        # with a subject the shipped solver is the start (the subject solve was measured with it)
+        folders, choice = solver_folders(X0, layout, model_dir, "shipped" if subject is not None else placement)
+        model, solver = SolverModel(layout, folders), choice_name(choice)
+    opts = dict(model=model, fk_correction=params.fk_correction,
                 frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,
                 repair_flips=params.repair_flips, finger_hinges=params.finger_hinges,
                 finger_limits=params.finger_limits, distal_sd_deg=DISTAL_SD_DEG if params.finger_coupling else None)
@@ -535,7 +547,7 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     res.metrics.update({f"fill_{k}": v for k, v in report.as_dict().items()})
     res.metrics["outlier_samples"] = int(outliers.sum())
     total = time.perf_counter() - t0  # fill and outlier passes included
-    res.metrics.update(total_s=total, frames_per_s=res.n_frames / max(total, 1e-9))
+    res.metrics.update(total_s=total, frames_per_s=res.n_frames / max(total, 1e-9), solver=solver)
     return res
 
 

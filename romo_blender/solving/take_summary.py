@@ -34,6 +34,7 @@ def solve_summary(res: SolveResult, layout) -> dict:
         "outlier_samples": int(outliers.sum()),
         "outlier_markers": {n: int(c) for n, c in zip(layout.names, per_marker) if c},
         "hands_from_body": list((res.metrics or {}).get("hands_from_body", [])),
+        "solver": (res.metrics or {}).get("solver", "given"),  # shipped, or a placement variant's (solver_choice)
         "solve_note": hands_note(res),
     }
 

@@ -48,3 +48,24 @@ def test_finger_settings_reach_the_solve(scene, name):
     assert getattr(settings, name) and getattr(settings.solve_params(), name)  # on by default
     setattr(settings, name, False)
     assert getattr(settings.solve_params(), name) is False
+
+
+def test_another_labs_take_is_solved_by_its_placement_variants_solver(scene, tmp_path, solver_model):
+    import json
+    from dataclasses import replace
+    import bpy
+    from conftest import import_synthetic_take, truth_label
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.solving.solver_choice import solver_variants
+    from romo_blender.synth.takes import generate_take
+    prod = load_layout("production")
+    if not solver_variants(prod):
+        pytest.skip("no placement variant holds a solver")
+    lab = replace(prod, placement={**prod.placement, "probability": 1.0})
+    coll, truth = import_synthetic_take(tmp_path, "lab", 0, 0, take=generate_take(lab, 120, seed=8300, noise="production"))
+    truth_label(coll, truth)
+    assert bpy.ops.romo.solve() == {"FINISHED"}
+    assert json.loads(coll["romo_solve_summary"])["solver"] == "wide"
+    scene.romo.placement = "shipped"  # the sidebar's Placement forces the shipped networks, the solver's too
+    assert bpy.ops.romo.solve() == {"FINISHED"}
+    assert json.loads(coll["romo_solve_summary"])["solver"] == "shipped"

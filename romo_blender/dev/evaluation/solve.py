@@ -148,6 +148,25 @@ def solve_take(take, layout, model, methods=METHODS):
     return out
 
 
+class TakeSolvers:
+    """The solver each synthetic take gets in the product (solving.solver_choice: the shipped one,
+    or a placement variant's where the labelling's probe chooses it), each loaded once."""
+
+    def __init__(self, layout, model_dir=None):
+        self.layout, self.model_dir, self.loaded, self.counts = layout, model_dir, {}, {}
+
+    def __call__(self, take):
+        from ...solving.solve import SolverModel
+        from ...solving.solver_choice import choice_name, solver_folders
+        folders, choice = solver_folders(labelled_truth_markers(take), self.layout, self.model_dir)
+        key = tuple(folders) if isinstance(folders, list) else folders
+        if key not in self.loaded:
+            self.loaded[key] = SolverModel(self.layout, folders)
+        name = choice_name(choice)
+        self.counts[name] = self.counts.get(name, 0) + 1
+        return self.loaded[key]
+
+
 def acrobatic(layout, model, share, n_takes, frames, seed):
     """The default solve on production-noise takes with ``share`` acrobatics: pose errors
     and flip frames per take (turning the body over is where a body frame can fail)."""
@@ -158,7 +177,7 @@ def acrobatic(layout, model, share, n_takes, frames, seed):
     for k in range(n_takes):
         take = generate_take(layout, frames, seed=seed + k, noise="production", weights=acro_weights(share))
         _, meas, Xf, vis = filled_truth_markers(take, layout)
-        r = solve_markers(Xf, vis, layout, model, frame_rate=take.capture.frame_rate, measured=meas)
+        r = solve_markers(Xf, vis, layout, model(take), frame_rate=take.capture.frame_rate, measured=meas)
         for a, e in zip(errors, pose_errors(r.local_rot, r.joint_positions, take.truth)):
             a.append(e)
         flips.append(flip_frames(r))
@@ -172,7 +191,7 @@ def synthetic(layout, model, noise, n_takes, frames, seed, methods, log=None):
     n = 0
     for k in range(n_takes):
         take = generate_take(layout, frames, seed=seed + k, noise=noise)
-        for m, (*errors, s) in solve_take(take, layout, model, methods).items():
+        for m, (*errors, s) in solve_take(take, layout, model(take), methods).items():
             for a, e in zip(acc[m], errors):
                 a.append(e)
             secs[m] += s
@@ -256,16 +275,17 @@ def run(args) -> dict:
     from ...body.layouts import load_layout
     from ...solving.solve import SolverModel
     layout = load_layout(args.layout)
-    model = SolverModel(layout, args.models)
+    model = TakeSolvers(layout, args.models)  # per take as the product chooses (solver_choice)
     methods = ("solve", "hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))
     log = None if args.json else (lambda s: print(s, flush=True))
     out = {"layout": layout.name, "takes": args.takes, "frames": args.frames,
            "hands_solved": any(p != "body" for p in layout.parts)}  # else the fingers stay at rest
-    if args.calibrate:
-        return calibration_run(args, layout, model, out, log)
+    if args.calibrate:  # the subject path keeps the shipped solver (solve_capture with a subject)
+        return calibration_run(args, layout, SolverModel(layout, args.models), out, log)
     prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods + (CALIBRATED,), log)
     out.update(prod["solve"])
     out["solve_frames_per_s"] = prod["solve"]["frames_per_s"]
+    out["solvers"] = dict(model.counts)  # takes per solver (shipped, or a placement variant's)
     for m in methods[1:] + (CALIBRATED,):
         for k, v in prod[m].items():
             out[f"{m}_{k}"] = v
