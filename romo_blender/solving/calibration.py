@@ -203,8 +203,10 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
                      labels=list(layout.names), frame_rate=rate * len(idx) / len(measured))
     # no finger coupling in the start: the fit below couples the fingers itself, and a coupled
     # start cost the subject's body rotations (docs/rules/2026-12-24_calibration_start_coupling.txt)
+    # the shipped solver as the start, as the calibration was measured (solver_choice's variant
+    # solvers serve per-take solves)
     start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP, finger_coupling=False), model=model,
-                          model_dir=model_dir)
+                          model_dir=model_dir, placement="shipped")
     X, meas = np.where(start.measured[..., None], X0[idx], 0.0), start.measured
     mo = calibrate_marker_offsets(start, layout, X, meas, robust=True)
     meas = meas & ~(np.nan_to_num(marker_residuals(start, layout, mo, markers=X, measured=meas), nan=0.0) > CLEAN_M)
