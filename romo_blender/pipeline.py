@@ -18,7 +18,8 @@ from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assem
 from .labelling.networks import label_capture, through_tracklets, tracklet_defaults
 from .solving.params import SolveParams
 from .solving.solve import SolveResult, SolverModel, recreated_markers, resolve_frames, solve_capture
-from .solving.solver_choice import choice_name
+from .solving.gap_fill import capture_markers
+from .solving.solver_choice import choice_name, solver_folders
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams, fixes_array
 from .tracking.votes import FIX_NONE
@@ -120,13 +121,14 @@ def final_labels(raw: Capture, result, layout: Layout, null_threshold: float, su
         return labels, result.confidence, None, 0
     locked = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) != FIX_NONE
     checked, confidence, solved = subject_check(raw, labels, result.confidence, layout, subject, solve_params,
+                                                placement=choice_name(result.placement),
                                                 locked=locked, progress=progress)
     return checked, confidence, solved, int((checked != labels).sum())
 
 
 def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layout: Layout, subject,
                   solve_params=None, passes: int = SUBJECT_CHECK_PASSES,
-                  params: Optional[SubjectCheckParams] = None, locked=None, progress=None):
+                  params: Optional[SubjectCheckParams] = None, locked=None, progress=None, placement: str = "auto"):
     """Labels [T, P] checked against a calibrated subject (tracking.subject_check): the take
     solved with the subject, every sample held to the marker the solve re-creates, up to
     ``passes`` times, each later pass on a solve of only the frames around what the last one
@@ -134,10 +136,12 @@ def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layo
     more (the stitched solve was as good for the next pass's places, not as a result:
     validation take 8112:0 hand MPJRE 2.51 stitched, 1.99 whole); ``locked`` [T, P] samples
     (the artist's fixes) stay. Returns the labels, their confidences (the check's where it
-    relabelled) and the subject solve of those labels."""
+    relabelled) and the subject solve of those labels. ``placement``: the solver's (solver_choice;
+    process passes the labelling's choice on)."""
     progress = progress or (lambda done, total: None)
-    model = SolverModel(layout)
-    solved = solve_capture(assemble(raw, labels, layout.names).markers, layout, solve_params, model=model,
+    markers = assemble(raw, labels, layout.names).markers
+    model = SolverModel(layout, solver_folders(capture_markers(markers, layout)[0], layout, None, placement)[0])
+    solved = solve_capture(markers, layout, solve_params, model=model,
                            subject=subject, progress=lambda done, total: progress(done, (passes + 1) * total))
     relabelled = False
     for k in range(passes):

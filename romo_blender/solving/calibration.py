@@ -186,8 +186,10 @@ def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, 
 
 
 def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverModel] = None,
-              model_dir: Optional[str] = None, source: str = "", progress=None) -> SubjectFile:
-    """A SubjectFile from a labelled ROM capture (labels = the layout's marker names).
+              model_dir: Optional[str] = None, source: str = "", progress=None,
+              placement: str = "auto") -> SubjectFile:
+    """A SubjectFile from a labelled ROM capture (labels = the layout's marker names); its start
+    is a solve of the ROM with the solver ``placement`` names (solve_capture).
     ``progress(done, total)`` is called between the steps (a cancel can stop there)."""
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     progress = progress or (lambda done, total: None)
@@ -203,10 +205,9 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
                      labels=list(layout.names), frame_rate=rate * len(idx) / len(measured))
     # no finger coupling in the start: the fit below couples the fingers itself, and a coupled
     # start cost the subject's body rotations (docs/rules/2026-12-24_calibration_start_coupling.txt)
-    # the shipped solver as the start, as the calibration was measured (solver_choice's variant
-    # solvers serve per-take solves)
+    # the solver the ROM's placement gets (solver_choice; ``placement`` forces one)
     start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP, finger_coupling=False), model=model,
-                          model_dir=model_dir, placement="shipped")
+                          model_dir=model_dir, placement=placement)
     X, meas = np.where(start.measured[..., None], X0[idx], 0.0), start.measured
     mo = calibrate_marker_offsets(start, layout, X, meas, robust=True)
     meas = meas & ~(np.nan_to_num(marker_residuals(start, layout, mo, markers=X, measured=meas), nan=0.0) > CLEAN_M)

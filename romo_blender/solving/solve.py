@@ -506,8 +506,7 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
     solver = "given"
     if model is None:
         from .solver_choice import choice_name, solver_folders
-        # with a subject the shipped solver is the start (the subject solve was measured with it)
-        folders, choice = solver_folders(X0, layout, model_dir, "shipped" if subject is not None else placement)
+        folders, choice = solver_folders(X0, layout, model_dir, placement)
         model, solver = SolverModel(layout, folders), choice_name(choice)
     opts = dict(model=model, fk_correction=params.fk_correction,
                 frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,

@@ -57,12 +57,13 @@ def test_a_studio_placed_take_keeps_the_shipped_solve_bit_for_bit():
 
 
 @needs_solver_variant
-def test_a_subject_solve_keeps_the_shipped_solver():
-    # the subject solve was measured with the shipped networks as its start and prior
+def test_a_subject_solve_of_another_labs_take_uses_the_variants_solver():
     from romo_blender.io.subject_file import SubjectFile
     from romo_blender.solving.hybrid_ik import truth_skeleton
     lab = replace(PROD, placement={**PROD.placement, "probability": 1.0})
     take = generate_take(lab, n_frames=60, seed=8300, noise="production")
     sub = SubjectFile("truth", PROD.name, truth_skeleton(take.truth), take.truth["marker_offsets"])
     res = solve_capture(truth_capture(take, PROD), PROD, EVAL_SOLVE, subject=sub)
-    assert res.metrics["solver"] == "shipped"
+    assert res.metrics["solver"] == "wide"
+    forced = solve_capture(truth_capture(take, PROD), PROD, EVAL_SOLVE, subject=sub, placement="shipped")
+    assert forced.metrics["solver"] == "shipped"

@@ -280,8 +280,8 @@ def run(args) -> dict:
     log = None if args.json else (lambda s: print(s, flush=True))
     out = {"layout": layout.name, "takes": args.takes, "frames": args.frames,
            "hands_solved": any(p != "body" for p in layout.parts)}  # else the fingers stay at rest
-    if args.calibrate:  # the subject path keeps the shipped solver (solve_capture with a subject)
-        return calibration_run(args, layout, SolverModel(layout, args.models), out, log)
+    if args.calibrate:
+        return calibration_run(args, layout, model, out, log)
     prod = synthetic(layout, model, "production", args.takes, args.frames, args.seed, methods + (CALIBRATED,), log)
     out.update(prod["solve"])
     out["solve_frames_per_s"] = prod["solve"]["frames_per_s"]

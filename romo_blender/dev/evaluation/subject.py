@@ -53,10 +53,12 @@ def labelled_capture(take, layout, subject=None, is_rom: bool = False):
     from ...labelling.labelled_take import assemble
     from ...labelling.networks import tracklet_defaults
     from ...pipeline import process_take, subject_check
+    from ...solving.solver_choice import choice_name
     out = process_take(take.capture, layout, tracklet_defaults(layout), solve=False, rom=is_rom)
     if subject is None:
         return out.take.markers
-    labels, _, solved = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE)
+    labels, _, solved = subject_check(take.capture, out.labels, out.confidence, layout, subject, EVAL_SOLVE,
+                                      placement=choice_name(out.placement))  # the labelling's choice, as process
     scores = {**label_scores(take, out.labels, layout, "label_"),
               **label_scores(take, labels, layout, "subject_label_")}
     return out.take.markers, assemble(take.capture, labels, layout.names).markers, scores, solved
@@ -128,9 +130,11 @@ def solve_ways(take, layout, model, sub, capture=None, subject_capture=None, sub
     return out, estimate
 
 
-def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes: int, frames: int,
+def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames: int,
                     rom_seconds: float = ROM_SECONDS, labeller: bool = False, log=None) -> dict:
-    """The keys of the module docstring over ``subjects`` sessions from ``seed``."""
+    """The keys of the module docstring over ``subjects`` sessions from ``seed``. ``model``: the
+    solver each take gets (evaluation.solve.TakeSolvers, as the product chooses it), or one
+    SolverModel for every take and ROM."""
     errs = {w: ([], [], []) for w in WAYS}
     cal, est, secs, warnings, label_rows = [], [], [], 0, []
     prefix = "chain_" if labeller else ""
@@ -141,14 +145,15 @@ def session_metrics(layout, model: SolverModel, seed: int, subjects: int, takes:
         t0 = time.perf_counter()
         rom_cap = labelled_capture(rom, layout, is_rom=True) if labeller else truth_capture(rom, layout)
         t1 = time.perf_counter()
-        sub = calibrate(rom_cap, layout, model=model)
+        sub = calibrate(rom_cap, layout, model=model(rom) if callable(model) else model)
         secs.append(time.perf_counter() - t1)
         warnings += len(sub.warnings)
         cal.append(calibration_errors(sub, rom.truth, layout))
         for i in range(takes):
             take = generate_take(layout, frames, seed=s + TAKE_SEED_STEP * (i + 1), subject=subject)
             cap, checked, scores, solved = labelled_capture(take, layout, sub) if labeller else (None, None, {}, None)
-            ways, estimate = solve_ways(take, layout, model, sub, cap, checked, solved)
+            ways, estimate = solve_ways(take, layout, model(take) if callable(model) else model, sub, cap, checked,
+                                        solved)
             label_rows.append(scores)
             est.append(estimate)
             for w, e in ways.items():
