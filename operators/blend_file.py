@@ -22,12 +22,12 @@ TRACKLET_COPIED = ("lambda_fet", "th_pos", "th_fet", "q", "window")
 
 
 def build_blend(c3d_path, blend_path, layout_name, tracklet: dict, solve: dict, null_threshold,
-                labels, confidence, tracklet_ids, solved, allow_truncated=False):
+                labels, confidence, tracklet_ids, solved, allow_truncated=False, up_axis="auto"):
     """``tracklet`` / ``solve``: the fields of the TrackletParams and SolveParams used;
     ``solved``: a SolveResult or None; ``allow_truncated``: the take was read cut off."""
     layout = load_layout(layout_name)
     bpy.ops.wm.read_homefile(use_empty=True)
-    if bpy.ops.romo.import_c3d(filepath=c3d_path, allow_truncated=allow_truncated) != {"FINISHED"}:
+    if bpy.ops.romo.import_c3d(filepath=c3d_path, allow_truncated=allow_truncated, up_axis=up_axis) != {"FINISHED"}:
         raise RomoError("Blender import did not finish", c3d_path)
     take = take_collection(bpy.context)
     raw = capture_for_collection(take)

@@ -61,7 +61,7 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
                  on_labelled: Optional[Callable[[TakeResult], None]] = None,
                  allow_truncated: bool = False,
                  progress: Optional[Callable[[str, Optional[float]], None]] = None, subject=None,
-                 hands="auto", placement: str = "auto", rom: bool = False) -> TakeResult:
+                 hands="auto", placement: str = "auto", rom: bool = False, up_axis: str = "auto") -> TakeResult:
     """``source``: a C3D path or a Capture. ``on_labelled(result)`` runs before the solve (the
     process command stages the labelled C3D there). ``allow_truncated``: read a file holding
     fewer frames than its header declares (``raw.frames_declared`` keeps the header's count).
@@ -70,12 +70,13 @@ def process_take(source, layout, tracklet_params: Optional[TrackletParams] = Non
     steps); fraction None where a stage has no measure. ``subject``: a calibrated performer
     (io.subject_file.SubjectFile): the labels are checked against it (subject_check, stage
     ``checking labels``) and the solve uses it. ``hands``, ``placement``, ``rom``: as
-    ``label_capture``'s."""
+    ``label_capture``'s; ``up_axis``: as ``read_c3d``'s."""
     progress = progress or (lambda stage, fraction: None)
     timings = {}
     t = time.perf_counter()
     progress("reading", None)
-    raw = read_c3d(source, allow_truncated=allow_truncated) if not isinstance(source, Capture) else source
+    raw = read_c3d(source, allow_truncated=allow_truncated, up_axis=up_axis) if not isinstance(source, Capture) \
+        else source
     timings["read_s"] = time.perf_counter() - t
     layout = load_layout(layout) if not isinstance(layout, Layout) else layout
     t = time.perf_counter()

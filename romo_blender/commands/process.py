@@ -20,6 +20,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 
 from ..errors import RomoError, stdout_to_stderr
+from ..io.c3d_io import add_up_axis_argument
 from ..labelling.labelled_take import DEFAULT_NULL_THRESHOLD
 from ..solving.params import MAX_FILL_GAP, add_solve_arguments, solve_params_from_args
 from .progress import ProgressLines, TakeProgress
@@ -56,6 +57,7 @@ def add_arguments(p):
     p.add_argument("--allow-truncated", action="store_true",
                    help="process a file holding fewer frames than its header declares (warns; the report "
                         "records frames_declared and frames_read)")
+    add_up_axis_argument(p)
     from ..tracking.tracklets import add_tracklet_arguments
     add_tracklet_arguments(p)
     p.add_argument("--null-threshold", type=float, default=DEFAULT_NULL_THRESHOLD,
@@ -111,6 +113,7 @@ def write_outputs(path, outdir, options, outputs, progress=None):
                           per_frame=options["per_frame"], null_threshold=options["null_threshold"],
                           solve=not options["no_solve"], on_labelled=labelled,
                           allow_truncated=options.get("allow_truncated", False), progress=progress,
+                          up_axis=options.get("up_axis", "auto"),
                           subject=options.get("subject"), hands=options.get("hands", "auto"),
                           placement=options.get("placement", "auto"), rom=options.get("rom", False))
     if progress is not None:
@@ -184,7 +187,7 @@ def build_blend(path, outdir, options, result) -> dict:
     addon_module("operators.blend_file").build_blend(
         os.path.abspath(path), blend, options["layout"], asdict(options["params"]), asdict(options["solve"]),
         options["null_threshold"], result.labels, result.confidence, result.tracklet_ids, result.solved,
-        allow_truncated=options.get("allow_truncated", False))
+        allow_truncated=options.get("allow_truncated", False), up_axis=options.get("up_axis", "auto"))
     return {"blend": blend}
 
 
@@ -256,6 +259,7 @@ def run(args) -> int:
     options = {"layout": args.layout, "per_frame": args.per_frame, "no_solve": args.no_solve,
                "blend": args.blend, "params": params, "solve": solve,
                "null_threshold": args.null_threshold, "allow_truncated": args.allow_truncated,
+               "up_axis": args.up_axis,
                "names": studio_names(layout, read_alias_file(args.alias, layout)) if args.alias else None,
                "subject": subject, "hands": {"auto": "auto", "on": True, "off": False}[args.hands],
                "placement": args.placement, "rom": args.rom}

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 
 from ..errors import RomoError
+from ..io.c3d_io import add_up_axis_argument
 from ..solving.params import add_solve_arguments, solve_params_from_args
 
 HELP = "solve a labelled C3D into the template skeleton and write a BVH (and optionally an .npz)"
@@ -19,6 +20,7 @@ def add_arguments(p):
     p.add_argument("--max-gap", type=int, default=200, help="longest gap (frames) to fill (default 200)")
     p.add_argument("--allow-truncated", action="store_true",
                    help="solve a file holding fewer frames than its header declares (warns)")
+    add_up_axis_argument(p)
     p.add_argument("--no-fill", action="store_true", help="do not fill gaps (the networks see them as missing)")
     p.add_argument("--no-fk-correction", action="store_true",
                    help="swing from J_child - J_joint instead of the FK-corrected J_child - J'_joint (ablation)")
@@ -59,7 +61,7 @@ def run(args) -> int:
         raise RomoError("output must end in .bvh", out)
     layout = load_layout(args.layout)
     subject = load_subject(args.subject, layout) if args.subject else None
-    cap = read_c3d(args.input, allow_truncated=args.allow_truncated)
+    cap = read_c3d(args.input, allow_truncated=args.allow_truncated, up_axis=args.up_axis)
     if cap.truncated:
         print(f"warning: {args.input}: {cap.truncation_note()}", file=sys.stderr)
     extra = read_alias_file(args.alias, layout) if args.alias else None

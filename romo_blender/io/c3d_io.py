@@ -269,6 +269,16 @@ def take_name(path) -> str:
     return os.path.splitext(os.path.basename(os.fspath(path)))[0]
 
 
+UP_AXES = ("auto", "Z", "Y")
+
+
+def add_up_axis_argument(p):
+    """A command's ``--up-axis`` (read_c3d's ``up_axis``), for files that declare their axes wrong."""
+    p.add_argument("--up-axis", choices=UP_AXES, default="auto",
+                   help="the file's up axis: auto (its declared screen axes), or Z / Y where a file declares them "
+                        "wrong (a Y-up lab's file declaring Z up; as the importer's Up Axis)")
+
+
 def read_c3d(path, keep_model_outputs: bool = False, up_axis: str = "auto",
              allow_truncated: bool = False) -> Capture:
     """Read any C3D into a Capture (metres, Z up), or raise RomoError naming the file.

@@ -334,3 +334,23 @@ def test_the_report_names_hands_solved_without_finger_markers(tmp_path, capsys):
     assert "no finger markers on the left hand" in capsys.readouterr().out
     full = solve_capture(Capture(positions=tr["markers"], labels=list(L.names), frame_rate=120.0), L)
     assert full.metrics["hands_from_body"] == [] and hands_note(full) == ""
+
+
+def test_a_y_up_file_that_declares_z_up_is_solved_upright_with_up_axis_y(tmp_path, capsys):
+    # a Y-up lab's file declaring Z up (../shared's vicon53 takes): --up-axis Y reads it upright
+    from romo_blender import cli
+    from romo_blender.io.c3d_io import write_c3d
+    L = load_layout("production")
+    tr = generate_take(studio_placed(L), n_frames=60, seed=8302, noise="clean").truth
+    X = tr["markers"].astype(np.float64)
+    file_xyz = np.stack([X[..., 0], X[..., 2], -X[..., 1]], -1)  # Y up in the file
+    path = str(tmp_path / "y_up.c3d")
+    write_c3d(Capture(positions=file_xyz.astype(np.float32), labels=list(L.names), frame_rate=120.0), path)
+    for axis, upright in (("Y", True), ("auto", False)):
+        npz = str(tmp_path / f"{axis}.npz")
+        assert cli.main(["solve", path, "-o", str(tmp_path / f"{axis}.bvh"), "--npz", npz, "--up-axis", axis]) == 0
+        head_above_root = np.load(npz)["joint_positions"][:, JOINT_INDEX["head"], 2] - tr["joint_positions"][:, 0, 2]
+        assert (head_above_root.mean() > 0.4) == upright
+    with pytest.raises(SystemExit):
+        cli.main(["solve", path, "-o", str(tmp_path / "x.bvh"), "--up-axis", "X"])
+    assert "invalid choice: 'X'" in capsys.readouterr().err
