@@ -16,10 +16,10 @@ from .io.c3d_io import read_c3d
 from .io.capture import Capture
 from .labelling.labelled_take import DEFAULT_NULL_THRESHOLD, LabelledTake, assemble, drop_unsure
 from .labelling.networks import label_capture, through_tracklets, tracklet_defaults
-from .solving.params import SolveParams
-from .solving.solve import SolveResult, SolverModel, recreated_markers, resolve_frames, solve_capture
 from .solving.gap_fill import capture_markers
-from .solving.solver_choice import choice_name, solver_folders
+from .solving.params import SolveParams
+from .solving.solve import SolveResult, recreated_markers, resolve_frames, solve_capture
+from .solving.solver_choice import choice_name, solver_for
 from .tracking.subject_check import SubjectCheckParams, subject_relabel
 from .tracking.tracklets import TrackletParams, fixes_array
 from .tracking.votes import FIX_NONE
@@ -141,7 +141,7 @@ def subject_check(raw: Capture, labels: np.ndarray, confidence: np.ndarray, layo
     process passes the labelling's choice on)."""
     progress = progress or (lambda done, total: None)
     markers = assemble(raw, labels, layout.names).markers
-    model = SolverModel(layout, solver_folders(capture_markers(markers, layout)[0], layout, None, placement)[0])
+    model, _ = solver_for(capture_markers(markers, layout)[0], layout, None, placement)
     solved = solve_capture(markers, layout, solve_params, model=model,
                            subject=subject, progress=lambda done, total: progress(done, (passes + 1) * total))
     relabelled = False

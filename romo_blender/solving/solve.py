@@ -505,9 +505,8 @@ def solve_capture(capture: Capture, layout, params: Optional[SolveParams] = None
         progress(1, 4)
     solver = "given"
     if model is None:
-        from .solver_choice import choice_name, solver_folders
-        folders, choice = solver_folders(X0, layout, model_dir, placement)
-        model, solver = SolverModel(layout, folders), choice_name(choice)
+        from .solver_choice import solver_for
+        model, solver = solver_for(X0, layout, model_dir, placement)
     opts = dict(model=model, fk_correction=params.fk_correction,
                 frame_rate=capture.frame_rate, smooth=smooth, refine_iters=refine_iters,
                 repair_flips=params.repair_flips, finger_hinges=params.finger_hinges,

@@ -38,3 +38,10 @@ def solver_folders(positions: np.ndarray, layout, model_dir=None, placement: str
 
 def choice_name(choice: Optional[Choice]) -> str:
     return "shipped" if choice is None or choice.variant is None else choice.variant
+
+
+def solver_for(positions: np.ndarray, layout, model_dir=None, placement: str = "auto"):
+    """(SolverModel, "shipped" or the variant's name) for a labelled take's markers (solver_folders)."""
+    from .solve import SolverModel
+    folders, choice = solver_folders(positions, layout, model_dir, placement)
+    return SolverModel(layout, folders), choice_name(choice)

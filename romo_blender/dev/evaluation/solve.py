@@ -273,7 +273,6 @@ def calibration_run(args, layout, model, out, log) -> dict:
 
 def run(args) -> dict:
     from ...body.layouts import load_layout
-    from ...solving.solve import SolverModel
     layout = load_layout(args.layout)
     model = TakeSolvers(layout, args.models)  # per take as the product chooses (solver_choice)
     methods = ("solve", "hybrid", "no_fk") + (() if args.no_baseline else ("baseline",))

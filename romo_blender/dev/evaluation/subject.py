@@ -27,7 +27,7 @@ from ...body.skeleton import N_BODY
 from ...io.capture import Capture
 from ...labelling.labelled_take import DEFAULT_NULL_THRESHOLD
 from ...solving.calibration import calibrate
-from ...solving.solve import (SUBJECT_REFINEMENT, SolverModel, calibrate_marker_offsets, solve_capture, solve_markers,
+from ...solving.solve import (SUBJECT_REFINEMENT, calibrate_marker_offsets, solve_capture, solve_markers,
                               subject_options)
 from ...synth.rom import ROM_SECONDS, rom_take
 from ...synth.takes import generate_take, seed_subject
@@ -135,6 +135,7 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
     """The keys of the module docstring over ``subjects`` sessions from ``seed``. ``model``: the
     solver each take gets (evaluation.solve.TakeSolvers, as the product chooses it), or one
     SolverModel for every take and ROM."""
+    solver_of = model if callable(model) else (lambda take: model)
     errs = {w: ([], [], []) for w in WAYS}
     cal, est, secs, warnings, label_rows = [], [], [], 0, []
     prefix = "chain_" if labeller else ""
@@ -145,15 +146,14 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
         t0 = time.perf_counter()
         rom_cap = labelled_capture(rom, layout, is_rom=True) if labeller else truth_capture(rom, layout)
         t1 = time.perf_counter()
-        sub = calibrate(rom_cap, layout, model=model(rom) if callable(model) else model)
+        sub = calibrate(rom_cap, layout, model=solver_of(rom))
         secs.append(time.perf_counter() - t1)
         warnings += len(sub.warnings)
         cal.append(calibration_errors(sub, rom.truth, layout))
         for i in range(takes):
             take = generate_take(layout, frames, seed=s + TAKE_SEED_STEP * (i + 1), subject=subject)
             cap, checked, scores, solved = labelled_capture(take, layout, sub) if labeller else (None, None, {}, None)
-            ways, estimate = solve_ways(take, layout, model(take) if callable(model) else model, sub, cap, checked,
-                                        solved)
+            ways, estimate = solve_ways(take, layout, solver_of(take), sub, cap, checked, solved)
             label_rows.append(scores)
             est.append(estimate)
             for w, e in ways.items():
