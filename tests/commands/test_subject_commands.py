@@ -84,3 +84,8 @@ def test_eval_solve_calibrate_reports_the_keys():
             assert np.isfinite(out[way + key])
     assert 0 < out["calibration_bone_length_mm"] < 5 and 0 < out["calibration_marker_offset_mm"] < 10
     assert out["subject_oracle_body_mpjpe_cm"] < out["body_mpjpe_cm"]
+    # one row per session: with one subject and one take its figures are the means
+    (row,) = out["subjects"]
+    assert row["seed"] == 2300 and row["solver"] in ("shipped", "wide")
+    assert row["subject_body_mpjre_deg"] == round(out["subject_body_mpjre_deg"], 4)
+    assert row["marker_offset_mm"] == round(out["calibration_marker_offset_mm"], 3)

@@ -154,6 +154,7 @@ class TakeSolvers:
 
     def __init__(self, layout, model_dir=None):
         self.layout, self.model_dir, self.loaded, self.counts = layout, model_dir, {}, {}
+        self.last = None  # the name of the solver the last take got
 
     def __call__(self, take):
         from ...solving.solve import SolverModel
@@ -162,7 +163,7 @@ class TakeSolvers:
         key = tuple(folders) if isinstance(folders, list) else folders
         if key not in self.loaded:
             self.loaded[key] = SolverModel(self.layout, folders)
-        name = choice_name(choice)
+        self.last = name = choice_name(choice)
         self.counts[name] = self.counts.get(name, 0) + 1
         return self.loaded[key]
 

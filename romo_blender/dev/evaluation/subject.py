@@ -12,7 +12,9 @@ subject (gap fill, the outlier passes); through the labeller it is the subject c
 solve, of the checked labels, as ``process --subject`` solves them. Through the labeller the
 oracle solves the checked labels too, the other two the labeller's own. The calibration's own errors are ``calibration_*`` (bone lengths
 and marker offsets against the subject's truth, mm), next to the per-take estimate's
-(``take_*``: the networks' averaged bones and the median-calibrated offsets).
+(``take_*``: the networks' averaged bones and the median-calibrated offsets). ``subjects``
+(``chain_subjects``) lists each session on its own (subject_row): a subject placed as another
+lab places the set can move a mean by itself.
 
 Real takes (``real_subject_metrics``): calibrated from their own first 30 s, then solved
 whole: marker residual and flip frames beside today's per-take solve.
@@ -137,7 +139,7 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
     SolverModel for every take and ROM."""
     solver_of = model if callable(model) else (lambda take: model)
     errs = {w: ([], [], []) for w in WAYS}
-    cal, est, secs, warnings, label_rows = [], [], [], 0, []
+    cal, est, secs, warnings, label_rows, per_subject = [], [], [], 0, [], []
     prefix = "chain_" if labeller else ""
     for k in range(subjects):
         s = seed + k
@@ -147,6 +149,8 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
         rom_cap = labelled_capture(rom, layout, is_rom=True) if labeller else truth_capture(rom, layout)
         t1 = time.perf_counter()
         sub = calibrate(rom_cap, layout, model=solver_of(rom))
+        rom_solver = getattr(model, "last", None)  # TakeSolvers: the name of the ROM's solver
+        first = len(errs["subject"][0])  # this subject's takes start here
         secs.append(time.perf_counter() - t1)
         warnings += len(sub.warnings)
         cal.append(calibration_errors(sub, rom.truth, layout))
@@ -159,9 +163,11 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
             for w, e in ways.items():
                 for acc, x in zip(errs[w], e):
                     acc.append(x)
+        per_subject.append(subject_row(s, rom_solver, cal[-1], errs, first))
         if log:
             log(f"  subject {s}: calibrated in {secs[-1]:.1f} s (labelling {t1 - t0:.1f} s), bones "
-                f"{cal[-1]['bone_length_mm']:.2f} mm, markers {cal[-1]['marker_offset_mm']:.2f} mm")
+                f"{cal[-1]['bone_length_mm']:.2f} mm, markers {cal[-1]['marker_offset_mm']:.2f} mm, subject body "
+                f"{per_subject[-1]['subject_body_mpjpe_cm']:.3f} cm / {per_subject[-1]['subject_body_mpjre_deg']:.2f} deg")
     out = {}
     for w in WAYS:
         summary = pose_summary(*(np.concatenate(a) for a in errs[w]))
@@ -173,8 +179,21 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
             out[f"{prefix}{name}_{key}"] = float(np.mean([r[key] for r in rows]))
     out.update({f"{prefix}calibration_s": float(np.mean(secs)), f"{prefix}calibration_s_max": float(np.max(secs)),
                 f"{prefix}calibration_warnings": warnings, f"{prefix}rom_seconds": rom_seconds,
-                f"{prefix}sessions": subjects, f"{prefix}session_takes": takes})
+                f"{prefix}sessions": subjects, f"{prefix}session_takes": takes, f"{prefix}subjects": per_subject})
     return out
+
+
+def subject_row(seed: int, solver, cal: dict, errs: dict, first: int) -> dict:
+    """One session's figures (the means above are over all sessions' frames, and one hard
+    subject can move them): the seed, the solver its ROM got (a placement variant's where the
+    probe chose it; None for one given model), the calibration's errors, and the subject and oracle ways'
+    pose errors over its takes (from index ``first`` of ``errs``)."""
+    row = {"seed": seed, "solver": solver, "bone_length_mm": round(cal["bone_length_mm"], 3),
+           "marker_offset_mm": round(cal["marker_offset_mm"], 3)}
+    for way in ("subject", "subject_oracle"):
+        summary = pose_summary(*(np.concatenate(a[first:]) for a in errs[way]))
+        row.update({f"{way}_{k}": round(v, 4) for k, v in summary.items() if "relative" not in k})
+    return row
 
 
 def real_subject_metrics(paths, layout_name, model_dir=None, labeller=False) -> list:
