@@ -123,6 +123,16 @@ def _slid_and_turned(v, axis, length, kind, pl, turns, draw):
     return v
 
 
+def turned_markers(layout: Layout, skel: Skeleton) -> np.ndarray:
+    """[M] bool: the markers the layout's other-lab placement (lab_placement) turns about their
+    bone (limb, joint, hand and wrist-bar markers, as its table says); all False without one."""
+    pl = layout.placement or {}
+    turning = {"mid": "segment_around" in pl, "joint": "joint_around" in pl, "start": "start_around" in pl,
+               "hand": "hand_around" in pl or "joint_around" in pl, "wrist": "wrist_around" in pl}
+    kinds, _, _ = _marker_kinds(layout, skel, place_markers(layout, skel))
+    return np.array([turning.get(k, False) for k in kinds], bool)
+
+
 def lab_placement(layout: Layout, skel: Skeleton, out: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Marker offsets [M, 3] moved the way another lab would place the same marker set
     (layout.placement; each range is drawn from uniformly, per marker unless said):

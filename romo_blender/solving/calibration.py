@@ -14,7 +14,9 @@ Steps of :func:`calibrate`:
    every frame's pose are fitted together (solving.joint_fit): the body first, then each arm
    with its hand (parts_to_fit). Priors: the marker offsets toward the layout's on a person
    of this height (``OFFSET_SD``), no marker inside its bone or far off the skin, bone
-   lengths toward the start (``LENGTH_SD``), the networks' joints (``JOINT_SD``), a
+   lengths toward the start (``LENGTH_SD``; for a ROM the placement probe gives to another lab's
+   placement, the limb and hand markers' turn about their bones is left free, as that lab turns
+   them), the networks' joints (``JOINT_SD``), a
    finger's end joint following its middle one (``DIP_PIP_RATIO``), and functional axes:
    joints that turn about one or two axes are held near their rest axes (``AXIS_SD_DEG``),
    which decides each segment's turn about its bone, and rotations no marker separates
@@ -38,7 +40,7 @@ from ..body.layouts import Layout, load_layout
 from ..body.rotations import matrix_to_rotvec
 from ..body.skeleton import (JOINT_DOF, JOINT_NAMES, LEFT_HAND, N_BODY, RIGHT_HAND, attach, bone_axes,
                              distal_couplings, forward_kinematics, make_skeleton, mirror_name)
-from ..body.subject import place_markers
+from ..body.subject import place_markers, turned_markers
 from ..errors import RomoError
 from ..io.capture import Capture
 from ..io.subject_file import SubjectFile
@@ -47,6 +49,7 @@ from .gap_fill import capture_markers
 from .joint_fit import FitProblem, fit, settle_twists, with_joint_targets
 from .params import MAX_FILL_GAP, SolveParams
 from .solve import MIN_BODY_MARKERS, SolverModel, calibrate_marker_offsets, marker_residuals, solve_capture
+from .solver_choice import choice_name, solver_folders, solver_for
 
 MAX_FRAMES = 400  # frames of the ROM fitted: 30 s at 120 Hz is every 9th (13 Hz)
 MIN_SECONDS = 2.0
@@ -157,8 +160,10 @@ def parts_to_fit(layout) -> list:
     return ["body"] + [p for p in ("left_hand", "right_hand") if len(layout.part_markers(p))]
 
 
-def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, part, mo_prior, len_prior):
-    """The joint fit of one block (parts_to_fit)."""
+def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, part, mo_prior, len_prior,
+             turn_free=None):
+    """The joint fit of one block (parts_to_fit); ``turn_free`` [M]: markers whose turn about
+    their bone the offsets' prior leaves free (joint_fit.FitProblem.turn_free)."""
     joints = np.asarray(layout.joints)
     bones = np.zeros(len(parents), bool)  # the block's lengths: the body's, or a hand's fingers
     if part == "body":
@@ -182,7 +187,7 @@ def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, 
         len_w=np.where(np.arange(len(parents)) < N_BODY, 1 / LENGTH_SD["body"], 1 / LENGTH_SD["hand"]),
         mo0=mo_prior, mo_w=np.where(hand, 1 / OFFSET_SD["hand"], 1 / OFFSET_SD["body"]), bone_axis=axes,
         couplings=hand_couplings(part) if part != "body" else (),
-        d_min=0.5 * perp, d_max=1.5 * perp + 0.05 + layout.sticks)
+        d_min=0.5 * perp, d_max=1.5 * perp + 0.05 + layout.sticks, turn_free=turn_free)
 
 
 def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverModel] = None,
@@ -206,8 +211,11 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     # no finger coupling in the start: the fit below couples the fingers itself, and a coupled
     # start cost the subject's body rotations (docs/rules/2026-12-24_calibration_start_coupling.txt)
     # the solver the ROM's placement gets (solver_choice; ``placement`` forces one)
-    start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP, finger_coupling=False), model=model,
-                          model_dir=model_dir, placement=placement)
+    if model is None:
+        model, placed = solver_for(chosen.positions, layout, model_dir, placement)
+    else:  # a given solver: the probe still says whose placement the ROM's markers fit
+        placed = choice_name(solver_folders(chosen.positions, layout, model_dir, placement)[1])
+    start = solve_capture(chosen, layout, SolveParams(max_fill_gap=MAX_FILL_GAP, finger_coupling=False), model=model)
     X, meas = np.where(start.measured[..., None], X0[idx], 0.0), start.measured
     mo = calibrate_marker_offsets(start, layout, X, meas, robust=True)
     meas = meas & ~(np.nan_to_num(marker_residuals(start, layout, mo, markers=X, measured=meas), nan=0.0) > CLEAN_M)
@@ -220,10 +228,13 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     for k, v in functional.items():
         lengths[k] = v
     mo_prior = _placement_prior(layout, start.skeleton.height)
+    # another lab's placement turns limb and hand markers about their bones: the prior holds
+    # only their place along the bone and distance from it (FitProblem.turn_free)
+    turn_free = turned_markers(layout, make_skeleton(start.skeleton.height)) if placed != "shipped" else None
     root, L = start.root_translation, start.local_rot
     for part in parts_to_fit(layout):
         pb = _problem(X, meas, layout, parents, dirs, lengths, start.skeleton.offsets[0], mo, root, L, part,
-                      mo_prior, lengths.copy())
+                      mo_prior, lengths.copy(), turn_free)
         pb = with_joint_targets(pb, start.estimated_joints, np.flatnonzero(pb.free_rot | pb.free_len), 1 / JOINT_SD)
         fit(pb, BODY_ITERS if part == "body" else HAND_ITERS)
         # each limb and spine segment turned about its bone to the priors' minimum: validation
@@ -248,7 +259,7 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
         name=name, layout=layout.name, skeleton=skel, marker_offsets=mo, marker_names=list(layout.names),
         marker_joints=[JOINT_NAMES[j] for j in layout.joints],
         source={"rom": source, "frames": int(len(measured)), "frame_rate": float(rate), "frames_fitted": int(len(idx)),
-                "functional_bones": sorted(JOINT_NAMES[k] for k in functional), "seconds": 0.0},
+                "functional_bones": sorted(JOINT_NAMES[k] for k in functional), "placement": placed, "seconds": 0.0},
         residual_mm={"mean": round(float(np.nanmean(resid) * 1000), 3),
                      "p95": round(float(np.nanpercentile(resid, 95) * 1000), 3)},
         marker_residual_mm={n: float(per_marker[i]) for i, n in enumerate(layout.names) if np.isfinite(per_marker[i])},

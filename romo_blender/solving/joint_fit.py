@@ -60,6 +60,9 @@ class FitProblem:
     bone_axis: Optional[np.ndarray] = None  # [M, 3] unit bone axis of each marker's joint (barrier)
     d_min: Optional[np.ndarray] = None  # [M] least distance of a marker from its bone axis
     d_max: Optional[np.ndarray] = None  # [M] largest
+    # [M] bool: markers whose turn about their bone (bone_axis) the offsets' prior leaves free:
+    # it holds their place along the bone and distance from it (another lab turns them)
+    turn_free: Optional[np.ndarray] = None
     barrier_w: float = 1.0 / 0.002
     history: list = field(default_factory=list)  # cost after each accepted step
 
@@ -88,7 +91,8 @@ def with_joint_targets(pb: FitProblem, targets: np.ndarray, joints, weight: floa
         mo0=None if pb.mo0 is None else cat(pb.mo0, extra), mo_w=None if pb.mo_w is None else cat(pb.mo_w, np.zeros(len(joints))),
         bone_axis=None if pb.bone_axis is None else cat(pb.bone_axis, np.tile([0.0, 0.0, 1.0], (len(joints), 1))),
         d_min=None if pb.d_min is None else cat(pb.d_min, np.zeros(len(joints))),
-        d_max=None if pb.d_max is None else cat(pb.d_max, np.ones(len(joints))), barrier_w=pb.barrier_w)
+        d_max=None if pb.d_max is None else cat(pb.d_max, np.ones(len(joints))), barrier_w=pb.barrier_w,
+        turn_free=None if pb.turn_free is None else cat(pb.turn_free, np.zeros(len(joints), bool)))
 
 
 def _shape_prior(pb: FitProblem, len_idx, mo_idx):
@@ -100,9 +104,23 @@ def _shape_prior(pb: FitProblem, len_idx, mo_idx):
         rows.append(w * (pb.lengths[len_idx] - pb.len0[len_idx]))
         jac.append(np.hstack([np.diag(w), np.zeros((n_len, n_s - n_len))]))
     if pb.mo_w is not None and len(mo_idx):
+        free = np.zeros(len(mo_idx), bool) if pb.turn_free is None else pb.turn_free[mo_idx]
+        fixed = np.repeat(~free, 3)
         w = np.repeat(pb.mo_w[mo_idx], 3)
-        rows.append(w * (pb.mo[mo_idx] - pb.mo0[mo_idx]).ravel())
-        jac.append(np.hstack([np.zeros((len(w), n_len)), np.diag(w)]))
+        rows.append((w * (pb.mo[mo_idx] - pb.mo0[mo_idx]).ravel())[fixed])
+        jac.append(np.hstack([np.zeros((len(w), n_len)), np.diag(w)])[fixed])
+        if free.any():  # along the bone and the distance from it; the turn about it is free
+            k = np.flatnonzero(free)
+            a, m, m0, wk = pb.bone_axis[mo_idx[k]], pb.mo[mo_idx[k]], pb.mo0[mo_idx[k]], pb.mo_w[mo_idx[k]]
+            u = m - np.sum(m * a, -1, keepdims=True) * a
+            u0 = m0 - np.sum(m0 * a, -1, keepdims=True) * a
+            d = np.maximum(np.linalg.norm(u, axis=-1), 1e-9)
+            rows += [wk * np.sum((m - m0) * a, -1), wk * (d - np.linalg.norm(u0, axis=-1))]
+            for g in (a, u / d[:, None]):
+                J = np.zeros((len(k), n_s))
+                for i, c in enumerate(k):
+                    J[i, n_len + 3 * c:n_len + 3 * c + 3] = wk[i] * g[i]
+                jac.append(J)
     if pb.bone_axis is not None and len(mo_idx):
         a = pb.bone_axis[mo_idx]
         m = pb.mo[mo_idx]
@@ -318,8 +336,9 @@ def _twist_costs(pb: FitProblem, s: int, c: int, deltas: np.ndarray) -> np.ndarr
         for j, turned in ((s, pb.L[None, :, s] @ R[:, None]), (c, np.swapaxes(R, 1, 2)[:, None] @ pb.L[None, :, c])):
             if pb.rot_w[j].any():
                 cost += np.sum((pb.rot_w[j] * matrix_to_rotvec(turned)) ** 2, axis=(1, 2))
-    if pb.mo_w is not None:
-        ms = np.flatnonzero((pb.joints == s) & pb.free_mo & (pb.mo_w > 0))
+    if pb.mo_w is not None:  # a turn-free marker's prior does not see the turn
+        free = np.zeros(len(pb.joints), bool) if pb.turn_free is None else pb.turn_free
+        ms = np.flatnonzero((pb.joints == s) & pb.free_mo & (pb.mo_w > 0) & ~free)
         if len(ms):
             back = np.einsum("kji,mj->kmi", R, pb.mo[ms])  # R^T mo
             cost += np.sum((pb.mo_w[ms, None] * (back - pb.mo0[ms])) ** 2, axis=(1, 2))

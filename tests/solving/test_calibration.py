@@ -182,6 +182,50 @@ def test_twists_no_marker_sees_settle_where_the_priors_want_them(posed_truth):
     assert np.allclose(pb.L[:, c], ref.L[:, c], atol=0.005)
 
 
+def test_a_turn_free_prior_holds_along_and_distance_not_the_turn(posed_truth):
+    from romo_blender.body.skeleton import bone_axes
+    from romo_blender.solving.calibration import axis_weights
+    from romo_blender.solving.joint_fit import _shape_prior, settle_twists
+    tr, skel, R, G, P = posed_truth(3)
+    body = np.array([p == "body" for p in LAYOUT.parts])
+    axes = bone_axes(skel)[LAYOUT.joints]
+    dirs = skel.offsets / np.maximum(np.linalg.norm(skel.offsets, axis=1, keepdims=True), 1e-12)
+    s = JOINT_INDEX["left_shoulder"]
+    on_s = np.asarray(LAYOUT.joints) == s
+    true = tr["marker_offsets"].astype(np.float64)
+    # the prior's offsets: the upper arm's markers 40 deg round the bone (another lab's placement)
+    turn = rotvec_to_matrix(np.radians(40.0) * axes[on_s][0])
+    prior = true.copy()
+    prior[on_s] = true[on_s] @ turn.T
+
+    def problem(turn_free):
+        return FitProblem(X=tr["markers"].astype(np.float64), W=np.where(body, 1000.0, 0.0) * np.ones((240, 1)),
+                          joints=LAYOUT.joints, parents=skel.parents, dirs=dirs,
+                          lengths=np.linalg.norm(skel.offsets, axis=1), root_offset=skel.offsets[0], mo=true.copy(),
+                          root=P[:, 0].copy(), L=R.copy(), free_rot=np.arange(52) < N_BODY, dof=JOINT_DOF,
+                          free_len=np.zeros(52, bool), free_mo=body, rot_w=axis_weights(), mo0=prior,
+                          mo_w=np.where(body, 1 / 0.015, 0.0), bone_axis=axes, d_min=np.zeros(77),
+                          d_max=np.ones(77), turn_free=on_s if turn_free else None)
+
+    mo_idx = np.flatnonzero(body)
+    free, plain = problem(True), problem(False)
+    r_free, J = _shape_prior(free, np.zeros(0, int), mo_idx)
+    r_plain, _ = _shape_prior(plain, np.zeros(0, int), mo_idx)
+    assert np.abs(r_free).max() < 1e-9 < np.abs(r_plain).max()  # a turn alone costs nothing
+    # its Jacobian (along the bone, distance from it) matches finite differences
+    d = np.random.default_rng(0).normal(0, 0.0002, (len(mo_idx), 3))
+    moved = problem(True)
+    moved.mo = true.copy()
+    moved.mo[mo_idx] += d
+    r_moved, _ = _shape_prior(moved, np.zeros(0, int), mo_idx)
+    assert np.allclose(r_moved - r_free, J @ d.ravel(), atol=0.02 * np.abs(r_moved - r_free).max())
+    # the twist settling sees the same prior: as if those markers had none
+    blind = problem(False)
+    blind.mo_w = np.where(on_s, 0.0, blind.mo_w)
+    settle_twists(free, range(N_BODY)), settle_twists(blind, range(N_BODY))
+    assert np.array_equal(free.L, blind.L) and np.array_equal(free.mo, blind.mo)
+
+
 def test_resolving_some_frames_on_a_subject_keeps_the_rest():
     """solve.resolve_frames (the subject check's later passes): the stretches around the given
     frames are solved again from the new capture, every other frame is the earlier solve's
