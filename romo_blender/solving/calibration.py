@@ -13,10 +13,10 @@ Steps of :func:`calibrate`:
 3. bone lengths (each along its rest direction), marker offsets in their joints' frames and
    every frame's pose are fitted together (solving.joint_fit): the body first, then each arm
    with its hand (parts_to_fit). Priors: the marker offsets toward the layout's on a person
-   of this height (``OFFSET_SD``), no marker inside its bone or far off the skin, bone
-   lengths toward the start (``LENGTH_SD``; for a ROM the placement probe gives to another lab's
-   placement, the limb and hand markers' turn about their bones is left free, as that lab turns
-   them), the networks' joints (``JOINT_SD``), a
+   of this height (``OFFSET_SD``; for a ROM the placement probe gives to another lab's
+   placement, the limb and hand markers' turn about their bones is left free, as that lab
+   turns them), no marker inside its bone or far off the skin, bone lengths toward the start
+   (``LENGTH_SD``), the networks' joints (``JOINT_SD``), a
    finger's end joint following its middle one (``DIP_PIP_RATIO``), and functional axes:
    joints that turn about one or two axes are held near their rest axes (``AXIS_SD_DEG``),
    which decides each segment's turn about its bone, and rotations no marker separates
