@@ -95,6 +95,20 @@ def with_joint_targets(pb: FitProblem, targets: np.ndarray, joints, weight: floa
         turn_free=None if pb.turn_free is None else cat(pb.turn_free, np.zeros(len(joints), bool)))
 
 
+def _off_bone(m, a):
+    """The parts of marker offsets m [K, 3] perpendicular to their unit bone axes a [K, 3]."""
+    return m - np.sum(m * a, -1, keepdims=True) * a
+
+
+def _offset_rows(grads, cols, n_len, n_s):
+    """[K, n_s] shape-Jacobian rows: row i holds grads[i] [3] at the columns of the marker
+    offset in position cols[i] of the free offsets (after the n_len bone lengths)."""
+    J = np.zeros((len(cols), n_s))
+    for i, c in enumerate(cols):
+        J[i, n_len + 3 * c:n_len + 3 * c + 3] = grads[i]
+    return J
+
+
 def _shape_prior(pb: FitProblem, len_idx, mo_idx):
     """(residuals, Jacobian [R, n_s]) of the shape priors and the barrier."""
     n_len, n_s = len(len_idx), len(len_idx) + 3 * len(mo_idx)
@@ -112,27 +126,18 @@ def _shape_prior(pb: FitProblem, len_idx, mo_idx):
         if free.any():  # along the bone and the distance from it; the turn about it is free
             k = np.flatnonzero(free)
             a, m, m0, wk = pb.bone_axis[mo_idx[k]], pb.mo[mo_idx[k]], pb.mo0[mo_idx[k]], pb.mo_w[mo_idx[k]]
-            u = m - np.sum(m * a, -1, keepdims=True) * a
-            u0 = m0 - np.sum(m0 * a, -1, keepdims=True) * a
+            u = _off_bone(m, a)
             d = np.maximum(np.linalg.norm(u, axis=-1), 1e-9)
-            rows += [wk * np.sum((m - m0) * a, -1), wk * (d - np.linalg.norm(u0, axis=-1))]
-            for g in (a, u / d[:, None]):
-                J = np.zeros((len(k), n_s))
-                for i, c in enumerate(k):
-                    J[i, n_len + 3 * c:n_len + 3 * c + 3] = wk[i] * g[i]
-                jac.append(J)
+            rows += [wk * np.sum((m - m0) * a, -1), wk * (d - np.linalg.norm(_off_bone(m0, a), axis=-1))]
+            jac += [_offset_rows(wk[:, None] * g, k, n_len, n_s) for g in (a, u / d[:, None])]
     if pb.bone_axis is not None and len(mo_idx):
         a = pb.bone_axis[mo_idx]
-        m = pb.mo[mo_idx]
-        u = m - np.sum(m * a, -1, keepdims=True) * a
+        u = _off_bone(pb.mo[mo_idx], a)
         d = np.linalg.norm(u, axis=-1)
         viol = d - np.clip(d, pb.d_min[mo_idx], pb.d_max[mo_idx])
         rows.append(pb.barrier_w * viol)
         grad = np.where((viol != 0)[:, None], u / np.maximum(d, 1e-9)[:, None], 0.0) * pb.barrier_w
-        J = np.zeros((len(mo_idx), n_s))
-        for k in range(len(mo_idx)):
-            J[k, n_len + 3 * k:n_len + 3 * k + 3] = grad[k]
-        jac.append(J)
+        jac.append(_offset_rows(grad, np.arange(len(mo_idx)), n_len, n_s))
     if not rows:
         return np.zeros(0), np.zeros((0, n_s))
     return np.concatenate(rows), np.vstack(jac)
