@@ -9,9 +9,18 @@ import numpy as np
 import pytest
 
 from romo_blender.constants import REPO_ROOT as ROOT, SHARED_DATA
+from romo_blender.dev.scratch import scratch_dir
 
+# One scratch folder per run, removed when it ends: bpy's user folder (an installed copy of the
+# extension, ~150 MB) and the temp folder, where unsaved scenes keep their take caches and
+# Blender its session files. Left behind, repeated runs filled the CI disk ("No space left").
+_SCRATCH = scratch_dir("romo_test_")
 # bpy reads this once, at import: point it at a private folder before any test imports bpy.
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="romo_test_user_"))
+os.environ.setdefault("BLENDER_USER_RESOURCES", os.path.join(_SCRATCH, "user"))
+os.environ["TMPDIR"] = os.path.join(_SCRATCH, "tmp")  # subprocesses inherit it
+for _folder in (os.environ["BLENDER_USER_RESOURCES"], os.environ["TMPDIR"]):
+    os.makedirs(_folder, exist_ok=True)
+tempfile.tempdir = None  # gettempdir() reads TMPDIR again
 
 
 def studio_placed(layout):

@@ -7,9 +7,8 @@ run never touches the user's own Blender preferences.
 
 import os
 import sys
-import tempfile
-
 from ..constants import REPO_ROOT
+from .scratch import scratch_dir
 
 EXTENSION_ID = "romo"
 
@@ -18,7 +17,7 @@ def import_bpy(user_resources=None):
     """Import bpy with a private user-resources folder (only effective before the first import)."""
     if "bpy" not in sys.modules:
         os.environ.setdefault("BLENDER_USER_RESOURCES",
-                              user_resources or tempfile.mkdtemp(prefix="romo_blender_user_"))
+                              user_resources or scratch_dir("romo_blender_user_"))
     try:
         import bpy
     except ImportError:
@@ -42,7 +41,7 @@ def enable_source_tree(source_dir=REPO_ROOT) -> str:
     bpy = import_bpy()
     import addon_utils
 
-    repo_dir = tempfile.mkdtemp(prefix="romo_dev_repo_")
+    repo_dir = scratch_dir("romo_dev_repo_")
     os.symlink(os.path.abspath(source_dir), os.path.join(repo_dir, EXTENSION_ID))
     prefs = bpy.context.preferences.extensions
     prefs.repos.new(name="romo_dev", module="romo_dev", custom_directory=repo_dir, source="USER")

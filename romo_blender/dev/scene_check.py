@@ -15,7 +15,6 @@ import json
 import os
 import resource
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 from ..errors import RomoError
 from ..io.c3d_io import read_c3d
 from .blender_session import addon_module, import_bpy
+from .scratch import scratch_dir
 
 
 def stage_markers(bpy, role):
@@ -85,7 +85,7 @@ def check(blend, raw_path, labelled_path=None) -> dict:
     report["rows"] = rows
     report["max_distance_m"], report["hidden_at_gaps"] = compare(bpy, groups, rows, scene.frame_start)
     report["frame_change_ms"] = round(frame_change_ms(scene), 2)
-    copy = os.path.join(tempfile.mkdtemp(prefix="romo_scene_check_"), "copy.blend")
+    copy = os.path.join(scratch_dir("romo_scene_check_"), "copy.blend")
     t = time.perf_counter()
     bpy.ops.wm.save_as_mainfile(filepath=copy, copy=True, compress=True)
     report["compressed_save_s"] = round(time.perf_counter() - t, 2)

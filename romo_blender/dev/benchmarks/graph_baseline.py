@@ -5,10 +5,10 @@ models' cards mark the re-exported ones). Outside a git checkout there is no bas
 import json
 import os
 import subprocess
-import tempfile
 from typing import Optional
 
 from ...constants import MODEL_DIR, REPO_ROOT
+from ..scratch import scratch_dir
 
 BEFORE = "29ddfba"  # the last commit whose LabelNet models ran logsumexps
 
@@ -22,7 +22,7 @@ def previous_graphs(folder: Optional[str] = None) -> Optional[str]:
             with open(os.path.join(MODEL_DIR, card)) as fh:
                 if "reexported" in json.load(fh):
                     names.append(card[:-len(".json")] + ".onnx")
-    folder = folder or tempfile.mkdtemp(prefix="romo_graphs_before_")
+    folder = folder or scratch_dir("romo_graphs_before_")
     for name in names:
         try:
             data = subprocess.run(["git", "-C", REPO_ROOT, "show", f"{BEFORE}:models/{name}"],

@@ -1,13 +1,13 @@
 """C3D read speed and Blender import speed, against a naive keyframe_insert import."""
 
 import os
-import tempfile
 import time
 
 import numpy as np
 
 from ...io.c3d_io import read_c3d, write_c3d
 from ...io.capture import Capture
+from ..scratch import scratch_dir
 
 
 def random_take(frames: int, points: int, rate: float = 120.0, seed: int = 0) -> Capture:
@@ -41,7 +41,7 @@ def naive_import(bpy, capture: Capture, columns, first_frame: int = 1) -> None:
 def run(report: dict, args) -> None:
     frames = int(args.minutes * 60 * 120)
     capture = random_take(frames, args.points)
-    tmp = tempfile.mkdtemp(prefix="romo_bench_")
+    tmp = scratch_dir("romo_bench_")
     path = os.path.join(tmp, "bench_take.c3d")
     write_c3d(capture, path)
     t = time.perf_counter()
