@@ -19,8 +19,11 @@ Steps of :func:`calibrate`:
    (``LENGTH_SD``), the networks' joints (``JOINT_SD``), a
    finger's end joint following its middle one (``DIP_PIP_RATIO``), and functional axes:
    joints that turn about one or two axes are held near their rest axes (``AXIS_SD_DEG``),
-   which decides each segment's turn about its bone, and rotations no marker separates
-   (spine1 from spine2, the neck from the head) are shared out evenly; after each block's
+   which decides each segment's turn about its bone, with each upper arm's turn about its
+   bone held at 0 where the ROM's opening and closing T-pose shows the arm held out
+   (tpose_weights: the elbow's axes leave an arm turned both ways about its bones free),
+   and rotations no marker separates (spine1 from spine2, the neck from the head) are
+   shared out evenly; after each block's
    fit, each segment's turn about its bone, which no marker sees, is set where those priors
    want it (joint_fit.settle_twists: the fit creeps along those directions);
 4. what the ROM lacks: a joint that never moved through ``MIN_RANGE_DEG`` is named with the
@@ -89,6 +92,20 @@ AXIS_SD_DEG = {"left_knee": (None, 1.5, 5), "left_elbow": (None, 1.5, None), "le
                "left_collar": (2, 4, 4), "left_ankle": (30, 30, 30), "left_foot": (20, None, None),
                "spine1": (15, 15, 15), "spine2": (15, 15, 15), "spine3": (15, 15, 15),
                "neck": (15, 15, 15), "head": (15, 15, 15)}
+# The T-pose a ROM starts and ends in holds each upper arm untwisted (palms down: the segment
+# frames' zero, as studio calibrations define it). Nothing else decides an arm's turn about its
+# bones: the elbow's prior (no sideways bend, the forearm's turn free) keeps a rotation vector
+# with no Y component so when the upper arm turns one way about its bone and the forearm and
+# hand the other, each segment's markers turned back, and the markers' placement prior is
+# weak against it. Diagnosis subjects 8844-8850 came out with an arm turned 3-7 deg each way
+# (body MPJRE of their takes: elbow 5.4 deg against 0.8 from the true calibration). In the
+# first and last TPOSE_S of the ROM, frames where the start shows that arm held out straight
+# (shoulder and elbow within TPOSE_MAX_DEG of the rest pose) pull the shoulder's turn about
+# its bone toward 0; a ROM that starts otherwise (an A-pose, a performance) gets no such pull.
+TPOSE_S = 1.0
+TPOSE_MAX_DEG = 30.0
+TPOSE_TWIST_SD_DEG = 2.0
+MIN_TPOSE_FRAMES = 3
 # least range (deg, the widest rotation-vector axis, 0.5th-99.5th percentile) a ROM should
 # move each joint through; less is named in the warnings
 MIN_RANGE_DEG = {"left_hip": 40, "left_knee": 60, "left_ankle": 20, "left_foot": 15, "spine1": 10,
@@ -128,6 +145,26 @@ def axis_weights() -> np.ndarray:
     return w
 
 
+def tpose_weights(L: np.ndarray, times: np.ndarray, duration: float) -> tuple:
+    """([F, J, 3] rotation-prior weights: axis_weights() on every frame, plus the T-pose's pull on
+    each shoulder's turn about its bone (TPOSE_*) on the frames that show it; [sides found]).
+    ``L`` [F, J, 3, 3]: the start's local rotations; ``times`` [F] s from the ROM's start."""
+    w = np.repeat(axis_weights()[None], len(L), axis=0)
+    ends = (times < TPOSE_S) | (times > duration - TPOSE_S)
+    cos_limit = np.cos(np.radians(TPOSE_MAX_DEG))
+    axes = bone_axes(make_skeleton())
+    found = []
+    for side in ("left", "right"):
+        s, e = JOINT_NAMES.index(f"{side}_shoulder"), JOINT_NAMES.index(f"{side}_elbow")
+        # the swing of each bone away from its rest direction (its turn about itself, which the
+        # start gets worst, does not count): the upper arm out to the side, the elbow straight
+        held = ends & ((L[:, s] @ axes[s]) @ axes[s] > cos_limit) & ((L[:, e] @ axes[e]) @ axes[e] > cos_limit)
+        if held.sum() >= MIN_TPOSE_FRAMES:
+            w[held, s, 0] = 1.0 / np.radians(TPOSE_TWIST_SD_DEG)
+            found.append(side)
+    return w, found
+
+
 def rom_ranges(L: np.ndarray) -> np.ndarray:
     """[J] range (deg) each joint's local rotation covered: the widest rotation-vector axis
     between its 0.5th and 99.5th percentile (a phase of a few seconds in a long ROM counts)."""
@@ -161,9 +198,10 @@ def parts_to_fit(layout) -> list:
 
 
 def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, part, mo_prior, len_prior,
-             turn_free=None):
+             turn_free=None, rot_w=None):
     """The joint fit of one block (parts_to_fit); ``turn_free`` [M]: markers whose turn about
-    their bone the offsets' prior leaves free (joint_fit.FitProblem.turn_free)."""
+    their bone the offsets' prior leaves free (joint_fit.FitProblem.turn_free); ``rot_w`` the
+    rotation priors' weights (default axis_weights())."""
     joints = np.asarray(layout.joints)
     bones = np.zeros(len(parents), bool)  # the block's lengths: the body's, or a hand's fingers
     if part == "body":
@@ -183,7 +221,7 @@ def _problem(X, meas, layout, parents, dirs, lengths, root_offset, mo, root, L, 
         X=np.where(meas[..., None], X, 0.0), W=(meas & sel[None]) / MARKER_SD, joints=joints,
         parents=parents, dirs=dirs, lengths=lengths.copy(), root_offset=root_offset, mo=mo.copy(), root=root.copy(),
         L=L.copy(), free_rot=turning, dof=fit_dof(), free_len=bones, free_mo=sel, fix_root=part != "body",
-        rot_w=axis_weights(), len0=len_prior,
+        rot_w=axis_weights() if rot_w is None else rot_w, len0=len_prior,
         len_w=np.where(np.arange(len(parents)) < N_BODY, 1 / LENGTH_SD["body"], 1 / LENGTH_SD["hand"]),
         mo0=mo_prior, mo_w=np.where(hand, 1 / OFFSET_SD["hand"], 1 / OFFSET_SD["body"]), bone_axis=axes,
         couplings=hand_couplings(part) if part != "body" else (),
@@ -232,9 +270,10 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     # only their place along the bone and distance from it (FitProblem.turn_free)
     turn_free = turned_markers(layout, make_skeleton(start.skeleton.height)) if placed != "shipped" else None
     root, L = start.root_translation, start.local_rot
+    rot_w, tposed = tpose_weights(L, idx / rate, len(measured) / rate)
     for part in parts_to_fit(layout):
         pb = _problem(X, meas, layout, parents, dirs, lengths, start.skeleton.offsets[0], mo, root, L, part,
-                      mo_prior, lengths.copy(), turn_free)
+                      mo_prior, lengths.copy(), turn_free, rot_w)
         pb = with_joint_targets(pb, start.estimated_joints, np.flatnonzero(pb.free_rot | pb.free_len), 1 / JOINT_SD)
         fit(pb, BODY_ITERS if part == "body" else HAND_ITERS)
         # each limb and spine segment turned about its bone to the priors' minimum: validation
@@ -249,6 +288,8 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     resid = np.linalg.norm(attach(G, P, layout.joints, mo) - X, axis=-1)
     resid = np.where(meas, resid, np.nan)
     notes = _rom_warnings(L, layout, measured, mo_prior, mo)
+    notes += [f"the ROM does not open or close with the {side} arm held out in a T-pose: that arm's turn about "
+              "its bones leans on the layout's marker placement" for side in ("left", "right") if side not in tposed]
     skel = make_skeleton(start.skeleton.height)
     skel.offsets = offsets
     ranges = rom_ranges(L)
@@ -259,7 +300,8 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
         name=name, layout=layout.name, skeleton=skel, marker_offsets=mo, marker_names=list(layout.names),
         marker_joints=[JOINT_NAMES[j] for j in layout.joints],
         source={"rom": source, "frames": int(len(measured)), "frame_rate": float(rate), "frames_fitted": int(len(idx)),
-                "functional_bones": sorted(JOINT_NAMES[k] for k in functional), "placement": placed, "seconds": 0.0},
+                "functional_bones": sorted(JOINT_NAMES[k] for k in functional), "placement": placed,
+                "tpose_arms": tposed, "seconds": 0.0},
         residual_mm={"mean": round(float(np.nanmean(resid) * 1000), 3),
                      "p95": round(float(np.nanpercentile(resid, 95) * 1000), 3)},
         marker_residual_mm={n: float(per_marker[i]) for i, n in enumerate(layout.names) if np.isfinite(per_marker[i])},

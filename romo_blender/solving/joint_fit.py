@@ -49,7 +49,8 @@ class FitProblem:
     free_len: np.ndarray  # [J] bool
     free_mo: np.ndarray  # [M] bool
     fix_root: bool = False
-    rot_w: Optional[np.ndarray] = None  # [J, 3] weights (1 / sd, radians) pulling rotvec components to 0
+    # [J, 3] weights (1 / sd, radians) pulling rotvec components to 0, or [F, J, 3] frame by frame
+    rot_w: Optional[np.ndarray] = None
     # couplings: rows (joint a, joint b, axis, ratio, weight) pulling rotvec_a[axis] toward
     # ratio * rotvec_b[axis] (a finger's end joint follows its middle one)
     couplings: tuple = ()
@@ -239,7 +240,7 @@ def _fit(pb, iters, lam, progress):
         wr = None
         if pb.rot_w is not None and len(ju):
             rv = matrix_to_rotvec(pb.L[:, ju])
-            wr = np.broadcast_to(pb.rot_w[ju], rv.shape)  # [F, nju, 3]
+            wr = np.broadcast_to(pb.rot_w[..., ju, :], rv.shape)  # [F, nju, 3]
             Ar = np.zeros((F, len(ju), 3, n_p))
             Jinv = right_jacobian_inv(rv)  # [F, nju, 3, 3]
             for k in range(len(ju)):
@@ -339,8 +340,9 @@ def _twist_costs(pb: FitProblem, s: int, c: int, deltas: np.ndarray) -> np.ndarr
     cost = np.zeros(len(deltas))
     if pb.rot_w is not None:
         for j, turned in ((s, pb.L[None, :, s] @ R[:, None]), (c, np.swapaxes(R, 1, 2)[:, None] @ pb.L[None, :, c])):
-            if pb.rot_w[j].any():
-                cost += np.sum((pb.rot_w[j] * matrix_to_rotvec(turned)) ** 2, axis=(1, 2))
+            w = pb.rot_w[..., j, :]  # [3] or [F, 3]
+            if w.any():
+                cost += np.sum((w * matrix_to_rotvec(turned)) ** 2, axis=(1, 2))
     if pb.mo_w is not None:  # a turn-free marker's prior does not see the turn
         free = np.zeros(len(pb.joints), bool) if pb.turn_free is None else pb.turn_free
         ms = np.flatnonzero((pb.joints == s) & pb.free_mo & (pb.mo_w > 0) & ~free)

@@ -88,6 +88,8 @@ def test_calibrated_rom_beats_the_per_take_estimate(rom):
         assert err[key] < per_take[key]
     assert any("LTHI was never seen" in w for w in sub.warnings)  # and its offset is the layout's
     assert sub.residual_mm["mean"] < 1.0 and sub.source["frames"] == rom.capture.n_frames
+    # the ROM opens and closes in a T-pose: both arms' turns are held by it, and no warning
+    assert sub.source["tpose_arms"] == ["left", "right"] and not any("T-pose" in w for w in sub.warnings)
     # The left toe is left out: it shows its turn through one marker (LTOE), and its fitted range
     # on this 12 s ROM fell either side of the 15 deg limit on inputs 1 micrometre apart (14.5 or
     # 17.7 deg with exact refinement steps, 19.2-19.4 with chord steps; the truth's 32): a
@@ -103,12 +105,18 @@ def test_a_joint_that_never_bends_is_named():
     subject = seed_subject(LAYOUT, 2101)
     motion = rom_motion(np.random.default_rng(2101), 6.0, skeleton=subject.skeleton)
     motion.rotvec[:, JOINT_INDEX["left_knee"]] = 0.0  # a knee brace
+    ends = (motion.times < 1.5) | (motion.times > motion.times[-1] - 1.5)
+    motion.rotvec[ends, JOINT_INDEX["right_elbow"]] = [0.0, 0.0, 1.5]  # no T-pose on the right: elbow bent
     take = generate_take(LAYOUT, motion.n_frames, seed=2101, motion=motion, subject=subject)
     sub = calibrate(truth_capture(take), LAYOUT)
     knee = [w for w in sub.warnings if "left_knee" in w]
     assert knee and knee[0].startswith("the ROM barely moved left_knee: ")
     assert float(knee[0].split(": ")[1].split(" deg")[0]) < 10  # the range it covered: about none
     assert not any("right_knee" in w for w in sub.warnings)
+    assert sub.source["tpose_arms"] == ["left"]
+    assert [w for w in sub.warnings if "T-pose" in w] == [
+        "the ROM does not open or close with the right arm held out in a T-pose: that arm's turn about its "
+        "bones leans on the layout's marker placement"]
 
 
 def test_short_or_unlabelled_roms_are_refused():
@@ -224,6 +232,82 @@ def test_a_turn_free_prior_holds_along_and_distance_not_the_turn(posed_truth):
     blind.mo_w = np.where(on_s, 0.0, blind.mo_w)
     settle_twists(free, range(N_BODY)), settle_twists(blind, range(N_BODY))
     assert np.array_equal(free.L, blind.L) and np.array_equal(free.mo, blind.mo)
+
+
+def test_the_elbow_prior_cannot_see_an_arm_turned_both_ways_but_the_tpose_pull_can(posed_truth):
+    """The upper arm turned by -a about its bone and the forearm by +a, each one's markers turned
+    back: every arm marker and the wrist stay put, and an elbow that bends about X and Z only keeps
+    no Y component (so the elbow's prior sees nothing); the shoulder's turn about its bone changes
+    by a, which the T-pose pull (calibration.tpose_weights) holds at 0."""
+    from romo_blender.body.rotations import matrix_to_rotvec
+    from romo_blender.body.skeleton import attach, bone_axes, forward_kinematics
+    tr, skel, R, _, P = posed_truth(3)
+    s, e = JOINT_INDEX["left_shoulder"], JOINT_INDEX["left_elbow"]
+    rv = matrix_to_rotvec(R[:, e])
+    R = R.copy()
+    R[:, e] = rotvec_to_matrix(rv * [1.0, 0.0, 1.0])  # an elbow that bends (Z) and turns the forearm (X) only
+    G, P = forward_kinematics(R, skel.offsets, P[:, 0])
+    a = bone_axes(skel)[s]
+    Ra, Rb = rotvec_to_matrix(np.radians(-7.0) * a), rotvec_to_matrix(np.radians(7.0) * a)
+    L = R.copy()
+    L[:, s] = R[:, s] @ Ra
+    L[:, e] = Ra.T @ R[:, e] @ Rb
+    L[:, JOINT_INDEX["left_wrist"]] = Rb.T @ R[:, JOINT_INDEX["left_wrist"]]  # the hand stays
+    joints = np.asarray(LAYOUT.joints)
+    mo = tr["marker_offsets"].astype(np.float64).copy()
+    on = {s: joints == s, e: joints == e}
+    mo[on[s]], mo[on[e]] = mo[on[s]] @ Ra, mo[on[e]] @ Rb  # R^T m, row-wise
+    G2, P2 = forward_kinematics(L, skel.offsets, P[:, 0])
+    arm = on[s] | on[e]
+    assert np.allclose(attach(G2, P2, joints, mo)[:, arm], attach(G, P, joints, tr["marker_offsets"])[:, arm],
+                       atol=1e-9)
+    assert np.allclose(P2, P, atol=1e-9)
+    assert np.abs(matrix_to_rotvec(L[:, e])[:, 1]).max() < 1e-6
+    twist = np.degrees(matrix_to_rotvec(L[:, s]) - matrix_to_rotvec(R[:, s]))[:, 0]
+    assert np.allclose(twist[np.linalg.norm(matrix_to_rotvec(R[:, s]), axis=-1) < 0.1], -7.0, atol=0.5)
+
+
+def test_tpose_frames_are_those_with_the_arms_held_out_straight():
+    from romo_blender.solving.calibration import TPOSE_TWIST_SD_DEG, axis_weights, tpose_weights
+    F = 40
+    times = np.arange(F) / 4.0  # 10 s at 4 frames a second
+    rv = np.zeros((F, 52, 3))
+    rv[:, JOINT_INDEX["left_shoulder"]] = [1.0, 0.0, 0.0]  # turned 57 deg about the bone: still held out
+    rv[4:36, JOINT_INDEX["left_shoulder"], 2] = 1.2  # swung forward between the T-poses
+    rv[:, JOINT_INDEX["right_elbow"], 2] = np.radians(80)  # the right elbow bent throughout
+    w, found = tpose_weights(rotvec_to_matrix(rv), times, 10.0)
+    s = JOINT_INDEX["left_shoulder"]
+    held = np.flatnonzero(w[:, s, 0])
+    assert found == ["left"] and list(held) == [0, 1, 2, 3, 37, 38, 39]
+    assert np.allclose(w[held, s, 0], 1 / np.radians(TPOSE_TWIST_SD_DEG))
+    rest = np.ones(F, bool)
+    rest[held] = False
+    assert np.array_equal(w[rest], np.broadcast_to(axis_weights(), w[rest].shape))
+    # an A-pose start (arms 45 deg down) gets no pull
+    rv = np.zeros((F, 52, 3))
+    for side in ("left", "right"):
+        rv[:, JOINT_INDEX[f"{side}_shoulder"], 1] = np.radians(45)
+    assert tpose_weights(rotvec_to_matrix(rv), times, 10.0)[1] == []
+
+
+def test_per_frame_rotation_weights_equal_shared_ones_when_equal(posed_truth):
+    from romo_blender.solving.calibration import axis_weights
+    tr, skel, R, G, P = posed_truth(3)
+    body = np.array([p == "body" for p in LAYOUT.parts])
+    dirs = skel.offsets / np.maximum(np.linalg.norm(skel.offsets, axis=1, keepdims=True), 1e-12)
+    idx = np.arange(0, 240, 8)
+
+    def problem(rot_w):
+        return FitProblem(X=tr["markers"][idx].astype(np.float64), W=np.where(body, 1000.0, 0.0) * np.ones((30, 1)),
+                          joints=LAYOUT.joints, parents=skel.parents, dirs=dirs,
+                          lengths=np.linalg.norm(skel.offsets, axis=1), root_offset=skel.offsets[0],
+                          mo=tr["marker_offsets"].astype(np.float64) + 0.003, root=P[idx, 0].copy(),
+                          L=R[idx] @ rotvec_to_matrix(np.full(3, 0.05)), free_rot=np.arange(52) < N_BODY,
+                          dof=JOINT_DOF, free_len=np.zeros(52, bool), free_mo=body, rot_w=rot_w)
+
+    shared, per_frame = problem(axis_weights()), problem(np.repeat(axis_weights()[None], 30, axis=0))
+    fit(shared, 3), fit(per_frame, 3)
+    assert np.allclose(shared.L, per_frame.L, atol=1e-12) and np.allclose(shared.mo, per_frame.mo, atol=1e-12)
 
 
 def test_resolving_some_frames_on_a_subject_keeps_the_rest():
