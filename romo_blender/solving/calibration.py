@@ -21,7 +21,9 @@ Steps of :func:`calibrate`:
    joints that turn about one or two axes are held near their rest axes (``AXIS_SD_DEG``),
    which decides each segment's turn about its bone, with each upper arm's turn about its
    bone held at 0 where the ROM's opening and closing T-pose shows the arm held out
-   (tpose_weights: the elbow's axes leave an arm turned both ways about its bones free),
+   (tpose_weights: the elbow's axes leave an arm turned both ways about its bones free), and
+   that hand's fingers and thumb held straight there (a finger segment's rest turn trades
+   with its one marker's offset),
    and rotations no marker separates (spine1 from spine2, the neck from the head) are
    shared out evenly; after each block's
    fit, each segment's turn about its bone, which no marker sees, is set where those priors
@@ -102,9 +104,13 @@ AXIS_SD_DEG = {"left_knee": (None, 1.5, 5), "left_elbow": (None, 1.5, None), "le
 # first and last TPOSE_S of the ROM, frames where the start shows that arm held out straight
 # (shoulder and elbow within TPOSE_MAX_DEG of the rest pose) pull the shoulder's turn about
 # its bone toward 0; a ROM that starts otherwise (an A-pose, a performance) gets no such pull.
+# The same T-pose holds the hand flat (fingers and thumb straight, as the rest pose has them):
+# it decides each finger segment's rest turn, which its one marker (none on the knuckle's
+# segment, two markers on the thumb's three) trades with that marker's offset.
 TPOSE_S = 1.0
 TPOSE_MAX_DEG = 30.0
 TPOSE_TWIST_SD_DEG = 2.0
+TPOSE_FINGER_SD_DEG = 3.0
 MIN_TPOSE_FRAMES = 3
 # least range (deg, the widest rotation-vector axis, 0.5th-99.5th percentile) a ROM should
 # move each joint through; less is named in the warnings
@@ -147,7 +153,8 @@ def axis_weights() -> np.ndarray:
 
 def tpose_weights(L: np.ndarray, times: np.ndarray, duration: float) -> tuple:
     """([F, J, 3] rotation-prior weights: axis_weights() on every frame, plus the T-pose's pull on
-    each shoulder's turn about its bone (TPOSE_*) on the frames that show it; [sides found]).
+    each shoulder's turn about its bone and on that hand's fingers (TPOSE_*) on the frames that
+    show it; [sides found]).
     ``L`` [F, J, 3, 3]: the start's local rotations; ``times`` [F] s from the ROM's start."""
     w = np.repeat(axis_weights()[None], len(L), axis=0)
     ends = (times < TPOSE_S) | (times > duration - TPOSE_S)
@@ -161,6 +168,8 @@ def tpose_weights(L: np.ndarray, times: np.ndarray, duration: float) -> tuple:
         held = ends & ((L[:, s] @ axes[s]) @ axes[s] > cos_limit) & ((L[:, e] @ axes[e]) @ axes[e] > cos_limit)
         if held.sum() >= MIN_TPOSE_FRAMES:
             w[held, s, 0] = 1.0 / np.radians(TPOSE_TWIST_SD_DEG)
+            fingers = np.asarray(LEFT_HAND if side == "left" else RIGHT_HAND)
+            w[np.ix_(held, fingers)] = np.maximum(w[np.ix_(held, fingers)], 1.0 / np.radians(TPOSE_FINGER_SD_DEG))
             found.append(side)
     return w, found
 

@@ -268,7 +268,8 @@ def test_the_elbow_prior_cannot_see_an_arm_turned_both_ways_but_the_tpose_pull_c
 
 
 def test_tpose_frames_are_those_with_the_arms_held_out_straight():
-    from romo_blender.solving.calibration import TPOSE_TWIST_SD_DEG, axis_weights, tpose_weights
+    from romo_blender.body.skeleton import LEFT_HAND, RIGHT_HAND
+    from romo_blender.solving.calibration import TPOSE_FINGER_SD_DEG, TPOSE_TWIST_SD_DEG, axis_weights, tpose_weights
     F = 40
     times = np.arange(F) / 4.0  # 10 s at 4 frames a second
     rv = np.zeros((F, 52, 3))
@@ -280,6 +281,9 @@ def test_tpose_frames_are_those_with_the_arms_held_out_straight():
     held = np.flatnonzero(w[:, s, 0])
     assert found == ["left"] and list(held) == [0, 1, 2, 3, 37, 38, 39]
     assert np.allclose(w[held, s, 0], 1 / np.radians(TPOSE_TWIST_SD_DEG))
+    # the held arm's hand is flat: its fingers and thumb pulled toward rest; the other hand is not
+    assert np.allclose(w[np.ix_(held, LEFT_HAND)], 1 / np.radians(TPOSE_FINGER_SD_DEG))
+    assert np.array_equal(w[:, RIGHT_HAND], np.broadcast_to(axis_weights()[RIGHT_HAND], w[:, RIGHT_HAND].shape))
     rest = np.ones(F, bool)
     rest[held] = False
     assert np.array_equal(w[rest], np.broadcast_to(axis_weights(), w[rest].shape))
