@@ -116,7 +116,7 @@ def test_a_joint_that_never_bends_is_named():
     assert sub.source["tpose_arms"] == ["left"]
     assert [w for w in sub.warnings if "T-pose" in w] == [
         "the ROM does not open or close with the right arm held out in a T-pose: that arm's turn about its "
-        "bones leans on the layout's marker placement"]
+        "bones and its fingers' rest lean on the layout's marker placement"]
 
 
 def test_short_or_unlabelled_roms_are_refused():
