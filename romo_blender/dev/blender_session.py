@@ -7,6 +7,7 @@ run never touches the user's own Blender preferences.
 
 import os
 import sys
+
 from ..constants import REPO_ROOT
 from .scratch import scratch_dir
 

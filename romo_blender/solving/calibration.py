@@ -298,7 +298,8 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     resid = np.where(meas, resid, np.nan)
     notes = _rom_warnings(L, layout, measured, mo_prior, mo)
     notes += [f"the ROM does not open or close with the {side} arm held out in a T-pose: that arm's turn about "
-              "its bones and its fingers' rest lean on the layout's marker placement" for side in ("left", "right") if side not in tposed]
+              "its bones and its fingers' rest lean on the layout's marker placement"
+              for side in ("left", "right") if side not in tposed]
     skel = make_skeleton(start.skeleton.height)
     skel.offsets = offsets
     ranges = rom_ranges(L)

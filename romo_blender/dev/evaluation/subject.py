@@ -165,9 +165,10 @@ def session_metrics(layout, model, seed: int, subjects: int, takes: int, frames:
                     acc.append(x)
         per_subject.append(subject_row(s, rom_solver, cal[-1], errs, first))
         if log:
+            row = per_subject[-1]
             log(f"  subject {s}: calibrated in {secs[-1]:.1f} s (labelling {t1 - t0:.1f} s), bones "
                 f"{cal[-1]['bone_length_mm']:.2f} mm, markers {cal[-1]['marker_offset_mm']:.2f} mm, subject body "
-                f"{per_subject[-1]['subject_body_mpjpe_cm']:.3f} cm / {per_subject[-1]['subject_body_mpjre_deg']:.2f} deg")
+                f"{row['subject_body_mpjpe_cm']:.3f} cm / {row['subject_body_mpjre_deg']:.2f} deg")
     out = {}
     for w in WAYS:
         summary = pose_summary(*(np.concatenate(a) for a in errs[w]))
