@@ -29,7 +29,8 @@ Steps of :func:`calibrate`:
    fit, each segment's turn about its bone, which no marker sees, is set where those priors
    want it (joint_fit.settle_twists: the fit creeps along those directions);
 4. what the ROM lacks: a joint that never moved through ``MIN_RANGE_DEG`` is named with the
-   range it covered, and a marker never seen keeps the layout's offset (``warnings``).
+   range it covered, a marker never seen keeps the layout's offset, and one seen in under
+   ``MIN_SEEN_SHARE`` of the frames is named (``warnings``).
 
 Missing markers are left out of the fit frame by frame (nothing is filled); a marker far
 from where the fit puts it weighs less the further it is (Huber).
@@ -112,6 +113,11 @@ TPOSE_MAX_DEG = 30.0
 TPOSE_TWIST_SD_DEG = 2.0
 TPOSE_FINGER_SD_DEG = 3.0
 MIN_TPOSE_FRAMES = 3
+# a marker labelled in fewer of the ROM's frames is named: its offset rests on few samples, and
+# a label missing that often is more likely wrong where it is there (validation subject 8853:
+# the labeller left the true ROHAND, on a 1 cm stick, unlabelled in every frame and gave its label
+# to other points in 11 % of them; generated ROMs show every marker in >= 83 %)
+MIN_SEEN_SHARE = 0.25
 # least range (deg, the widest rotation-vector axis, 0.5th-99.5th percentile) a ROM should
 # move each joint through; less is named in the warnings
 MIN_RANGE_DEG = {"left_hip": 40, "left_knee": 60, "left_ankle": 20, "left_foot": 15, "spine1": 10,
@@ -344,4 +350,8 @@ def _rom_warnings(L, layout, measured, mo_prior, mo) -> list:
     for i in np.flatnonzero(~measured.any(0)):
         mo[i] = mo_prior[i]
         out.append(f"marker {layout.names[i]} was never seen in the ROM: its offset is the layout's")
+    share = measured.mean(0)
+    for i in np.flatnonzero(measured.any(0) & (share < MIN_SEEN_SHARE)):
+        out.append(f"marker {layout.names[i]} was seen in only {100 * share[i]:.0f} % of the ROM's frames: "
+                   "check its labels there, its offset rests on them")
     return out

@@ -119,6 +119,22 @@ def test_a_joint_that_never_bends_is_named():
         "bones and its fingers' rest lean on the layout's marker placement"]
 
 
+def test_a_marker_seldom_labelled_in_the_rom_is_named():
+    from romo_blender.solving.calibration import MIN_SEEN_SHARE, _rom_warnings
+    F, M = 200, LAYOUT.n_markers
+    measured = np.ones((F, M), bool)
+    measured[:180, LAYOUT.index("ROHAND")] = False  # labelled in 10 % of the frames
+    measured[:140, LAYOUT.index("LKNE")] = False  # 30 %: enough
+    measured[:, LAYOUT.index("LTHI")] = False  # never: its own warning
+    mo = np.zeros((M, 3))
+    notes = _rom_warnings(np.tile(np.eye(3), (F, 52, 1, 1)), LAYOUT, measured, np.ones((M, 3)), mo)
+    seldom = [w for w in notes if "was seen in only" in w]
+    assert MIN_SEEN_SHARE > 0.1 and seldom == [
+        "marker ROHAND was seen in only 10 % of the ROM's frames: check its labels there, its offset rests on them"]
+    assert "marker LTHI was never seen in the ROM: its offset is the layout's" in notes
+    assert np.all(mo[LAYOUT.index("LTHI")] == 1.0)  # the layout's offset
+
+
 def test_short_or_unlabelled_roms_are_refused():
     from romo_blender.solving.calibration import calibrate
     short = Capture(positions=np.zeros((100, LAYOUT.n_markers, 3), np.float32), labels=LAYOUT.names, frame_rate=120)
