@@ -23,11 +23,10 @@ Steps of :func:`calibrate`:
    bone held at 0 where the ROM's opening and closing T-pose shows the arm held out
    (tpose_weights: the elbow's axes leave an arm turned both ways about its bones free), and
    that hand's fingers and thumb held straight there (a finger segment's rest turn trades
-   with its one marker's offset),
-   and rotations no marker separates (spine1 from spine2, the neck from the head) are
-   shared out evenly; after each block's
-   fit, each segment's turn about its bone, which no marker sees, is set where those priors
-   want it (joint_fit.settle_twists: the fit creeps along those directions);
+   with its one marker's offset), and rotations no marker separates (spine1 from spine2, the
+   neck from the head) are shared out evenly; after each block's fit, each segment's turn
+   about its bone, which no marker sees, is set where those priors want it
+   (joint_fit.settle_twists: the fit creeps along those directions);
 4. what the ROM lacks: a joint that never moved through ``MIN_RANGE_DEG`` is named with the
    range it covered, a marker never seen keeps the layout's offset, and one seen in under
    ``MIN_SEEN_SHARE`` of the frames is named (``warnings``).
@@ -302,10 +301,7 @@ def calibrate(capture: Capture, layout, name: str = "", model: Optional[SolverMo
     G, P = forward_kinematics(L, offsets, root, parents)
     resid = np.linalg.norm(attach(G, P, layout.joints, mo) - X, axis=-1)
     resid = np.where(meas, resid, np.nan)
-    notes = _rom_warnings(L, layout, measured, mo_prior, mo)
-    notes += [f"the ROM does not open or close with the {side} arm held out in a T-pose: that arm's turn about "
-              "its bones and its fingers' rest lean on the layout's marker placement"
-              for side in ("left", "right") if side not in tposed]
+    notes = _rom_warnings(L, layout, measured, mo_prior, mo, tposed)
     skel = make_skeleton(start.skeleton.height)
     skel.offsets = offsets
     ranges = rom_ranges(L)
@@ -339,7 +335,8 @@ def _checked_joints(layout) -> list:
     return sorted(k for k in out if _left_key(JOINT_NAMES[k]) in MIN_RANGE_DEG)
 
 
-def _rom_warnings(L, layout, measured, mo_prior, mo) -> list:
+def _rom_warnings(L, layout, measured, mo_prior, mo, tposed) -> list:
+    """What the ROM lacks (step 4 of the module text); ``tposed``: the arms tpose_weights found."""
     ranges = rom_ranges(L)
     out = []
     for j in _checked_joints(layout):
@@ -354,4 +351,7 @@ def _rom_warnings(L, layout, measured, mo_prior, mo) -> list:
     for i in np.flatnonzero(measured.any(0) & (share < MIN_SEEN_SHARE)):
         out.append(f"marker {layout.names[i]} was seen in only {100 * share[i]:.0f} % of the ROM's frames: "
                    "check its labels there, its offset rests on them")
+    out += [f"the ROM does not open or close with the {side} arm held out in a T-pose: that arm's turn about "
+            "its bones and its fingers' rest lean on the layout's marker placement"
+            for side in ("left", "right") if side not in tposed]
     return out

@@ -127,7 +127,8 @@ def test_a_marker_seldom_labelled_in_the_rom_is_named():
     measured[:140, LAYOUT.index("LKNE")] = False  # 30 %: enough
     measured[:, LAYOUT.index("LTHI")] = False  # never: its own warning
     mo = np.zeros((M, 3))
-    notes = _rom_warnings(np.tile(np.eye(3), (F, 52, 1, 1)), LAYOUT, measured, np.ones((M, 3)), mo)
+    notes = _rom_warnings(np.tile(np.eye(3), (F, 52, 1, 1)), LAYOUT, measured, np.ones((M, 3)), mo,
+                          ["left", "right"])
     seldom = [w for w in notes if "was seen in only" in w]
     assert MIN_SEEN_SHARE > 0.1 and seldom == [
         "marker ROHAND was seen in only 10 % of the ROM's frames: check its labels there, its offset rests on them"]
