@@ -131,6 +131,11 @@ class StepSettings:
         description="After labelling, give a body label no point carries the unlabelled trajectory that keeps "
                     "its distances to the label's segment partners and that the networks back (another lab's "
                     "hand marker left unlabelled among the fingers); the report names every fill (Ctrl+Z undoes it)")
+    segment_check: BoolProperty(
+        name="Segment Check", default=_DEFAULTS.segment_check,
+        description="After labelling, exchange two neighbouring markers on adjacent segments (the elbow's "
+                    "upper-arm and forearm markers) whose labels each move with the other's segment for the whole "
+                    "take; the report names every swap (Ctrl+Z undoes it)")
     take_check_threshold: FloatProperty(
         name="Swap Above", default=_DEFAULTS.take_check_threshold, min=0.05, max=1.0, subtype="FACTOR",
         description="Take check: how clearly (0-1) the take's marker distances must contradict the "
@@ -174,7 +179,7 @@ class StepSettings:
 # Names copied from the preferences into a scene by "Reset to Defaults".
 TRACKLET_SETTINGS = ("lambda_fet", "th_pos", "th_fet", "q", "window", "motion",
                      "rigid", "rigid_release", "rigid_accept", "take_check", "take_check_threshold",
-                     "absent_check", "empty_fill")
+                     "absent_check", "empty_fill", "segment_check")
 SOLVE_SETTINGS = ("max_fill_gap", "repair_flips", "finger_hinges", "finger_limits", "finger_coupling",
                   "outlier_distance")  # SolveParams fields
 STEP_SETTINGS = ("layout", "layout_file") + TRACKLET_SETTINGS + ("null_threshold",) + SOLVE_SETTINGS

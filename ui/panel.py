@@ -105,6 +105,7 @@ class ROMO_PT_label(RomoPanel, bpy.types.Panel):
         col = self.layout.column(align=True)
         col.prop(settings, "absent_check")
         col.prop(settings, "empty_fill")
+        col.prop(settings, "segment_check")
         col.prop(settings, "take_check")
         sub = col.column(align=True)
         sub.active = settings.take_check

@@ -48,6 +48,10 @@ def add_arguments(p):
     t.add_argument("--val-rom-share", type=float, default=0.0, metavar="SHARE",
                    help="share of the validation poses from calibration ROMs, which choose the checkpoint (default "
                         "0: procedural poses; e.g. 0.8 for a network that labels only ROMs, a variant's rom/ folder)")
+    t.add_argument("--placement-share", type=float, default=None, metavar="SHARE",
+                   help="share of the training and validation subjects placed as another lab places the set (the "
+                        "layout's [placement] table; default: its probability, 0.5 for production); e.g. 1 for a "
+                        "placement variant's networks, which label only the takes placed so")
     t.add_argument("--yaw-noise", default="5,20,0.3", metavar="SD,SD_WIDE,SHARE",
                    help="heading error (deg) the later stages train with: sd, a wider sd and the share of frames "
                         "with it (default 5,20,0.3; match it to the alignment model's error)")
@@ -193,13 +197,13 @@ def _real_naming(args, layout) -> dict:
 def run_label(args) -> int:
     from ..training import import_torch
     import_torch(args.threads)
-    from ..body.layouts import load_layout
+    from ..body.layouts import load_layout, with_placement_share
     from ..labelling.networks import SINGLE, stages
     from ..synth.motion import opt_in_weights
     from ..synth.takes import checked_rom_share
     from ..training.label import train_stage
 
-    layout = load_layout(args.layout)
+    layout = with_placement_share(load_layout(args.layout), args.placement_share)
     wanted = stages(layout) if args.stages == "all" else [s.strip() for s in args.stages.split(",")]
     for s in wanted:
         if s not in stages(layout) + [SINGLE]:

@@ -682,8 +682,8 @@ def label_capture(capture, layout, per_frame: bool = False, model_dir: Optional[
 def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=None, layout=None) -> LabelResult:
     """A per-frame result relabelled through tracklets (its features and scores), as a
     new LabelResult; the per-frame one is left as it is (evaluation compares both).
-    With ``layout``, labels no point carries take the points that fit them (``absent_check``)
-    and, with ``take_check`` on, labels swapped for the whole take against the layout's
+    With ``layout``, labels no point carries take the points that fit them (``absent_check``),
+    neighbours that move with each other's segment are exchanged (``segment_check``) and, with ``take_check`` on, labels swapped for the whole take against the layout's
     anatomy are exchanged back (``take_swaps`` says what either did)."""
     from dataclasses import replace
 
@@ -702,6 +702,9 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     if layout is not None and params.empty_fill:
         lab, fills = empty_filled(positions, lab, ids, result.scores, capture.frame_rate, layout, fixes)
         swaps += fills
+    if layout is not None and params.segment_check:
+        lab, more = segment_checked(positions, lab, layout, fixes)
+        swaps += more
     if layout is not None and params.take_check:
         lab, more = take_checked(positions, lab, layout, params.take_check_threshold, fixes)
         swaps += more
@@ -728,6 +731,15 @@ def take_checked(positions, labels, layout, threshold, fixes=None):
     from ..tracking.take_check import apply_permutation, find_take_swaps, template_for
     locked = _locked_labels(fixes, labels, layout.n_markers)
     perm, swaps = find_take_swaps(positions, labels, template_for(layout), threshold, locked)
+    return (apply_permutation(labels, perm) if swaps else labels), swaps
+
+
+def segment_checked(positions, labels, layout, fixes=None):
+    """(labels, swaps) after exchanging neighbours on adjacent segments that each move with
+    the other's segment for the whole take (tracking.segment_swaps); labels the artist fixed stay."""
+    from ..tracking.segment_swaps import find_segment_swaps
+    from ..tracking.take_check import apply_permutation
+    perm, swaps = find_segment_swaps(positions, labels, layout, _locked_labels(fixes, labels, layout.n_markers))
     return (apply_permutation(labels, perm) if swaps else labels), swaps
 
 

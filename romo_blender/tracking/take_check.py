@@ -92,7 +92,9 @@ class TakeSwap:
     votes: int
     # "swap"; "absent": b's points given to a, which no point carried (absent_labels.py),
     # agreement then the fit gained; "filled": unlabelled points given to a, which no point
-    # carried while they moved (empty_labels.py), b empty, agreement minus the worst misfit (m)
+    # carried while they moved (empty_labels.py), b empty, agreement minus the worst misfit (m);
+    # "segment": each moves with the other's segment (segment_swaps.py), agreement the share of
+    # the spread the exchange removes
     kind: str = "swap"
     frames: int = 0  # "filled": the samples labelled
 
@@ -100,6 +102,9 @@ class TakeSwap:
         if self.kind == "filled":
             return (f"no point carried {self.a} in {self.frames} frames where an unlabelled trajectory keeps its "
                     f"distance to {self.a}'s segment partners: labelled {self.a} there")
+        if self.kind == "segment":
+            return (f"{self.a} and {self.b} move with each other's segment for the whole take "
+                    f"(their distances to it {100 * self.agreement:.0f} % steadier exchanged): swapped")
         if self.kind == "absent":
             return f"{self.b}'s points fit {self.a}, which no point carried: relabelled {self.a}"
         return f"{self.a} and {self.b} look swapped for the whole take: swapped"

@@ -96,6 +96,9 @@ class TrackletParams:
     empty_fill: then an unlabelled tracklet that keeps an empty body label's distances to
         its segment partners takes that label where no point carries it (``empty_labels``;
         another lab's hand marker left null among the finger markers).
+    segment_check: then two neighbours on adjacent segments (the elbow's upper-arm and
+        forearm markers) whose labels each move with the other's segment over the whole take
+        are exchanged (``segment_swaps``).
     """
 
     # th_fet from `eval sweep --seeds 2000-2009 --lambda-fet 0.2,0.4,0.8,1.6 --th-fet 0.3,0.5,1.0`
@@ -122,6 +125,9 @@ class TrackletParams:
     # On by default by a rule fixed before its results (README, "Empty labels filled"): validation
     # production body F1 +0.15, studio-placed, grab and reduced-set takes and the real ones not lower.
     empty_fill: bool = True
+    # On by default by a rule fixed before its confirmation runs (docs/rules/2026-12-25_segment_swaps.txt):
+    # new production, grab, cmu41, pig seeds and the real takes: 2 takes changed, both right, none worse.
+    segment_check: bool = True
 
     def check(self):
         if self.th_pos <= 0:
@@ -180,6 +186,9 @@ def add_tracklet_arguments(parser) -> None:
     parser.add_argument("--absent-check", action=argparse.BooleanOptionalAction, default=None,
                         help="give a label no point carries for the whole take to the neighbouring "
                              "label's points that fit it better (default: the layout's, else on)")
+    parser.add_argument("--segment-check", action=argparse.BooleanOptionalAction, default=None,
+                        help="exchange two neighbours on adjacent segments whose labels each move with the "
+                             "other's segment for the whole take (default: the layout's, else on)")
     parser.add_argument("--empty-fill", action=argparse.BooleanOptionalAction, default=None,
                         help="give an unlabelled trajectory that keeps an empty body label's distances "
                              "to its segment partners that label (default: the layout's, else on)")
@@ -190,7 +199,7 @@ def tracklet_params_from_args(args, base: Optional[TrackletParams] = None) -> Tr
     (the layout's defaults; TrackletParams() without), checked."""
     given = {name: getattr(args, name) for name, _, _ in _FLAGS if getattr(args, name) is not None}
     base = base or TrackletParams()
-    for flag in ("motion", "rigid", "take_check", "absent_check", "empty_fill"):
+    for flag in ("motion", "rigid", "take_check", "absent_check", "empty_fill", "segment_check"):
         if getattr(args, flag) is not None:
             given[flag] = bool(getattr(args, flag))
     params = replace(base, **given)

@@ -415,6 +415,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                      "yaw_noise_deg": list(yaw_noise) if stage != "align" else None,
                      "ghost_parts": "nearest marker's part", "tilt_prob": tilt_prob,
                      "acro_share": acro, "hard_pose_share": hard, "rom_share": rom,
+                     **({"placement_share": layout.placement["probability"]} if layout.placement else {}),
                      **({"validation_rom_share": val_rom} if val_rom else {}),
                      "data": "romo_blender.synth.takes.sample_frames",
                      "threads": torch.get_num_threads(), "torch": torch.__version__,

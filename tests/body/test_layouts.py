@@ -267,3 +267,25 @@ def test_forearm_marker_stays_above_the_wrist_bar():
         length = np.linalg.norm(wrist - rest[elbow])
         # the subject's own tangential jitter (1-2 cm) comes after the placement
         assert along("LFRM") < min(along("LWRA"), along("LWRB")) - BAR_GAP * length + 0.05
+
+
+def test_placement_share_places_every_subject_or_none_and_bad_shares_are_refused():
+    # a placement variant's networks label only takes placed another lab's way: trained with
+    # --placement-share 1, every subject they see is placed so (the layout itself unchanged)
+    from romo_blender.body.layouts import with_placement_share
+    prod = load_layout("production")
+    skel = make_skeleton(1.75)
+    every, never = with_placement_share(prod, 1.0), with_placement_share(prod, 0.0)
+    assert prod.placement["probability"] == 0.5 and with_placement_share(prod, None) is prod
+    plain = place_markers(never, skel)
+    placed = [not np.allclose(place_markers(every, skel, np.random.default_rng(s)),
+                              place_markers(never, skel, np.random.default_rng(s)), atol=0.02) for s in range(8)]
+    assert all(placed)
+    assert np.array_equal(place_markers(prod, skel), plain)  # without a draw nothing is placed
+    for bad in (-0.1, 1.5):
+        with pytest.raises(RomoError, match="--placement-share must be in 0..1"):
+            with_placement_share(prod, bad)
+    fixed = load_layout("frontwaist")
+    assert not fixed.placement
+    with pytest.raises(RomoError, match="no \\[placement\\] table"):
+        with_placement_share(fixed, 1.0)

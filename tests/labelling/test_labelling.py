@@ -148,7 +148,7 @@ def test_training_batches_repeat_with_their_pool_and_bad_flags_are_refused():
     assert main(["train", "label", "--stages", "seg", "--no-local", "--minutes", "0"]) == 2
     for flag, bad in (("--yaw-noise", "5,20"), ("--body-context", "0.08,1.5"), ("--body-context", "x,0.3"),
                       ("--acro", "1.5"), ("--size", "30,2"), ("--size", "32"), ("--size", "32,0"),
-                      ("--rom-share", "1"), ("--val-rom-share", "-0.2")):
+                      ("--rom-share", "1"), ("--val-rom-share", "-0.2"), ("--placement-share", "2")):
         assert main(["train", "label", "--stages", "body", flag, bad, "--minutes", "0"]) == 2
     assert main(["train", "label", "--stages", "align", "--size", "32,2", "--init-from", "production",
                  "--minutes", "0"]) == 2  # another size cannot start from the shipped weights
@@ -213,7 +213,9 @@ def test_label_capture_deterministic_and_shapes():
     assert a.labels.shape == (T, P) and a.scores.shape == (T, P, PROD.n_markers + 1)
     assert a.features.shape[:2] == (T, P) and a.confidence.shape == (T, P)
     np.testing.assert_array_equal(a.labels, b.labels)
-    np.testing.assert_allclose(a.scores.array(), b.scores.array(), atol=1e-5)
+    # scores are kept as float16 (labelling.half): two chunkings may round a probability near 1
+    # to neighbouring halves (2 ** -11 apart) where the CPU's kernels sum in another order (AMD EPYC)
+    np.testing.assert_allclose(a.scores.array(), b.scores.array(), atol=2.0 ** -11)
     for t in range(T):  # one point per label
         lab = a.labels[t][a.labels[t] >= 0]
         assert len(lab) == len(set(lab.tolist()))

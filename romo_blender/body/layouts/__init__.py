@@ -7,7 +7,7 @@ a validated :class:`Layout`; every problem is a RomoError naming the file and th
 
 import os
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import List
 
 import numpy as np
@@ -238,3 +238,16 @@ def load_layout(name_or_path) -> Layout:
     except OSError as exc:
         raise RomoError(f"cannot read layout ({exc.strerror})", path) from None
     return parse_layout(data, path)
+
+
+def with_placement_share(layout: Layout, share) -> Layout:
+    """``layout`` with its [placement] table drawn for ``share`` of the subjects instead of its
+    own probability (None: as it is); training a placement variant's networks, which label only
+    takes placed that way, gives every subject that placement."""
+    if share is None:
+        return layout
+    if not 0.0 <= share <= 1.0:
+        raise RomoError(f"--placement-share must be in 0..1, got {share}")
+    if not layout.placement:
+        raise RomoError(f"layout {layout.name!r} has no [placement] table: --placement-share has nothing to draw")
+    return replace(layout, placement={**layout.placement, "probability": float(share)})
