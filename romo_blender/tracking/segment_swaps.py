@@ -12,14 +12,15 @@ parent and child segment nearer than ``PAIR_M`` in the template) this compares h
 two labels' distances to each segment's other markers spread over the take, as labelled and
 exchanged; the pair is exchanged for the whole take where that is clearly steadier. It needs
 no template distance, so it holds for any lab's placement; a take whose joint never bends
-leaves both ways alike and nothing changes.
+leaves both ways alike and nothing changes. The same holds for one marker's left and right on
+mirrored limb segments (a shank marker labelled as the other leg's moves with the other leg).
 """
 
 from typing import List, Optional
 
 import numpy as np
 
-from ..body.skeleton import PARENTS, forward_kinematics
+from ..body.skeleton import JOINT_NAMES, PARENTS, forward_kinematics, mirror_name
 from ..body.subject import reference_subject
 from .take_check import TakeSwap, _by_label, sample_rows
 
@@ -32,21 +33,40 @@ LOW, HIGH = 25, 75
 # lower by GAIN_M (a joint that barely bends leaves both alike).
 RATIO = 0.5
 GAIN_M = 0.003
+# A left / right pair is checked only on segments with this many other body markers each: with
+# one (a thigh's LTHI beside LKNE) the thigh's two labels cannot say which of them crossed over,
+# and both pairs looked swapped when one was (true labels, seeds 7360-7379: LKNE / RKNE exchanged
+# whenever LTHI / RTHI was injected)
+COUNTERPART_PARTNERS = 2
+
+
+def _counterparts(layout, a: int, b: int, body) -> bool:
+    """a and b are one marker's left and right (LTHI / RTHI) on mirrored limb segments that
+    hold at least COUNTERPART_PARTNERS other body markers each."""
+    na, nb = layout.names[a], layout.names[b]
+    ja, jb = layout.joints[a], layout.joints[b]
+    if not (len(na) > 1 and na[1:] == nb[1:] and {na[0], nb[0]} == {"L", "R"}
+            and ja != jb and mirror_name(JOINT_NAMES[ja]) == JOINT_NAMES[jb]):
+        return False
+    return min((body & (layout.joints == ja)).sum(), (body & (layout.joints == jb)).sum()) > COUNTERPART_PARTNERS
 
 
 def candidate_pairs(layout) -> List[tuple]:
     """[(a, b)] body markers on a parent and a child segment, nearer than PAIR_M in the
-    template (the layout's offsets on the reference skeleton)."""
+    template (the layout's offsets on the reference skeleton), and one marker's left and right
+    on mirrored limb segments (legs and arms move apart, so each moves with its own side)."""
     sub = reference_subject(layout)
     n = len(sub.skeleton.offsets)
     _, P = forward_kinematics(np.tile(np.eye(3), (1, n, 1, 1)), sub.skeleton.offsets, np.zeros((1, 3)))
     M = P[0][layout.joints] + sub.marker_offsets
-    body = [i for i, p in enumerate(layout.parts) if p == "body"]
+    is_body = np.array([p == "body" for p in layout.parts])
+    body = np.flatnonzero(is_body)
     out = []
     for a in body:
         for b in body:
             ja, jb = layout.joints[a], layout.joints[b]
-            if b > a and (PARENTS[ja] == jb or PARENTS[jb] == ja) and np.linalg.norm(M[a] - M[b]) < PAIR_M:
+            adjacent = (PARENTS[ja] == jb or PARENTS[jb] == ja) and np.linalg.norm(M[a] - M[b]) < PAIR_M
+            if b > a and (adjacent or _counterparts(layout, a, b, is_body)):
                 out.append((a, b))
     return out
 

@@ -61,3 +61,16 @@ def test_a_joint_that_never_bends_decides_nothing(production):
     frozen_labels = np.repeat(labels[:1], len(pos), 0)
     bad = exchanged(production, frozen_labels, "LELB", "LBEL")
     assert find_segment_swaps(frozen.astype(np.float32), bad, production)[1] == []
+
+
+def test_a_limb_marker_swapped_with_its_counterpart_goes_back_but_a_two_marker_segment_is_not_asked(production):
+    # a shank marker labelled as the other leg's for the whole take: each moves with the other
+    # leg's markers; a thigh has only LTHI and LKNE, which cannot say which of the two crossed over
+    names = {(production.names[a], production.names[b]) for a, b in candidate_pairs(production)}
+    assert ("LSHN", "RSHN") in names and ("LUPA", "RUPA") in names
+    assert ("LTHI", "RTHI") not in names and ("LIHAND", "RIHAND") not in names
+    pos, labels = truth_take(production, 7231)
+    bad = exchanged(production, labels, "LSHN", "RSHN")
+    perm, swaps = find_segment_swaps(pos, bad, production)
+    assert [(s.a, s.b) for s in swaps] == [("LSHN", "RSHN")]
+    np.testing.assert_array_equal(apply_permutation(bad, perm), labels)
