@@ -33,6 +33,10 @@ LOW, HIGH = 25, 75
 # lower by GAIN_M (a joint that barely bends leaves both alike).
 RATIO = 0.5
 GAIN_M = 0.003
+# Nor with fewer partners testifying in all: one partner's distance is moved by any other label
+# that is wrong (cmu41's RSHO / RUPA, with RELB its one partner, looked swapped whenever LUPA / RUPA
+# or LELB / RELB were: 11 wrong swaps in 280 injected on validation seeds 2000-2009)
+MIN_PARTNERS = 2
 # A left / right pair is checked only on segments with this many other body markers each: with
 # one (a thigh's LTHI beside LKNE) the thigh's two labels cannot say which of them crossed over,
 # and both pairs looked swapped when one was (true labels, seeds 7360-7379: LKNE / RKNE exchanged
@@ -100,7 +104,7 @@ def pair_spreads(Y, layout, a: int, b: int):
 def exchanged_is_steadier(spreads) -> bool:
     """Every partner sees the exchanged labels steadier, and all together by RATIO and GAIN_M
     (one partner that is itself mislabelled in part of the take then stops the swap)."""
-    if not spreads:
+    if len(spreads) < MIN_PARTNERS:
         return False
     own, exch = np.array(spreads).T
     return bool((exch < own).all() and exch.sum() < RATIO * own.sum() and own.sum() - exch.sum() > GAIN_M)

@@ -68,8 +68,9 @@ def add_arguments(p):
     p.add_argument("--confusions", type=int, nargs="?", const=10, default=0, metavar="N",
                    help="list the N most frequent true -> predicted label pairs and their frame spans (default 10)")
     p.add_argument("--inject-swap", metavar="A,B", action="append", default=[],
-                   help="swap two markers' labels for the whole take after the tracklets (the take check "
-                        "off), then run the take check: does it find them? Repeatable; 'all' = the "
+                   help="swap two markers' labels for the whole take after the tracklets (the whole-take "
+                        "checks off), then run the segment check (unless --no-segment-check) and the take "
+                        "check: do they find them? Repeatable; 'all' = the "
                         "standard swaps (thigh/knee, shin/ankle, wrist markers, front/back waist, upper "
                         "arm/elbow, every left/right pair)")
     p.add_argument("--alias", metavar="FILE",
@@ -361,22 +362,33 @@ def confusions(cases, labels, layout, top: int) -> list:
     return out
 
 
+def _whole_take_checked(positions, labels, layout, params):
+    """(labels, swaps) after the whole-take checks as the pipeline runs them with the take
+    check on: the segment check (where ``params`` has it on), then the take check."""
+    from ...labelling.networks import segment_checked, take_checked
+    swaps = []
+    if params.segment_check:
+        labels, swaps = segment_checked(positions, labels, layout)
+    labels, more = take_checked(positions, labels, layout, params.take_check_threshold)
+    return labels, swaps + more
+
+
 def injected_swaps(cases, cleans, params, layout, pairs) -> dict:
-    """For each take and pair A,B: its labels (``cleans``: through tracklets with the take check
-    off, or the truth), A and B exchanged for the whole take, then the take check: did it give
-    them back? ``clean_changed``: takes whose labels the check changed with nothing injected."""
-    from ...labelling.networks import take_checked
+    """For each take and pair A,B: its labels (``cleans``: through tracklets with the whole-take
+    checks off, or the truth), A and B exchanged for the whole take, then the segment check (unless
+    --no-segment-check) and the take check: did they give them back? ``clean_changed``: takes whose
+    labels the checks changed with nothing injected."""
     rows, restored, changed = [], 0, []
     for i, (case, clean) in enumerate(zip(cases, cleans)):
         positions = np.where(np.isfinite(case.capture.positions), case.capture.positions, np.nan)
-        _, swaps = take_checked(positions, clean, layout, params.take_check_threshold)
+        _, swaps = _whole_take_checked(positions, clean, layout, params)
         if swaps:
             changed.append(f"{_name(case, i)}: " + ", ".join(f"{s.a},{s.b}" for s in swaps))
         for a, b in pairs:
             ia, ib = layout.index(a), layout.index(b)
             bad = clean.copy()
             bad[clean == ia], bad[clean == ib] = ib, ia
-            fixed, swaps = take_checked(positions, bad, layout, params.take_check_threshold)
+            fixed, swaps = _whole_take_checked(positions, bad, layout, params)
             ok = bool((fixed == clean).all())
             restored += ok
             rows.append({"take": _name(case, i), "pair": f"{a},{b}", "restored": ok,
@@ -522,7 +534,7 @@ def run(args) -> dict:
     if args.confusions:
         out["confusions"] = confusions(cases, labels, layout, args.confusions)
     if pairs:
-        off = replace(params, take_check=False)
+        off = replace(params, take_check=False, segment_check=False)
         cleans = [through_tracklets(c, r, off) for c, r in zip(cases, results)]
         out["injected_swaps"] = injected_swaps(cases, cleans, params, layout, pairs)
     return {"layout": layout.name, **out, **common, "seconds": round(time.time() - t0, 1)}
