@@ -728,9 +728,14 @@ def _locked_labels(fixes, labels, n_markers):
 
 def take_checked(positions, labels, layout, threshold, fixes=None):
     """(labels, swaps) after the take-level anatomy check; labels the artist fixed stay."""
+    from ..tracking.segment_swaps import contradicted_swaps
     from ..tracking.take_check import apply_permutation, find_take_swaps, template_for
     locked = _locked_labels(fixes, labels, layout.n_markers)
-    perm, swaps = find_take_swaps(positions, labels, template_for(layout), threshold, locked)
+    template = template_for(layout)
+    # a pair whose labels each move with their own segment is left as it is (segment_swaps)
+    # (docs/rules/2026-12-25_take_check_veto.txt: its wrong swaps of limb pairs on validation takes)
+    kept = contradicted_swaps(positions, labels, layout, template.swap_pairs)
+    perm, swaps = find_take_swaps(positions, labels, template, threshold, locked, kept)
     return (apply_permutation(labels, perm) if swaps else labels), swaps
 
 

@@ -110,6 +110,29 @@ def exchanged_is_steadier(spreads) -> bool:
     return bool((exch < own).all() and exch.sum() < RATIO * own.sum() and own.sum() - exch.sum() > GAIN_M)
 
 
+def _segment_kin(layout, a: int, b: int) -> bool:
+    """a and b ride a parent and a child segment, or mirrored limb segments (no distance or
+    partner count asked: the veto below only keeps labels as they are)."""
+    ja, jb = layout.joints[a], layout.joints[b]
+    return PARENTS[ja] == jb or PARENTS[jb] == ja or (ja != jb and mirror_name(JOINT_NAMES[ja]) == JOINT_NAMES[jb])
+
+
+def contradicted_swaps(positions, labels, layout, pairs) -> np.ndarray:
+    """bool [len(pairs)]: pairs (a, b) of segment kin whose labels as given move with their own
+    segments, every testifying partner (>= 1) seeing them steadier than exchanged, by more than
+    twice in all and by GAIN_M: evidence against another check's swapping them."""
+    rows = sample_rows(positions.shape[0])
+    Y = _by_label(positions[rows], labels[rows], layout.n_markers)
+    out = np.zeros(len(pairs), bool)
+    for k, (a, b) in enumerate(pairs):
+        if _segment_kin(layout, a, b):
+            spreads = pair_spreads(Y, layout, a, b)
+            if spreads:
+                own, exch = np.array(spreads).T
+                out[k] = bool((own < exch).all() and exch.sum() > 2 * own.sum() and exch.sum() - own.sum() > GAIN_M)
+    return out
+
+
 def find_segment_swaps(positions, labels, layout, locked: Optional[np.ndarray] = None):
     """(perm [M], swaps): label pairs exchanged for the whole take (apply with
     take_check.apply_permutation), biggest gain first, each label in one swap at most;

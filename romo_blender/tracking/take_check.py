@@ -435,11 +435,12 @@ def _contradiction(g: np.ndarray) -> float:
 
 
 def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float = THRESHOLD,
-                    locked: Optional[np.ndarray] = None):
+                    locked: Optional[np.ndarray] = None, kept: Optional[np.ndarray] = None):
     """(permutation [M]: label a's points are those labelled perm[a], swaps made).
 
     positions [T, P, 3] NaN absent; labels [T, P] layout index, -1 none. ``locked``: bool
-    [M], labels the artist fixed somewhere in the take, never swapped. Of the pairs
+    [M], labels the artist fixed somewhere in the take, never swapped; ``kept``: bool per
+    ``template.swap_pairs``, pairs other evidence says are right (never swapped). Of the pairs
     contradicted by more than ``threshold``, the swap made is the one that lowers the
     take's contradiction over all candidate pairs the most (a left/right ankle swap also
     contradicts ankle/heel, whose swap would leave the rest wrong)."""
@@ -455,7 +456,7 @@ def find_take_swaps(positions, labels, template: TakeTemplate, threshold: float 
         return perm, swaps
     A = np.array([a for a, _ in template.swap_pairs])
     B = np.array([b for _, b in template.swap_pairs])
-    movable = free[A] & free[B]
+    movable = free[A] & free[B] & (True if kept is None else ~np.asarray(kept, bool))
     needs = np.full(len(A), threshold) if template.swap_needs is None else \
         np.maximum(template.swap_needs, threshold)
     done = np.zeros(len(A), bool)

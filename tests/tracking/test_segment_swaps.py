@@ -74,3 +74,20 @@ def test_a_limb_marker_swapped_with_its_counterpart_goes_back_but_a_two_marker_s
     perm, swaps = find_segment_swaps(pos, bad, production)
     assert [(s.a, s.b) for s in swaps] == [("LSHN", "RSHN")]
     np.testing.assert_array_equal(apply_permutation(bad, perm), labels)
+
+
+def test_the_take_check_leaves_a_pair_whose_labels_move_with_their_own_segments(production):
+    # the evidence the take check's veto reads: true labels say "as given", an injected swap does
+    # not; a pair marked so is never swapped by the take check
+    from romo_blender.tracking.segment_swaps import contradicted_swaps
+    from romo_blender.tracking.take_check import find_take_swaps, template_for
+    pos, labels = truth_take(production, 7230)
+    pairs = [(production.index("LANK"), production.index("RANK")), (production.index("LFWT"), production.index("RFWT"))]
+    assert contradicted_swaps(pos, labels, production, pairs).tolist() == [True, False]  # the waist: one segment
+    bad = exchanged(production, labels, "LANK", "RANK")
+    assert not contradicted_swaps(pos, bad, production, pairs[:1])[0]
+    template = template_for(production)
+    assert ("LANK", "RANK") in [(s.a, s.b) for s in find_take_swaps(pos, bad, template)[1]]
+    kept = np.zeros(len(template.swap_pairs), bool)
+    kept[template.swap_pairs.index(pairs[0])] = True
+    assert ("LANK", "RANK") not in [(s.a, s.b) for s in find_take_swaps(pos, bad, template, kept=kept)[1]]
