@@ -683,8 +683,9 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
     """A per-frame result relabelled through tracklets (its features and scores), as a
     new LabelResult; the per-frame one is left as it is (evaluation compares both).
     With ``layout``, labels no point carries take the points that fit them (``absent_check``),
-    neighbours that move with each other's segment are exchanged (``segment_check``) and, with ``take_check`` on, labels swapped for the whole take against the layout's
-    anatomy are exchanged back (``take_swaps`` says what either did)."""
+    neighbours that move with each other's segment are exchanged (``segment_check``) and, with
+    ``take_check`` on, labels swapped for the whole take against the layout's anatomy are
+    exchanged back (``take_swaps`` says what each did)."""
     from dataclasses import replace
 
     from ..tracking.tracklets import TrackletParams, label_tracklets

@@ -20,9 +20,8 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..body.skeleton import JOINT_NAMES, PARENTS, forward_kinematics, mirror_name
-from ..body.subject import reference_subject
-from .take_check import TakeSwap, _by_label, sample_rows
+from ..body.skeleton import JOINT_NAMES, PARENTS, mirror_name
+from .take_check import TakeSwap, _by_label, _counterparts, sample_rows, template_for
 
 PAIR_M = 0.12  # neighbours on adjacent segments nearer than this in the template are checked
 MIN_FRAMES = 30  # sampled frames with both points and a partner, else the partner says nothing
@@ -44,33 +43,33 @@ MIN_PARTNERS = 2
 COUNTERPART_PARTNERS = 2
 
 
-def _counterparts(layout, a: int, b: int, body) -> bool:
-    """a and b are one marker's left and right (LTHI / RTHI) on mirrored limb segments that
-    hold at least COUNTERPART_PARTNERS other body markers each."""
-    na, nb = layout.names[a], layout.names[b]
+def _segment_relation(layout, a: int, b: int) -> Optional[str]:
+    """"adjacent" where a and b ride a parent and a child segment, "mirrored" where they ride a
+    limb's left and right segments, else None."""
     ja, jb = layout.joints[a], layout.joints[b]
-    if not (len(na) > 1 and na[1:] == nb[1:] and {na[0], nb[0]} == {"L", "R"}
-            and ja != jb and mirror_name(JOINT_NAMES[ja]) == JOINT_NAMES[jb]):
-        return False
-    return min((body & (layout.joints == ja)).sum(), (body & (layout.joints == jb)).sum()) > COUNTERPART_PARTNERS
+    if PARENTS[ja] == jb or PARENTS[jb] == ja:
+        return "adjacent"
+    return "mirrored" if ja != jb and mirror_name(JOINT_NAMES[ja]) == JOINT_NAMES[jb] else None
 
 
 def candidate_pairs(layout) -> List[tuple]:
     """[(a, b)] body markers on a parent and a child segment, nearer than PAIR_M in the
     template (the layout's offsets on the reference skeleton), and one marker's left and right
-    on mirrored limb segments (legs and arms move apart, so each moves with its own side)."""
-    sub = reference_subject(layout)
-    n = len(sub.skeleton.offsets)
-    _, P = forward_kinematics(np.tile(np.eye(3), (1, n, 1, 1)), sub.skeleton.offsets, np.zeros((1, 3)))
-    M = P[0][layout.joints] + sub.marker_offsets
-    is_body = np.array([p == "body" for p in layout.parts])
-    body = np.flatnonzero(is_body)
+    on mirrored limb segments (legs and arms move apart, so each moves with its own side) that
+    hold more than COUNTERPART_PARTNERS body markers each."""
+    D = template_for(layout, generated=False).distances
+    body = np.array([p == "body" for p in layout.parts])
+    on_segment = np.bincount(layout.joints[body], minlength=len(PARENTS))  # body markers per segment
     out = []
-    for a in body:
-        for b in body:
-            ja, jb = layout.joints[a], layout.joints[b]
-            adjacent = (PARENTS[ja] == jb or PARENTS[jb] == ja) and np.linalg.norm(M[a] - M[b]) < PAIR_M
-            if b > a and (adjacent or _counterparts(layout, a, b, is_body)):
+    for a in np.flatnonzero(body):
+        for b in np.flatnonzero(body):
+            if b <= a:
+                continue
+            kin = _segment_relation(layout, a, b)
+            if kin == "adjacent" and D[a, b] < PAIR_M:
+                out.append((a, b))
+            elif (kin == "mirrored" and _counterparts(layout.names[a], layout.names[b])
+                  and min(on_segment[layout.joints[a]], on_segment[layout.joints[b]]) > COUNTERPART_PARTNERS):
                 out.append((a, b))
     return out
 
@@ -110,22 +109,16 @@ def exchanged_is_steadier(spreads) -> bool:
     return bool((exch < own).all() and exch.sum() < RATIO * own.sum() and own.sum() - exch.sum() > GAIN_M)
 
 
-def _segment_kin(layout, a: int, b: int) -> bool:
-    """a and b ride a parent and a child segment, or mirrored limb segments (no distance or
-    partner count asked: the veto below only keeps labels as they are)."""
-    ja, jb = layout.joints[a], layout.joints[b]
-    return PARENTS[ja] == jb or PARENTS[jb] == ja or (ja != jb and mirror_name(JOINT_NAMES[ja]) == JOINT_NAMES[jb])
-
-
 def contradicted_swaps(positions, labels, layout, pairs) -> np.ndarray:
-    """bool [len(pairs)]: pairs (a, b) of segment kin whose labels as given move with their own
+    """bool [len(pairs)]: pairs (a, b) on adjacent or mirrored segments (no distance or partner
+    count asked: this only keeps labels as they are) whose labels as given move with their own
     segments, every testifying partner (>= 1) seeing them steadier than exchanged, by more than
     twice in all and by GAIN_M: evidence against another check's swapping them."""
     rows = sample_rows(positions.shape[0])
     Y = _by_label(positions[rows], labels[rows], layout.n_markers)
     out = np.zeros(len(pairs), bool)
     for k, (a, b) in enumerate(pairs):
-        if _segment_kin(layout, a, b):
+        if _segment_relation(layout, a, b):
             spreads = pair_spreads(Y, layout, a, b)
             if spreads:
                 own, exch = np.array(spreads).T
