@@ -701,7 +701,8 @@ def through_tracklets(capture, result: LabelResult, tracklet_params=None, fixes=
         lab, moves = absent_checked(positions, lab, layout, fixes)
         swaps += moves
     if layout is not None and params.empty_fill:
-        lab, fills = empty_filled(positions, lab, ids, result.scores, capture.frame_rate, layout, fixes)
+        lab, fills = empty_filled(positions, lab, ids, result.scores, capture.frame_rate, layout, fixes,
+                                  result.parts)
         swaps += fills
     if layout is not None and params.segment_check:
         lab, more = segment_checked(positions, lab, layout, fixes)
@@ -760,16 +761,25 @@ def absent_checked(positions, labels, layout, fixes=None):
     return (apply_permutation(labels, perm) if moves else labels), moves
 
 
-def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None):
+def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None, parts=None):
     """(labels, fills) after giving empty body labels the unlabelled tracklets that keep their
-    distances (tracking.empty_labels); labels the artist fixed, and samples made null, stay."""
+    distances (tracking.empty_labels); labels the artist fixed, and samples made null, stay.
+    ``parts`` the segmentation: a hand's body markers found in the hand (empty_labels._support)."""
     from ..tracking.absent_labels import ranges_for
     from ..tracking.empty_labels import find_empty_fills
     from ..tracking.tracklets import fixes_array
     locked = _locked_labels(fixes, labels, layout.n_markers)
     keep_null = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) == -1
     return find_empty_fills(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout.names,
-                            locked, keep_null)
+                            locked, keep_null, parts, wrist_hands(layout))
+
+
+def wrist_hands(layout) -> np.ndarray:
+    """int8 [M]: the hand (1 left, 2 right) whose wrist each body marker rides, else 0."""
+    from ..body.skeleton import JOINT_NAMES
+    wrist = {JOINT_NAMES.index("left_wrist"): 1, JOINT_NAMES.index("right_wrist"): 2}
+    return np.array([wrist.get(int(j), 0) if p == "body" else 0 for j, p in zip(layout.joints, layout.parts)],
+                    np.int8)
 
 
 def _confidence(scores, labels, vis, frames: int = 4096):

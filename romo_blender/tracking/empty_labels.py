@@ -37,6 +37,13 @@ IN_RANGE_SHARE = 0.8  # ... in this share of the frames
 # Chosen on validation takes (seeds 2000-2019: production, grab and 3 markers dropped; README):
 # the 4 wrong fills of the distances alone had mean probability <= 0.001, 15 of 18 right ones >= 0.12
 MIN_SUPPORT = 0.05
+# A run the segmentation put in a hand was scored by the hand network alone, whose columns are
+# the finger labels: its probability of every body label is 0 by construction. For the hand's own
+# body markers (those riding that hand's wrist) the backing is then the hand network's null: it
+# says "not a finger marker" (docs/rules/2026-12-25_empty_fill_hand_segmented.txt, fixed before
+# its confirmation; not tuned)
+HAND_SHARE = 0.5  # of the run's samples in one hand
+HAND_NULL = 0.5  # mean null probability there
 
 
 def _runs(ids: np.ndarray, open_: np.ndarray, min_len: int):
@@ -71,8 +78,20 @@ def _fit(pos, X, rows, partners, lo, hi):
     return misfit, float(inside[seen].mean()), int(keep.sum())
 
 
+def _support(scores, rows, cols, a, parts, hand_of) -> float:
+    """The networks' backing of label ``a`` for one run: its mean probability, or, where the
+    segmentation put the run in the hand whose wrist ``a`` rides (``hand_of`` [M]: 1 left, 2
+    right, 0 neither), the hand network's mean null probability (HAND_NULL's comment)."""
+    if parts is not None and hand_of is not None and hand_of[a] > 0:
+        if np.mean(parts[rows, cols] == hand_of[a]) >= HAND_SHARE:
+            null = float(np.mean(probabilities(scores, rows, cols, scores.shape[2] - 1)))
+            return MIN_SUPPORT if null >= HAND_NULL else 0.0
+    return float(np.mean(probabilities(scores, rows, cols, a)))
+
+
 def find_empty_fills(positions, labels, ids, scores, ranges, frame_rate: float, names,
-                     locked: Optional[np.ndarray] = None, keep_null: Optional[np.ndarray] = None):
+                     locked: Optional[np.ndarray] = None, keep_null: Optional[np.ndarray] = None,
+                     parts: Optional[np.ndarray] = None, hand_of: Optional[np.ndarray] = None):
     """(labels [T, P], fills): ``labels`` with unlabelled tracklets given to the body labels
     they fit while no point carries them (a copy; the input unchanged when nothing fits).
 
@@ -80,7 +99,9 @@ def find_empty_fills(positions, labels, ids, scores, ranges, frame_rate: float, 
     absent); scores [T, P, M+1] the per-frame network probabilities (an array or TopScores); ``ranges`` PairRanges;
     ``names`` the layout's marker names; ``locked`` bool [M] labels the artist fixed (never
     filled), ``keep_null`` bool [T, P] samples the artist made null (never labelled). One
-    TakeSwap (kind "filled", ``frames`` labelled) per label filled."""
+    TakeSwap (kind "filled", ``frames`` labelled) per label filled. ``parts`` [T, P] the
+    segmentation (0 body, 1 left hand, 2 right hand) and ``hand_of`` [M] the hand each label's
+    marker rides (0 none): a hand's body markers the segmentation put in the hand (_support)."""
     labels = np.asarray(labels)
     T, P = labels.shape
     M = ranges.rigid.shape[0]
@@ -106,7 +127,7 @@ def find_empty_fills(positions, labels, ids, scores, ranges, frame_rate: float, 
             fit = _fit(pos, X, rows, partners, ranges.lo[a, partners], ranges.hi[a, partners])
             if fit is None or fit[0] > MISFIT_M or fit[1] < IN_RANGE_SHARE:
                 continue
-            support = float(np.mean(probabilities(scores, rows, cols, a)))
+            support = _support(scores, rows, cols, a, parts, hand_of)
             if support >= MIN_SUPPORT:
                 candidates.append((support, r, int(a), fit[0], fit[2]))
     out = labels.copy()

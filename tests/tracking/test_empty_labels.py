@@ -105,6 +105,32 @@ def test_a_point_beside_a_wrong_partner_label_is_not_filled(take):
     assert [f.a for f in fills] == ["RIHAND"] and (out[:, -1] == j).mean() > 0.5
 
 
+def test_a_hand_marker_the_segmentation_put_in_the_hand_is_backed_by_the_hand_null(take):
+    # the hand network scored it (finger columns only): 0 for every body label, null high
+    from romo_blender.labelling.networks import wrist_hands
+    layout, capture, truth, ids = take
+    j = layout.index("RIHAND")
+    nulled = np.where(truth == j, -1, truth)
+    scores = scores_for(layout, nulled, {})  # RIHAND's points: null 0.9, RIHAND 0
+    parts = np.where(truth == j, 2, 0).astype(np.int8)
+    hands = wrist_hands(layout)
+    assert hands[j] == 2 and hands[layout.index("LOHAND")] == 1 and hands[layout.index("RFWT")] == 0
+    assert run(layout, capture, nulled, ids, scores)[1] == []  # no segmentation given: not backed
+    out, fills = run(layout, capture, nulled, ids, scores, parts=parts, hand_of=hands)
+    np.testing.assert_array_equal(out, truth)
+    assert [f.a for f in fills] == ["RIHAND"]
+    # in the other hand, or with the hand network calling it a finger marker: not backed
+    assert run(layout, capture, nulled, ids, scores, parts=np.where(parts == 2, 1, 0), hand_of=hands)[1] == []
+    fingery = scores.copy()
+    fingery[truth == j, -1] = 0.2
+    assert run(layout, capture, nulled, ids, fingery, parts=parts, hand_of=hands)[1] == []
+    # a label that does not ride the wrist gets no such backing from a hand-segmented run
+    k = layout.index("RFWT")
+    no_waist = np.where(truth == k, -1, truth)
+    waist_scores = scores_for(layout, no_waist, {})
+    assert run(layout, capture, no_waist, ids, waist_scores, parts=np.where(truth == k, 2, 0), hand_of=hands)[1] == []
+
+
 def test_many_fills_make_one_report_line():
     from romo_blender.tracking.take_check import TakeSwap, check_messages
     fills = [TakeSwap(n, "", -0.001, 1, "filled", f) for n, f in (("C7", 63), ("CLAV", 170), ("LKNE", 11))]
