@@ -90,7 +90,8 @@ class LabelJob(JobOperator):
         # a ROM labelled as a performance take: Calibrate from this take says so
         self._take["romo_rom_hint"] = rom_hint(result.placement)
         for kind, text in check_messages(result.take_swaps):
-            check = {"absent": "Absent Check", "filled": "Fill Empty Labels"}.get(kind, "Take Check")
+            check = {"absent": "Absent Check", "filled": "Fill Empty Labels", "contested": "Fill Empty Labels",
+                     "segment": "Segment Check"}.get(kind, "Take Check")
             self.report({"WARNING"}, f"{self._take.name}: {text} (Ctrl+Z undoes; "
                                      f"turn off {check} to keep the labels)")
         return message

@@ -145,6 +145,8 @@ class ROMO_PT_review(RomoPanel, bpy.types.Panel):
                     box.label(text=f"{swap['b']} -> {swap['a']}  (absent label, fit {swap['agreement']:+.2f})")
                 elif swap.get("kind") == "filled":  # unlabelled points given to a, which none carried
                     box.label(text=f"unlabelled -> {swap['a']}  ({swap.get('frames', 0)} frames filled)")
+                elif swap.get("kind") == "contested":  # a's holder off a's segment: a given to the trajectory on it
+                    box.label(text=f"unlabelled -> {swap['a']}  ({swap.get('frames', 0)} frames, holder unlabelled)")
                 else:
                     box.label(text=f"{swap['a']} <-> {swap['b']}  (agreement {swap['agreement']:+.2f})")
         take = active_take(context)

@@ -78,6 +78,9 @@ def _swap_line(s: dict) -> str:
         return f"{s['a']}: {s.get('frames', 0)} unlabelled samples given the label no point carried ({s['votes']} partners)"
     if s.get("kind") == "absent":
         return f"{s['b']}'s points given to {s['a']}, which no point carried (fit gained {s['agreement']:.2f})"
+    if s.get("kind") == "contested":
+        return (f"{s['a']}: {s.get('frames', 0)} unlabelled samples that move with its segment given the label, "
+                f"its holder there unlabelled ({100 * s['agreement']:.0f} % of the spread removed)")
     if s.get("kind") == "segment":
         return (f"{s['a']} and {s['b']} swapped: each moved with the other's segment (distances "
                 f"{100 * s['agreement']:.0f} % steadier exchanged)")

@@ -763,15 +763,22 @@ def absent_checked(positions, labels, layout, fixes=None):
 
 def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None, parts=None):
     """(labels, fills) after giving empty body labels the unlabelled tracklets that keep their
-    distances (tracking.empty_labels); labels the artist fixed, and samples made null, stay.
-    ``parts`` the segmentation: a hand's body markers found in the hand (empty_labels._support)."""
+    distances (tracking.empty_labels), then contested ones to the unlabelled tracklets that move
+    with their segment (tracking.contested_labels); labels the artist fixed, and samples made
+    null, stay. ``parts`` the segmentation: a hand's body markers found in the hand
+    (empty_labels._support)."""
     from ..tracking.absent_labels import ranges_for
+    from ..tracking.contested_labels import find_contested
     from ..tracking.empty_labels import find_empty_fills
     from ..tracking.tracklets import fixes_array
     locked = _locked_labels(fixes, labels, layout.n_markers)
     keep_null = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) == -1
-    return find_empty_fills(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout.names,
-                            locked, keep_null, parts, wrist_hands(layout))
+    hands = wrist_hands(layout)
+    labels, fills = find_empty_fills(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout.names,
+                                     locked, keep_null, parts, hands)
+    labels, moved = find_contested(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout, parts,
+                                   hands, locked, keep_null)
+    return labels, fills + moved
 
 
 def wrist_hands(layout) -> np.ndarray:

@@ -94,14 +94,18 @@ class TakeSwap:
     # agreement then the fit gained; "filled": unlabelled points given to a, which no point
     # carried while they moved (empty_labels.py), b empty, agreement minus the worst misfit (m);
     # "segment": each moves with the other's segment (segment_swaps.py), agreement the share of
-    # the spread the exchange removes
+    # the spread the exchange removes; "contested": a's holder did not move with a's segment, an
+    # unlabelled trajectory did (contested_labels.py), b empty, agreement the share of the spread removed
     kind: str = "swap"
-    frames: int = 0  # "filled": the samples labelled
+    frames: int = 0  # "filled" / "contested": the samples labelled
 
     def message(self) -> str:
         if self.kind == "filled":
             return (f"no point carried {self.a} in {self.frames} frames where an unlabelled trajectory keeps its "
                     f"distance to {self.a}'s segment partners: labelled {self.a} there")
+        if self.kind == "contested":
+            return (f"the points labelled {self.a} did not move with {self.a}'s segment in {self.frames} frames "
+                    f"where an unlabelled trajectory did: labelled {self.a} there, its holder unlabelled")
         if self.kind == "segment":
             return (f"{self.a} and {self.b} move with each other's segment for the whole take "
                     f"(their distances to it {100 * self.agreement:.0f} % steadier exchanged): swapped")

@@ -95,7 +95,9 @@ class TrackletParams:
         (``absent_labels``; a reduced set's knee marker labelled as its absent shank marker).
     empty_fill: then an unlabelled tracklet that keeps an empty body label's distances to
         its segment partners takes that label where no point carries it (``empty_labels``;
-        another lab's hand marker left null among the finger markers).
+        another lab's hand marker left null among the finger markers); and a label held by
+        points that do not move with its segment goes to the unlabelled tracklet that does
+        (``contested_labels``; a neighbour's marker or a ghost holding it).
     segment_check: then two neighbours on adjacent segments (the elbow's upper-arm and
         forearm markers) whose labels each move with the other's segment over the whole take
         are exchanged (``segment_swaps``).

@@ -2,6 +2,8 @@
 segment partners, and that the networks back, takes the label; without that backing, where the
 label is carried, fixed by the artist, or the samples were made null, nothing changes."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -129,6 +131,47 @@ def test_a_hand_marker_the_segmentation_put_in_the_hand_is_backed_by_the_hand_nu
     no_waist = np.where(truth == k, -1, truth)
     waist_scores = scores_for(layout, no_waist, {})
     assert run(layout, capture, no_waist, ids, waist_scores, parts=np.where(truth == k, 2, 0), hand_of=hands)[1] == []
+
+
+def contest(layout, capture, labels, ids, scores, **kw):
+    from romo_blender.tracking.contested_labels import find_contested
+    return find_contested(capture.positions, labels, ids, scores, ranges_for(layout), capture.frame_rate, layout, **kw)
+
+
+def test_a_label_held_off_its_segment_goes_to_the_trajectory_on_it(take):
+    # the hand's RIHAND point holds RIWR (a forearm marker) while RIWR's own point is unlabelled:
+    # as the wrist bends the holder's distances to the forearm's markers change, the run's do not
+    layout, capture, truth, ids = take
+    w, h = layout.index("RIWR"), layout.index("RIHAND")
+    wrong = np.where(truth == w, -1, np.where(truth == h, w, truth))
+    scores = scores_for(layout, wrong, {-1: (w, 0.3)})  # the networks back RIWR for the unlabelled points
+    out, moved = contest(layout, capture, wrong, ids, scores)
+    assert [(m.a, m.kind) for m in moved] == [("RIWR", "contested")]
+    assert np.array_equal(out == w, truth == w)  # every RIWR sample back on its own point
+    assert not (out[truth == h] >= 0).any()  # the holder unlabelled there (the fill's to judge)
+    assert "RIWR" in moved[0].message() and f"{moved[0].frames} frames" in moved[0].message()
+    # the artist's label stays, and so do samples the artist made null
+    locked = np.zeros(layout.n_markers, bool)
+    locked[w] = True
+    assert contest(layout, capture, wrong, ids, scores, locked=locked)[1] == []
+    assert contest(layout, capture, wrong, ids, scores, keep_null=truth == w)[1] == []
+    # without the networks' backing nothing moves
+    assert contest(layout, capture, wrong, ids, scores_for(layout, wrong, {}))[1] == []
+
+
+def test_true_labels_and_a_frozen_take_are_left_alone(take):
+    layout, capture, truth, ids = take
+    scores = scores_for(layout, truth, {-1: (layout.index("RIWR"), 0.3)})
+    out, moved = contest(layout, capture, truth, ids, scores)  # ghosts unlabelled, every holder true
+    assert moved == [] and out is truth
+    # the same swap in a take where nothing moves: the two are alike, the labels stay
+    w, h = layout.index("RIWR"), layout.index("RIHAND")
+    frozen = copy.copy(capture)
+    frozen.positions = np.repeat(np.asarray(capture.positions)[:1], len(capture.positions), axis=0)
+    keep = np.repeat(truth[:1], len(truth), axis=0)
+    wrong = np.where(keep == w, -1, np.where(keep == h, w, keep))
+    ids0 = np.repeat(ids[:1], len(ids), axis=0)
+    assert contest(layout, frozen, wrong, ids0, scores_for(layout, wrong, {-1: (w, 0.3)}))[1] == []
 
 
 def test_many_fills_make_one_report_line():

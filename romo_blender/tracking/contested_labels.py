@@ -1,0 +1,117 @@
+"""A label held by points that do not move with its segment, given to the unlabelled
+trajectory that does.
+
+The empty-label fill (empty_labels.py) gives a label to an unlabelled trajectory only where
+no point carries it. Often one does, wrongly: a neighbour's marker or a ghost holds the
+label for a stretch of the take while the true marker's trajectory stays unlabelled beside
+it (validation 7311: the mid-waist marker held LUPA for the whole take while the upper arm's
+own point stayed null; 7336: the forearm marker held RIWR). A marker keeps its distance to
+the other markers of its segment in every pose; a point on another segment does not as the
+joint between them moves. So where, over an unlabelled run's frames, the label's holder's
+distances to the label's segment markers (body or hand ones: a hand's body markers share
+their segment with a finger marker on the back of the hand) spread (quartile range) more
+than twice the run's, for every such partner and by GAIN_M together, and the run also fits
+the generated ranges of the label's body partners and is backed by the networks (the fill's
+tests), the run takes the label in its frames and the holder's samples there become
+unlabelled. A joint that barely moves in the run leaves both alike, and nothing changes.
+Rounds repeat (MAX_ROUNDS): a label freed so may be contested in turn.
+"""
+
+from typing import List, Optional
+
+import numpy as np
+
+from . import empty_labels as fill
+from .rigid_check import label_positions, taken_labels
+from .segment_swaps import HIGH, LOW, MIN_FRAMES, MIN_PARTNERS, RATIO
+from .take_check import TakeSwap
+
+# Fixed before the confirmation (docs/rules/2026-12-25_contested_labels.txt); not tuned.
+HELD_SHARE = 0.9  # the label is held by some point in this share of the run's frames
+PRESENT_SHARE = 0.5  # a partner present in fewer of the run's frames does not testify
+GAIN_M = 0.01  # the holder's spreads exceed the run's by this much in sum (metres)
+MAX_ROUNDS = 3
+
+
+def _spread(d: np.ndarray) -> float:
+    return float(np.subtract(*np.percentile(d, [HIGH, LOW])))
+
+
+def _steadier(pos, X, rows, a, partners):
+    """(holder's summed spread, run's) over the partners that testify (>= MIN_FRAMES frames
+    with both), or None where the run is not steadier for every one of at least MIN_PARTNERS."""
+    pairs = []
+    for x in partners:
+        d_run = np.linalg.norm(pos - X[rows, x], axis=1)
+        d_hold = np.linalg.norm(X[rows, a] - X[rows, x], axis=1)
+        ok = np.isfinite(d_run) & np.isfinite(d_hold)
+        if ok.sum() >= MIN_FRAMES:
+            pairs.append((_spread(d_hold[ok]), _spread(d_run[ok])))
+    if len(pairs) < MIN_PARTNERS:
+        return None
+    hold, run = np.array(pairs).T
+    if (run < hold).all() and run.sum() < RATIO * hold.sum() and hold.sum() - run.sum() > GAIN_M:
+        return float(hold.sum()), float(run.sum())
+    return None
+
+
+def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, layout,
+                   parts: Optional[np.ndarray] = None, hand_of: Optional[np.ndarray] = None,
+                   locked: Optional[np.ndarray] = None, keep_null: Optional[np.ndarray] = None):
+    """(labels [T, P], changes): ``labels`` with contested body labels given to the unlabelled
+    runs that move with their segment (a copy; the input itself where nothing changes).
+    Arguments as empty_labels.find_empty_fills (``layout`` for the markers' segments and parts);
+    ``locked`` labels (the artist's) are never contested, ``keep_null`` samples never labelled.
+    One TakeSwap (kind "contested", ``frames`` relabelled, agreement the share of the spread
+    removed) per label and run."""
+    labels = np.asarray(labels)
+    T, P = labels.shape
+    M = layout.n_markers
+    joints = np.asarray(layout.joints)
+    body = np.array([p == "body" for p in layout.parts])
+    open_ok = np.isfinite(positions).all(2)
+    if keep_null is not None:
+        open_ok &= ~keep_null
+    contestable = body & (ranges.rigid | (joints[:, None] == joints[None])).any(1)
+    if locked is not None:
+        contestable &= ~locked
+    min_len = max(2, int(round(fill.MIN_SECONDS * frame_rate)))
+    out, changes = labels, []
+    for _ in range(MAX_ROUNDS if T else 0):
+        runs = fill._runs(np.asarray(ids), (out < 0) & open_ok, min_len)
+        if not runs:
+            break
+        X = label_positions(positions, out, M)
+        taken = taken_labels(out, T, M)[:, :M]
+        found = []  # (gain, run index, label, share of the spread removed)
+        for r, (rows, cols) in enumerate(runs):
+            pos = positions[rows, cols]
+            for a in np.flatnonzero(contestable & (taken[rows].mean(0) >= HELD_SHARE)):
+                partners = [x for x in np.flatnonzero(joints == joints[a])
+                            if x != a and np.isfinite(X[rows, x]).all(1).mean() >= PRESENT_SHARE]
+                got = _steadier(pos, X, rows, a, partners)
+                if got is None:
+                    continue
+                bp = np.array([x for x in partners if body[x]], int)
+                fit = fill._fit(pos, X, rows, bp, ranges.lo[a, bp], ranges.hi[a, bp]) if len(bp) else None
+                if fit is not None and (fit[0] > fill.MISFIT_M or fit[1] < fill.IN_RANGE_SHARE):
+                    continue
+                if fill._support(scores, rows, cols, a, parts, hand_of) < fill.MIN_SUPPORT:
+                    continue
+                found.append((got[0] - got[1], r, int(a), 1.0 - got[1] / got[0]))
+        if not found:
+            break
+        out = out.copy()
+        runs_used, labels_used = set(), set()
+        for gain, r, a, share in sorted(found, reverse=True):
+            if r in runs_used or a in labels_used:
+                continue
+            runs_used.add(r)
+            labels_used.add(a)
+            rows, cols = runs[r]
+            frame = np.zeros(T, bool)
+            frame[rows] = True
+            out[frame[:, None] & (out == a)] = -1  # the holder's samples in the run's frames
+            out[rows, cols] = a
+            changes.append(TakeSwap(layout.names[a], "", round(share, 3), 0, "contested", int(len(rows))))
+    return out, changes
