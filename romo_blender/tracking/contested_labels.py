@@ -17,7 +17,8 @@ unlabelled. A joint that barely moves in the run leaves both alike, and nothing 
 Rounds repeat (MAX_ROUNDS): a label freed so may be contested in turn.
 """
 
-from typing import List, Optional
+import warnings
+from typing import Optional
 
 import numpy as np
 
@@ -86,13 +87,28 @@ def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, la
         found = []  # (gain, run index, label, share of the spread removed)
         for r, (rows, cols) in enumerate(runs):
             pos = positions[rows, cols]
-            for a in np.flatnonzero(contestable & (taken[rows].mean(0) >= HELD_SHARE)):
-                partners = [x for x in np.flatnonzero(joints == joints[a])
-                            if x != a and np.isfinite(X[rows, x]).all(1).mean() >= PRESENT_SHARE]
+            asked = np.flatnonzero(contestable & (taken[rows].mean(0) >= HELD_SHARE))
+            if not len(asked):
+                continue
+            # the fill's range test first, for every label at once (most are far from the run):
+            # the run's median distance to each label and which labels are there to testify
+            d = np.linalg.norm(pos[:, None] - X[rows], axis=-1)  # [n, M], NaN where the label is absent
+            present = np.isfinite(d).mean(0) >= PRESENT_SHARE
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a label never present: NaN
+                med = np.nanmedian(d, axis=0)
+            testify = (joints[asked][:, None] == joints[None]) & present[None] & (np.arange(M)[None] != asked[:, None])
+            on_body = testify & body[None]
+            with np.errstate(invalid="ignore"):
+                off = np.maximum(ranges.lo[asked] - med[None], 0) + np.maximum(med[None] - ranges.hi[asked], 0)
+            misfit = np.where(on_body, off, 0.0).sum(1) / np.maximum(on_body.sum(1), 1)
+            # as fill._fit's misfit test below (exactly), and enough partners to testify
+            near = (testify.sum(1) >= MIN_PARTNERS) & ((on_body.sum(1) == 0) | (misfit <= fill.MISFIT_M))
+            for a, partners in ((int(asked[k]), np.flatnonzero(testify[k])) for k in np.flatnonzero(near)):
+                bp = partners[body[partners]]
                 got = _steadier(pos, X, rows, a, partners)
                 if got is None:
                     continue
-                bp = np.array([x for x in partners if body[x]], int)
                 fit = fill._fit(pos, X, rows, bp, ranges.lo[a, bp], ranges.hi[a, bp]) if len(bp) else None
                 if fit is not None and (fit[0] > fill.MISFIT_M or fit[1] < fill.IN_RANGE_SHARE):
                     continue
