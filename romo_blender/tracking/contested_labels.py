@@ -73,7 +73,7 @@ def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, la
     open_ok = np.isfinite(positions).all(2)
     if keep_null is not None:
         open_ok &= ~keep_null
-    contestable = body & (ranges.rigid | (joints[:, None] == joints[None])).any(1)
+    contestable = body.copy()  # partners are asked per run (two at least on the label's segment)
     if locked is not None:
         contestable &= ~locked
     min_len = max(2, int(round(fill.MIN_SECONDS * frame_rate)))
