@@ -136,7 +136,9 @@ def test_next_problem_shows_the_take_checks_swaps_first(labelled_take):
                                           {"a": "RKNE", "b": "RTHI", "agreement": 0.08, "votes": 1,
                                            "kind": "absent"},  # the absent-label check's move
                                           {"a": "RIHAND", "b": "", "agreement": -0.004, "votes": 1,
-                                           "kind": "filled", "frames": 240}])  # an empty label filled
+                                           "kind": "filled", "frames": 240},  # an empty label filled
+                                          {"a": "RIWR", "b": "", "agreement": 0.8, "votes": 0,
+                                           "kind": "contested", "frames": 120}])  # a holder off its segment
     coll["romo_take_swaps_shown"] = 0
     settings = bpy.context.scene.romo
     settings.label_index = 0
@@ -149,6 +151,9 @@ def test_next_problem_shows_the_take_checks_swaps_first(labelled_take):
     assert bpy.ops.romo.next_problem() == {"FINISHED"}
     assert settings.label_items[settings.label_index].name == "RIHAND"
     assert coll["romo_take_swaps_shown"] == 3
+    assert bpy.ops.romo.next_problem() == {"FINISHED"}
+    assert settings.label_items[settings.label_index].name == "RIWR"
+    assert coll["romo_take_swaps_shown"] == 4
     # shown once: the next press is the chosen label's own next problem, as before
     assert bpy.ops.romo.next_problem() in ({"FINISHED"}, {"CANCELLED"})
-    assert coll["romo_take_swaps_shown"] == 3
+    assert coll["romo_take_swaps_shown"] == 4

@@ -110,3 +110,16 @@ def test_self_contained_and_escaped(tmp_path):
     assert len(p.find("script")) == 1 and len(p.find("style")) >= 1
     assert "<b>take</b>" not in text and "&lt;b&gt;take&lt;/b&gt; &amp; &quot;co&quot;" in text
     assert "<script>alert(1)" not in text
+
+
+def test_each_take_check_kind_is_told_in_its_own_words():
+    from romo_blender.io.report_html import _swap_line
+    rows = {"swap": {"a": "LTHI", "b": "LKNE", "agreement": -0.8, "votes": 25},
+            "filled": {"a": "RIHAND", "b": "", "agreement": -0.004, "votes": 1, "kind": "filled", "frames": 240},
+            "absent": {"a": "RTIB", "b": "RKNE", "agreement": 0.08, "votes": 1, "kind": "absent"},
+            "segment": {"a": "LELB", "b": "LBEL", "agreement": 0.6, "votes": 0, "kind": "segment"},
+            "contested": {"a": "RIWR", "b": "", "agreement": 0.8, "votes": 0, "kind": "contested", "frames": 120}}
+    lines = {k: _swap_line(v) for k, v in rows.items()}
+    assert len(set(lines.values())) == len(lines)  # none falls back to another kind's sentence
+    assert "120 unlabelled samples" in lines["contested"] and "holder there unlabelled" in lines["contested"]
+    assert "80 % of the spread" in lines["contested"]
