@@ -5,9 +5,9 @@ The empty-label fill (empty_labels.py) gives a label to an unlabelled trajectory
 no point carries it. Often one does, wrongly: a neighbour's marker or a ghost holds the
 label for a stretch of the take while the true marker's trajectory stays unlabelled beside
 it (validation 7311: the mid-waist marker held LUPA for the whole take while the upper arm's
-own point stayed null; 7336: the forearm marker held RIWR). A marker keeps its distance to
-the other markers of its segment in every pose; a point on another segment does not as the
-joint between them moves. So where, over an unlabelled run's frames, the label's holder's
+own point stayed null; 7336: a ghost held RIWR in 271 of 300 frames). A marker keeps its
+distance to the other markers of its segment in every pose; a point on another segment does
+not as the joint between them moves (nor does a ghost). So where, over an unlabelled run's frames, the label's holder's
 distances to the label's segment markers (body or hand ones: a hand's body markers share
 their segment with a finger marker on the back of the hand) spread (quartile range) more
 than twice the run's, for every such partner and by GAIN_M together, and the run also fits
