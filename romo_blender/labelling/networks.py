@@ -773,10 +773,10 @@ def empty_filled(positions, labels, ids, scores, frame_rate, layout, fixes=None,
     from ..tracking.tracklets import fixes_array
     locked = _locked_labels(fixes, labels, layout.n_markers)
     keep_null = None if fixes is None else fixes_array(fixes, labels.shape, layout.n_markers) == -1
-    hands = wrist_hands(layout)
-    labels, fills = find_empty_fills(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout.names,
+    hands, ranges = wrist_hands(layout), ranges_for(layout)
+    labels, fills = find_empty_fills(positions, labels, ids, scores, ranges, frame_rate, layout.names,
                                      locked, keep_null, parts, hands)
-    labels, moved = find_contested(positions, labels, ids, scores, ranges_for(layout), frame_rate, layout, parts,
+    labels, moved = find_contested(positions, labels, ids, scores, ranges, frame_rate, layout, parts,
                                    hands, locked, keep_null)
     return labels, fills + moved
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from . import empty_labels as fill
 from .rigid_check import label_positions, taken_labels
-from .segment_swaps import HIGH, LOW, MIN_FRAMES, MIN_PARTNERS, RATIO
+from .segment_swaps import MIN_PARTNERS, _spreads, exchanged_is_steadier
 from .take_check import TakeSwap
 
 # Fixed before the confirmation (docs/rules/2026-12-25_contested_labels.txt); not tuned.
@@ -34,26 +34,17 @@ GAIN_M = 0.01  # the holder's spreads exceed the run's by this much in sum (metr
 MAX_ROUNDS = 3
 
 
-def _spread(d: np.ndarray) -> float:
-    return float(np.subtract(*np.percentile(d, [HIGH, LOW])))
-
-
 def _steadier(pos, X, rows, a, partners):
-    """(holder's summed spread, run's) over the partners that testify (>= MIN_FRAMES frames
-    with both), or None where the run is not steadier for every one of at least MIN_PARTNERS."""
-    pairs = []
-    for x in partners:
-        d_run = np.linalg.norm(pos - X[rows, x], axis=1)
-        d_hold = np.linalg.norm(X[rows, a] - X[rows, x], axis=1)
-        ok = np.isfinite(d_run) & np.isfinite(d_hold)
-        if ok.sum() >= MIN_FRAMES:
-            pairs.append((_spread(d_hold[ok]), _spread(d_run[ok])))
-    if len(pairs) < MIN_PARTNERS:
+    """(holder's summed spread, run's) over the partners that testify, or None where the run is
+    not steadier as the segment check asks of an exchange (segment_swaps: quartile spreads over
+    the frames with both, every partner, RATIO), by GAIN_M here."""
+    Y = np.concatenate([X[rows], pos[:, None]], axis=1)  # the run as one more label, last
+    run = Y.shape[1] - 1
+    spreads = [s for s in (_spreads(Y, a, run, x) for x in partners) if s is not None]
+    if not exchanged_is_steadier(spreads, GAIN_M):
         return None
-    hold, run = np.array(pairs).T
-    if (run < hold).all() and run.sum() < RATIO * hold.sum() and hold.sum() - run.sum() > GAIN_M:
-        return float(hold.sum()), float(run.sum())
-    return None
+    hold, moved = np.array(spreads).sum(0)
+    return float(hold), float(moved)
 
 
 def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, layout,

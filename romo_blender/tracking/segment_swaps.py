@@ -100,13 +100,13 @@ def pair_spreads(Y, layout, a: int, b: int):
     return out
 
 
-def exchanged_is_steadier(spreads) -> bool:
-    """Every partner sees the exchanged labels steadier, and all together by RATIO and GAIN_M
-    (one partner that is itself mislabelled in part of the take then stops the swap)."""
+def exchanged_is_steadier(spreads, gain: float = GAIN_M) -> bool:
+    """Every partner sees the exchanged labels steadier, and all together by RATIO and ``gain``
+    metres (one partner that is itself mislabelled in part of the take then stops the swap)."""
     if len(spreads) < MIN_PARTNERS:
         return False
     own, exch = np.array(spreads).T
-    return bool((exch < own).all() and exch.sum() < RATIO * own.sum() and own.sum() - exch.sum() > GAIN_M)
+    return bool((exch < own).all() and exch.sum() < RATIO * own.sum() and own.sum() - exch.sum() > gain)
 
 
 def contradicted_swaps(positions, labels, layout, pairs) -> np.ndarray:

@@ -511,8 +511,8 @@ def run(args) -> dict:
         labels = [r.labels for r in relabels]
         common["label_fps"] = round(frames / max(label_s + time.time() - t, 1e-9), 1)
         out = {**score(cases, labels, layout), "per_frame": False, "tracklets": vars(params),
-               "take_swaps": [f"{_name(c, i)}: " + (f"{s.kind} {s.a} ({s.frames})" if s.kind in ("filled", "contested")
-                                                    else f"{s.a},{s.b}")
+               "take_swaps": [f"{_name(c, i)}: " + (f"{s.kind} {s.a} ({s.frames})"
+                                                    if s.kind in ("filled", "contested") else f"{s.a},{s.b}")
                               for i, (c, r) in enumerate(zip(cases, relabels)) for s in r.take_swaps]}
     # the takes labelled without the hand networks (no finger markers found)
     out["fingerless_takes"] = [_name(c, i) for i, (c, r) in enumerate(zip(cases, results)) if not r.hands]
