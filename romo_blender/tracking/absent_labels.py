@@ -31,7 +31,8 @@ from typing import List, Optional
 import numpy as np
 
 from .rigid_check import held_share
-from .take_check import TakeSwap, TakeTemplate, _median_distances, sample_rows, subject_distances, template_fit
+from . import pair_range_table
+from .take_check import TakeSwap, TakeTemplate, _median_distances, sample_rows, template_fit
 
 # Chosen on validation takes (synthetic seeds 2000-2019 with whole-take reduced sets, the
 # clean ones unchanged): see the README's take-level checks paragraph.
@@ -41,7 +42,6 @@ FAR_M = 0.3  # points this far outside are a ghost under a label, not a neighbou
 EMPTY_SHARE = 0.01  # a label carried in fewer sampled frames than this is empty
 STEADY_SHARE = 0.5  # labels carried in at least this share of the frames move and witness
 MAX_MOVES = 8
-RANGE_PCT = (0.5, 99.5)
 
 
 class PairRanges:
@@ -56,10 +56,9 @@ class PairRanges:
         self._range = None
 
     def _ranges(self):
-        # the generated subjects (0.3-0.5 s) only for a take that asks: most never do
+        # read (or, for a layout without a stored table, drawn) only when a take asks
         if self._range is None:
-            D = subject_distances(self._layout).astype(np.float64)
-            self._range = np.percentile(D, RANGE_PCT, axis=0)
+            self._range = pair_range_table.ranges(self._layout)
         return self._range
 
     @property
@@ -82,11 +81,11 @@ class PairRanges:
         return float(np.mean(np.maximum(lo - x, 0.0) + np.maximum(x - hi, 0.0))), int(ok.sum())
 
 
-_RANGES = {}  # (layout name, marker names) -> PairRanges
+_RANGES = {}  # layout.digest() -> PairRanges
 
 
 def ranges_for(layout) -> PairRanges:
-    key = (layout.name, tuple(layout.names))
+    key = layout.digest()
     if key not in _RANGES:
         _RANGES[key] = PairRanges(layout)
     return _RANGES[key]

@@ -148,13 +148,13 @@ class TakeTemplate:
     swap_needs: Optional[np.ndarray] = None
 
 
-_SUBJECT_DISTANCES = {}  # (layout name, marker names) -> [S, M, M]
+_SUBJECT_DISTANCES = {}  # layout.digest() -> [S, M, M]
 
 
 def subject_distances(layout) -> np.ndarray:
     """[SUBJECTS, M, M] marker distances of generated subjects standing in the rest pose,
     drawn once per layout from SUBJECT_SEED (sticks off: a stick is one take's accident)."""
-    key = (layout.name, tuple(layout.names))
+    key = layout.digest()
     if key not in _SUBJECT_DISTANCES:
         rng = np.random.default_rng(SUBJECT_SEED)
         joints = np.asarray(layout.joints)
@@ -282,12 +282,12 @@ def _pair_needs(template: TakeTemplate, medians: list) -> np.ndarray:
     return np.where(worst > 0, worst + PAIR_MARGIN, 0.0)
 
 
-_TEMPLATES = {}  # (layout name, marker names, generated) -> TakeTemplate, built once
+_TEMPLATES = {}  # (layout.digest(), generated) -> TakeTemplate, built once
 
 
 def template_for(layout, generated: bool = True) -> TakeTemplate:
     """``take_template(layout, generated)``, built once per layout."""
-    key = (layout.name, tuple(layout.names), generated)
+    key = (layout.digest(), generated)
     if key not in _TEMPLATES:
         _TEMPLATES[key] = take_template(layout, generated)
     return _TEMPLATES[key]

@@ -5,6 +5,8 @@ a bundled name (``production``, ``cmu41``) or a path to a user's own ``.toml`` a
 a validated :class:`Layout`; every problem is a RomoError naming the file and the marker.
 """
 
+import hashlib
+import json
 import os
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -67,6 +69,16 @@ class Layout:
             return self.names.index(name)
         except ValueError:
             raise RomoError(f"layout {self.name!r} has no marker {name!r}") from None
+
+    def digest(self) -> str:
+        """sha256 of what generated subjects are drawn from (markers, placement table): the key
+        of anything derived from them, so an edited layout of the same name derives its own."""
+        h = hashlib.sha256()
+        for a in (self.joints, self.offsets, self.sticks, self.radii):
+            h.update(np.ascontiguousarray(a, np.float64).tobytes())
+        h.update(json.dumps([self.name, self.names, self.parts, float(self.reference_height), self.placement],
+                            sort_keys=True, default=str).encode())
+        return h.hexdigest()
 
 
 def available_layouts() -> List[str]:
