@@ -32,16 +32,27 @@ HELD_SHARE = 0.9  # the label is held by some point in this share of the run's f
 PRESENT_SHARE = 0.5  # a partner present in fewer of the run's frames does not testify
 GAIN_M = 0.01  # the holder's spreads exceed the run's by this much in sum (metres)
 MAX_ROUNDS = 3
+# docs/rules/2026-12-26_contested_one_partner.txt: a label with one partner on its segment (a
+# thigh's LTHI beside LKNE) is contested only where the run's spread is below ONE_RATIO of the
+# holder's, and never a label riding a wrist: a prop's reflection rides the hand rigidly and
+# one partner cannot tell it from the marker (validation 7313: a ghost took ROHAND so)
+ONE_RATIO = 0.25
 
 
-def _steadier(pos, X, rows, a, partners):
+def _steadier(pos, X, rows, a, partners, alone: bool = False):
     """(holder's summed spread, run's) over the partners that testify, or None where the run is
     not steadier as the segment check asks of an exchange (segment_swaps: quartile spreads over
-    the frames with both, every partner, RATIO), by GAIN_M here."""
+    the frames with both, every partner, RATIO), by GAIN_M here; ``alone``: one partner may
+    testify, the run's spread then below ONE_RATIO of the holder's."""
     Y = np.concatenate([X[rows], pos[:, None]], axis=1)  # the run as one more label, last
     run = Y.shape[1] - 1
     spreads = [s for s in (_spreads(Y, a, run, x) for x in partners) if s is not None]
-    if not exchanged_is_steadier(spreads, GAIN_M):
+    if alone and len(spreads) == 1:
+        own, moved = spreads[0]
+        steadier = moved < ONE_RATIO * own and own - moved > GAIN_M
+    else:
+        steadier = exchanged_is_steadier(spreads, GAIN_M)
+    if not steadier:
         return None
     hold, moved = np.array(spreads).sum(0)
     return float(hold), float(moved)
@@ -67,6 +78,9 @@ def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, la
     contestable = body.copy()  # partners are asked per run (two at least on the label's segment)
     if locked is not None:
         contestable &= ~locked
+    # one partner is enough away from the wrists (known only where hand_of is given)
+    alone = np.zeros(M, bool) if hand_of is None else np.asarray(hand_of) == 0
+    need = np.where(alone, 1, MIN_PARTNERS)
     min_len = max(2, int(round(fill.MIN_SECONDS * frame_rate)))
     out, changes = labels, []
     for _ in range(MAX_ROUNDS if T else 0):
@@ -94,10 +108,10 @@ def find_contested(positions, labels, ids, scores, ranges, frame_rate: float, la
                 off = np.maximum(ranges.lo[asked] - med[None], 0) + np.maximum(med[None] - ranges.hi[asked], 0)
             misfit = np.where(on_body, off, 0.0).sum(1) / np.maximum(on_body.sum(1), 1)
             # as fill._fit's misfit test below (exactly), and enough partners to testify
-            near = (testify.sum(1) >= MIN_PARTNERS) & ((on_body.sum(1) == 0) | (misfit <= fill.MISFIT_M))
+            near = (testify.sum(1) >= need[asked]) & ((on_body.sum(1) == 0) | (misfit <= fill.MISFIT_M))
             for a, partners in ((int(asked[k]), np.flatnonzero(testify[k])) for k in np.flatnonzero(near)):
                 bp = partners[body[partners]]
-                got = _steadier(pos, X, rows, a, partners)
+                got = _steadier(pos, X, rows, a, partners, bool(alone[a]))
                 if got is None:
                     continue
                 fit = fill._fit(pos, X, rows, bp, ranges.lo[a, bp], ranges.hi[a, bp]) if len(bp) else None

@@ -159,6 +159,30 @@ def test_a_label_held_off_its_segment_goes_to_the_trajectory_on_it(take):
     assert contest(layout, capture, wrong, ids, scores_for(layout, wrong, {}))[1] == []
 
 
+def test_a_label_with_one_partner_is_contested_only_away_from_the_wrists(take):
+    # LTHI has one partner on the thigh (LKNE): the ankle marker's point holds LTHI while LTHI's own
+    # point is unlabelled; as the knee bends the holder's distance to LKNE changes, the run's does not
+    from romo_blender.labelling.networks import wrist_hands
+    layout, capture, truth, ids = take
+    hands = wrist_hands(layout)
+    t, k = layout.index("LTHI"), layout.index("LANK")
+    wrong = np.where(truth == t, -1, np.where(truth == k, t, truth))
+    scores = scores_for(layout, wrong, {-1: (t, 0.3)})
+    out, moved = contest(layout, capture, wrong, ids, scores, hand_of=hands)
+    assert [(m.a, m.kind) for m in moved] == [("LTHI", "contested")]
+    assert np.array_equal(out == t, truth == t)
+    # without knowing the wrists, two partners are asked of every label, as before
+    assert contest(layout, capture, wrong, ids, scores)[1] == []
+    # a wrist's label with one partner left (RMID0 hidden) is not contested: a prop's reflection
+    # rides the hand as rigidly as its marker
+    o, f = layout.index("ROHAND"), layout.index("RIWR")
+    hidden = copy.copy(capture)
+    hidden.positions = np.where((truth == layout.index("RMID0"))[..., None], np.nan, capture.positions)
+    wrong = np.where(truth == o, -1, np.where(truth == f, o, truth))
+    wrong = np.where(truth == layout.index("RMID0"), -1, wrong)
+    assert contest(layout, hidden, wrong, ids, scores_for(layout, wrong, {-1: (o, 0.3)}), hand_of=hands)[1] == []
+
+
 def test_true_labels_and_a_frozen_take_are_left_alone(take):
     layout, capture, truth, ids = take
     scores = scores_for(layout, truth, {-1: (layout.index("RIWR"), 0.3)})
