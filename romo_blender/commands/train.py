@@ -58,6 +58,9 @@ def add_arguments(p):
     t.add_argument("--hand-context", type=float, default=None, metavar="M",
                    help="hand stage: body points within M metres of a hand join its cloud as context "
                         "(default 0.15; 0 = the hand points alone)")
+    t.add_argument("--hand-wrist-labels", action="store_true",
+                   help="hand stage: also label the hand's own body markers (those riding its wrist, IHAND / "
+                        "OHAND), which the segmentation puts in the hand's cloud as often as in the body's")
     t.add_argument("--body-context", default="0.08,0.3", metavar="M,SHARE",
                    help="body stage: hand points within M metres of a body point join its cloud as points to leave "
                         "unlabelled, each with probability SHARE (default 0.08,0.3; 0,0 = off)")
@@ -233,5 +236,6 @@ def run_label(args) -> int:
                     local=not args.no_local, yaw_noise=yaw, body_context=body_ctx, acro=args.acro, hard=args.hard_poses,
                     init_from=args.init_from, absent=absent, real_takes=real, real_share=args.real_share if real else 0.0,
                     real_naming=naming, size=size, rom=args.rom_share, val_rom=args.val_rom_share,
+                    wrist=args.hand_wrist_labels,
                     **({} if args.hand_context is None else {"hand_context": args.hand_context}))
     return 0

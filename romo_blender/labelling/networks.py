@@ -24,7 +24,7 @@ Models live in ``models/`` as ``<layout>_<stage>.onnx`` with a card
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 
@@ -159,15 +159,32 @@ def stages(layout: Layout):
     return ["align", "seg", "body", "hand"] if has_hands else ["align", "body"]
 
 
-def stage_labels(layout: Layout, stage: str):
-    """Label order a stage's model outputs (marker names), or None for align/seg."""
+def stage_labels(layout: Layout, stage: str, wrist: bool = False):
+    """Label order a stage's model outputs (marker names), or None for align/seg. ``wrist``: a
+    hand network that also labels the hand's own body markers (those riding its wrist: IHAND,
+    OHAND), which the segmentation puts in the hand's cloud as often as in the body's."""
     if stage == "body":
         return [layout.names[i] for i in layout.part_markers("body")]
     if stage == "hand":
-        return [layout.names[i] for i in layout.part_markers("right_hand")]
+        fingers = [layout.names[i] for i in layout.part_markers("right_hand")]
+        return fingers + (hand_wrist_labels(layout) if wrist else [])
     if stage == SINGLE:
         return list(layout.names)
     return None
+
+
+def hand_wrist_labels(layout: Layout) -> List[str]:
+    """The right hand's own body markers (riding its wrist), in layout order."""
+    return [n for n, h in zip(layout.names, wrist_hands(layout)) if h == 2]
+
+
+def hand_columns(layout: Layout, label_order) -> tuple:
+    """(right, left) layout indices of a hand network's outputs (its card's label order, the right
+    hand's names; the mirrored left hand's are their L/R twins)."""
+    twin = {"R": "L", "L": "R"}
+    right = np.array([layout.index(n) for n in label_order], np.int64)
+    left = np.array([layout.index(twin.get(n[:1], n[:1]) + n[1:]) for n in label_order], np.int64)
+    return right, left
 
 
 # ---------------------------------------------------------------- models
@@ -198,8 +215,8 @@ def load_model(layout: Layout, stage: str, model_dir: Optional[str] = None):
     if card.get("layout") != layout.name or card.get("markers") != list(layout.names):
         raise RomoError(f"model was trained for layout {card.get('layout')!r} with a different "
                         f"marker list; this capture uses {layout.name!r}", card_path)
-    want = stage_labels(layout, stage)
-    if want is not None and card.get("label_order") != want:
+    want = [stage_labels(layout, stage), stage_labels(layout, stage, wrist=True)]
+    if want[0] is not None and card.get("label_order") not in want:
         raise RomoError("model label order differs from the layout's", card_path)
     open_session(onnx_path)  # opened (and checked) now, not at the first frame
     return onnx_path, card
@@ -452,9 +469,9 @@ def label_frames(points: np.ndarray, mask: np.ndarray, layout, model_dir: Option
     if "hand" in st and hands:
         net, hcard = load_model(layout, "hand", model_dir)
         radius = hcard.get("hand_context_m")  # models trained with wrist context say so
-        left = layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))]
+        right, left = hand_columns(layout, hcard["label_order"])
         seg_p = out["seg_p"]
-        for p, mirror, cols in ((1, True, left), (2, False, layout.part_markers("right_hand"))):
+        for p, mirror, cols in ((1, True, left), (2, False, right)):
             if not radius:
                 label_part(net, pk, mask, parts == p, mirror, cols, N, scores, feats)
                 continue

@@ -42,8 +42,9 @@ HAND_CONTEXT_M = 0.15  # body points this close to a hand's median join its clou
 BODY_CONTEXT = (0.08, 0.3)
 
 
-def build(stage, layout, local=True, size=None):
-    """(network, its config) of a stage; ``size`` (width, layers) replaces the stage's own."""
+def build(stage, layout, local=True, size=None, wrist=False):
+    """(network, its config) of a stage; ``size`` (width, layers) replaces the stage's own;
+    ``wrist``: a hand network that also labels the hand's own body markers (stage_labels)."""
     cfg = dict(CONFIGS[stage])
     if size is not None:
         cfg["c"], cfg["layers"] = int(size[0]), int(size[1])
@@ -53,7 +54,7 @@ def build(stage, layout, local=True, size=None):
         return AlignNet(**cfg), cfg
     if stage == "seg":
         return SegNet(**cfg), cfg
-    n = len(L.stage_labels(layout, stage))
+    n = len(L.stage_labels(layout, stage, wrist))
     return LabelNet(n, **cfg), cfg
 
 
@@ -102,7 +103,7 @@ def drop_absent(points, mask, lab, body, absent, rng):
 
 def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0, pool=None,
                yaw_noise=YAW_NOISE_DEG, hand_context=HAND_CONTEXT_M, body_context=None,
-               real=None, real_share=0.0, absent=(0.0, 0)):
+               real=None, real_share=0.0, absent=(0.0, 0), wrist=False):
     """Numpy batch for one stage: dict with pts, mask and the stage's target.
 
     ``align``: the canonical frame, "heading" (rotation about +Z only) or "root" (the
@@ -110,7 +111,9 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
     about a random horizontal axis by up to 180 degrees (flips, cartwheels, lying down:
     poses the procedural motion doesn't make). ``real``: RealFrames, whose frames make a
     batch with probability ``real_share`` (training.real_frames). ``absent`` (share, most): that
-    share of the synthetic frames lacks 1 to ``most`` body markers altogether (``drop_absent``)."""
+    share of the synthetic frames lacks 1 to ``most`` body markers altogether (``drop_absent``).
+    ``wrist``: the hand stage's targets include the hand's own body markers (IHAND, OHAND: in its
+    cloud as context, labelled instead of left null)."""
     if real is not None and rng.random() < real_share:
         points, mask, lab, root = real_frames.sample(real, n, rng, layout.n_markers + 3 * len(L.stages(layout)))
     else:
@@ -143,8 +146,8 @@ def make_batch(layout, stage, rng, n, noise=None, align="heading", tilt_prob=0.0
     if stage == "body":
         jobs = [(0, False, layout.part_markers("body"))]
     else:
-        jobs = [(2, False, layout.part_markers("right_hand")),
-                (1, True, layout.part_markers("left_hand")[np.argsort(L.hand_mirror_map(layout))])]
+        right, left = L.hand_columns(layout, L.stage_labels(layout, "hand", wrist))
+        jobs = [(2, False, right), (1, True, left)]
     out = []
     for p, mirror, cols in jobs:
         to_local = np.full(layout.n_markers + 2, -1, np.int64)  # index -1/-2 wrap to the tail
@@ -248,7 +251,7 @@ def export_onnx(stage, model, path):
     model.train()
 
 
-def start_from_onnx(model, layout, stage, source, local=True) -> dict:
+def start_from_onnx(model, layout, stage, source, local=True, wrist=False) -> dict:
     """Load the ONNX model of ``stage`` from ``source`` (a layout name: the shipped models; or a
     model folder) into ``model``; returns what it was (path, its training minutes and steps).
     A source layout other than ``layout`` is mapped marker by marker (training.layout_transfer)."""
@@ -261,15 +264,25 @@ def start_from_onnx(model, layout, stage, source, local=True) -> dict:
     rng = np.random.default_rng(0)
     probe = ((rng.normal(size=(2, 40, 3)) * 0.3).astype(np.float32), np.ones((2, 40), np.float32))
     shared = None
-    if name == layout.name:
+    src_order = read_card(card_path).get("label_order")
+    if name == layout.name and src_order == L.stage_labels(layout, stage, wrist):
         load_onnx_weights(model, onnx_path, probe)
+    elif name == layout.name:  # the same layout, more labels (a hand network given its wrist's): new head rows
+        from . import layout_transfer as T
+        src, _ = build(stage, layout, local, wrist=len(src_order) > len(L.stage_labels(layout, stage)))
+        load_onnx_weights(src, onnx_path, probe)
+        new_labels = L.stage_labels(layout, stage, wrist)
+        state = T.label_state({k: v.numpy() for k, v in src.state_dict().items()},
+                              {k: v.numpy() for k, v in model.state_dict().items()}, src_order, new_labels,
+                              {n: (n, "same name") for n in new_labels})
+        model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
     else:  # another layout's network: load it as itself, then map its label heads
         from . import layout_transfer as T
         src_layout = load_layout(name)
         src, _ = build(stage, src_layout, local)
         load_onnx_weights(src, onnx_path, probe)
         mapping = T.marker_map(layout, src_layout)
-        new_labels, src_labels = L.stage_labels(layout, stage), L.stage_labels(src_layout, stage)
+        new_labels, src_labels = L.stage_labels(layout, stage, wrist), L.stage_labels(src_layout, stage)
         state = T.label_state({k: v.numpy() for k, v in src.state_dict().items()},
                               {k: v.numpy() for k, v in model.state_dict().items()}, src_labels, new_labels, mapping)
         model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
@@ -287,19 +300,21 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
                 align="heading", tilt_prob=0.0, local=True, yaw_noise=YAW_NOISE_DEG,
                 hand_context=HAND_CONTEXT_M, body_context=BODY_CONTEXT, acro=0.0, hard=0.0, init_from=None,
                 real_takes=(), real_share=0.0, absent=(0.0, 0), real_naming=None, size=None, rom=0.0,
-                val_rom=0.0):
+                val_rom=0.0, wrist=False):
     """``init_from``: a layout name or model folder whose shipped ONNX model of this stage the
     network starts from (fine-tuning; ignored when a checkpoint is resumed). ``real_takes``:
     labelled C3D files whose frames make ``real_share`` of the training batches (validation
     stays synthetic, so it chooses the checkpoint without the real takes). ``rom``: share of the
     training poses from calibration ROMs (synth.rom; validation keeps the procedural poses unless
     ``val_rom``: the share of the validation poses from ROMs, for a network that only labels ROMs,
-    a variant's rom/ folder, whose checkpoint should be chosen on the frames it will label)."""
+    a variant's rom/ folder, whose checkpoint should be chosen on the frames it will label).
+    ``wrist``: the hand network also labels the hand's own body markers (stage_labels)."""
     layout = load_layout(layout_name)
+    wrist = bool(wrist) and stage == "hand"
     if stage != "body" or "hand" not in L.stages(layout) or not (body_context and body_context[1] > 0):
         body_context = None
     torch.manual_seed(seed)
-    model, cfg = build(stage, layout, local, size)
+    model, cfg = build(stage, layout, local, size, wrist)
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=5e-5)
     os.makedirs(ckpt_dir, exist_ok=True)
     ckpt = os.path.join(ckpt_dir, f"{layout.name}_{stage}.pt")
@@ -311,7 +326,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
         state = c["state"]
         log(f"resumed {ckpt} at step {state['step']} ({state['seconds'] / 60:.1f} min)")
     elif init_from:
-        state["started_from"] = start_from_onnx(model, layout, stage, init_from, local)
+        state["started_from"] = start_from_onnx(model, layout, stage, init_from, local, wrist)
         log(f"started from {state['started_from']['model']} (its training: {state['started_from']['minutes']} min)")
     mode = [align, tilt_prob, list(yaw_noise), hand_context] + ([list(body_context)] if body_context else [])
     mode += [["acro", acro, list(ACRO_KINDS)]] if acro else []
@@ -320,6 +335,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     mode += [["absent", list(absent)]] if absent[0] > 0 else []
     mode += [["rom", rom]] if rom else []
     mode += [["val_rom", val_rom]] if val_rom else []
+    mode += [["wrist_labels", True]] if wrist else []
     if os.path.isfile(ckpt) and not fresh and state.get("mode", ["heading", 0.0]) != mode:
         state["best"] = -1e9  # scores under another canonical frame / data don't compare
     state["mode"] = mode
@@ -328,8 +344,8 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     vrng = np.random.default_rng(10_000 + seed)
     weights = opt_in_weights(acro, hard)
     vpool = MotionPool(np.random.default_rng(20_000 + seed), size=4096, weights=weights, rom_share=val_rom)
-    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context, body_context)
-           for noise in NOISE_MIX for _ in range(val_frames // 256)]
+    val = [make_batch(layout, stage, vrng, 128, noise, align, tilt_prob, vpool, yaw_noise, hand_context, body_context,
+                      wrist=wrist) for noise in NOISE_MIX for _ in range(val_frames // 256)]
     rng = np.random.default_rng([seed, state["step"]])
     # the default shared pool has no acrobatics; a run that wants them draws from its own
     pool = MotionPool(np.random.default_rng([seed, 1, state["step"]]), weights=weights, rom_share=rom) \
@@ -360,7 +376,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
             g["lr"] = lr * min(1.0, (state["step"] + 1) / 200) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * frac)))
         b = make_batch(layout, stage, rng, batch, None, align, tilt_prob, pool, yaw_noise=yaw_noise,
                        hand_context=hand_context, body_context=body_context, real=real, real_share=real_share,
-                       absent=absent)
+                       absent=absent, wrist=wrist)
         loss = loss_of(stage, model, b)
         opt.zero_grad()
         loss.backward()
@@ -393,7 +409,7 @@ def train_stage(layout_name, stage, minutes, batch=64, lr=1e-3, seed=0, val_fram
     export_onnx(stage, model, onnx_path)
     card = {
         "layout": layout.name, "markers": list(layout.names), "stage": stage,
-        "label_order": L.stage_labels(layout, stage),
+        "label_order": L.stage_labels(layout, stage, wrist),
         "inputs": {"points": "float32 [B, P, 3]", "mask": "float32 [B, P], 1 real, 0 padding (P >= %d)" % L.MIN_POINTS},
         "outputs": {"align": {"A": "float32 [B, 3, 3], project onto SO(3); heading rotation"},
                     "seg": {"logits": "float32 [B, P, 3]: body, left_hand, right_hand"}}.get(

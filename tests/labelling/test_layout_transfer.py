@@ -119,3 +119,14 @@ def test_absent_markers_leave_the_cloud_whole_frames_at_a_time():
     assert 0.4 < np.mean(gone > 0) < 0.6 and gone.max() <= 3  # half the frames, 1-3 markers each
     assert m2[:, 6:].all()  # only the given (body) markers go
     assert not p2[~m2].any() and np.array_equal(p2[m2], pts[m2])
+
+
+def test_a_hand_network_outputs_map_to_both_hands():
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.labelling.networks import hand_columns, stage_labels
+    for name in ("production", "frontwaist"):
+        layout = load_layout(name)
+        right, left = hand_columns(layout, stage_labels(layout, "hand", wrist=True))
+        names = [layout.names[i] for i in right]
+        assert names[-2:] == ["RIHAND", "ROHAND"] and all(layout.parts[i] == "right_hand" for i in right[:-2])
+        assert [layout.names[i] for i in left] == ["L" + n[1:] for n in names]
