@@ -389,3 +389,25 @@ def test_shipped_models_of_the_layouts_made_by_train_layout_label_their_takes(na
     truth = take.truth["point_marker"]
     present = truth >= 0
     assert np.mean(r.labels[present] == truth[present]) > 0.95
+
+
+def test_a_hand_marker_the_segmentation_puts_in_the_hand_keeps_its_label():
+    # The production hand networks label the hand's own body markers (IHAND / OHAND, card label
+    # order): where the segmentation puts one in a hand, the finger networks alone left it null
+    from romo_blender.labelling.placement_variants import variants_for
+    from romo_blender.synth.takes import generate_take
+    hands = L.wrist_hands(PROD)
+    for folder in [None] + [[v.folder, L.MODEL_DIR] for v in variants_for("production")]:
+        _, card = L.load_model(PROD, "hand", folder)
+        assert card["label_order"][-2:] == ["RIHAND", "ROHAND"]
+    hit = seen = 0
+    for seed in (2006, 2011):
+        take = generate_take(PROD, n_frames=120, seed=seed, noise="grab")
+        res = L.label_capture(take.capture, PROD, per_frame=True, placement="shipped")
+        truth = np.asarray(take.truth["point_marker"])
+        own = (truth >= 0) & (hands[np.maximum(truth, 0)] > 0)  # IHAND / OHAND points
+        in_hand = own & (res.parts == hands[np.maximum(truth, 0)])
+        seen += in_hand.sum()
+        hit += (res.labels[in_hand] == truth[in_hand]).sum()
+    assert seen > 20, "the segmentation put no hand marker in its hand: no test"
+    assert hit >= 0.8 * seen, f"{hit} of {seen} hand markers in the hand labelled"
