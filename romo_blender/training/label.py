@@ -264,29 +264,23 @@ def start_from_onnx(model, layout, stage, source, local=True, wrist=False) -> di
     rng = np.random.default_rng(0)
     probe = ((rng.normal(size=(2, 40, 3)) * 0.3).astype(np.float32), np.ones((2, 40), np.float32))
     shared = None
-    src_order = read_card(card_path).get("label_order")
-    if name == layout.name and src_order == L.stage_labels(layout, stage, wrist):
+    src_layout = layout if name == layout.name else load_layout(name)
+    # a hand network may label its wrist's body markers too (its card's label order says)
+    src_wrist = stage == "hand" and read_card(card_path).get("label_order") == L.stage_labels(src_layout, stage, True)
+    if name == layout.name and src_wrist == wrist:
         load_onnx_weights(model, onnx_path, probe)
-    elif name == layout.name:  # the same layout, more labels (a hand network given its wrist's): new head rows
+    else:  # another label set: load the network as itself, then map its label heads (new ones stay new)
         from . import layout_transfer as T
-        src, _ = build(stage, layout, local, wrist=len(src_order) > len(L.stage_labels(layout, stage)))
+        src, _ = build(stage, src_layout, local, wrist=src_wrist)
         load_onnx_weights(src, onnx_path, probe)
-        new_labels = L.stage_labels(layout, stage, wrist)
-        state = T.label_state({k: v.numpy() for k, v in src.state_dict().items()},
-                              {k: v.numpy() for k, v in model.state_dict().items()}, src_order, new_labels,
-                              {n: (n, "same name") for n in new_labels})
-        model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
-    else:  # another layout's network: load it as itself, then map its label heads
-        from . import layout_transfer as T
-        src_layout = load_layout(name)
-        src, _ = build(stage, src_layout, local)
-        load_onnx_weights(src, onnx_path, probe)
-        mapping = T.marker_map(layout, src_layout)
-        new_labels, src_labels = L.stage_labels(layout, stage, wrist), L.stage_labels(src_layout, stage)
+        new_labels, src_labels = L.stage_labels(layout, stage, wrist), L.stage_labels(src_layout, stage, src_wrist)
+        mapping = T.marker_map(layout, src_layout) if src_layout is not layout else \
+            {n: (n, "same name") for n in new_labels}
         state = T.label_state({k: v.numpy() for k, v in src.state_dict().items()},
                               {k: v.numpy() for k, v in model.state_dict().items()}, src_labels, new_labels, mapping)
         model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
-        shared = T.describe(mapping, new_labels if new_labels is not None else layout.names)
+        if src_layout is not layout:
+            shared = T.describe(mapping, new_labels if new_labels is not None else layout.names)
     trained = read_card(card_path).get("training", {})
     if isinstance(trained, str):  # older cards hold it as text
         trained = {}

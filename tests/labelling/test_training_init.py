@@ -72,3 +72,16 @@ def test_the_hand_batch_labels_the_wrist_markers_only_when_asked():
         got[wrist] = np.unique(b["target"][b["mask"]])
     assert got[False].max() == 9 and {10, 11} <= set(got[True].tolist())
     assert set(got[False].tolist()) - {-1} <= set(got[True].tolist())
+
+
+def test_another_layouts_hand_network_starts_from_one_with_wrist_labels():
+    # train layout --from production: the shipped production hand network labels IHAND / OHAND too;
+    # a new layout's hand network without them takes its finger heads (and its backbone) all the same
+    pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    from romo_blender.body.layouts import load_layout
+    from romo_blender.training.label import build, start_from_onnx
+    layout = load_layout("frontwaist")
+    model, _ = build("hand", layout)
+    info = start_from_onnx(model, layout, "hand", "production")
+    assert info["layout"] == "production" and model.state_dict()["head.weight"].shape[0] == 10
