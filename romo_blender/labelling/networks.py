@@ -180,11 +180,13 @@ def hand_wrist_labels(layout: Layout) -> List[str]:
 
 def hand_columns(layout: Layout, label_order) -> tuple:
     """(right, left) layout indices of a hand network's outputs (its card's label order, the right
-    hand's names; the mirrored left hand's are their L/R twins)."""
-    twin = {"R": "L", "L": "R"}
+    hand's names; the mirrored left hand's are their L/R twins: the finger markers paired as
+    hand_mirror_map pairs them, which refuses hands that do not pair, the wrist's by name)."""
+    fingers = layout.part_markers("right_hand")
+    twin = dict(zip(fingers.tolist(), layout.part_markers("left_hand")[np.argsort(hand_mirror_map(layout))].tolist()))
+    twin.update({layout.index(n): layout.index("L" + n[1:]) for n in hand_wrist_labels(layout)})
     right = np.array([layout.index(n) for n in label_order], np.int64)
-    left = np.array([layout.index(twin.get(n[:1], n[:1]) + n[1:]) for n in label_order], np.int64)
-    return right, left
+    return right, np.array([twin[i] for i in right.tolist()], np.int64)
 
 
 # ---------------------------------------------------------------- models

@@ -266,7 +266,8 @@ def start_from_onnx(model, layout, stage, source, local=True, wrist=False) -> di
     shared = None
     src_layout = layout if name == layout.name else load_layout(name)
     # a hand network may label its wrist's body markers too (its card's label order says)
-    src_wrist = stage == "hand" and read_card(card_path).get("label_order") == L.stage_labels(src_layout, stage, True)
+    card = read_card(card_path)
+    src_wrist = stage == "hand" and card.get("label_order") == L.stage_labels(src_layout, stage, True)
     if name == layout.name and src_wrist == wrist:
         load_onnx_weights(model, onnx_path, probe)
     else:  # another label set: load the network as itself, then map its label heads (new ones stay new)
@@ -281,7 +282,7 @@ def start_from_onnx(model, layout, stage, source, local=True, wrist=False) -> di
         model.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in state.items()})
         if src_layout is not layout:
             shared = T.describe(mapping, new_labels if new_labels is not None else layout.names)
-    trained = read_card(card_path).get("training", {})
+    trained = card.get("training", {})
     if isinstance(trained, str):  # older cards hold it as text
         trained = {}
     out = {"model": os.path.relpath(onnx_path, os.path.dirname(MODEL_DIR)),
